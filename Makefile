@@ -1,0 +1,35 @@
+# Two commands on a fresh machine with Python 3.11 and make:
+#   make demo   – set up, then run the twin demo (writes runs/<timestamp>/)
+#   make test   – set up, then run the whole test suite
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test setup bench clean lock
+
+setup: $(STAMP)
+
+$(STAMP): requirements.lock pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "make: $(PYTHON) not found; install Python 3.11 or run 'make PYTHON=/path/to/python3.11'"; exit 2; }
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.lock
+	$(PY) -m pip install --quiet --no-deps -e .
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/kbarena demo
+
+test: $(STAMP)
+	$(VENV)/bin/pytest -q
+
+bench: $(STAMP)
+	@for b in twin tracker calibration light policy; do $(VENV)/bin/kbarena bench $$b || exit 1; done
+
+# Refresh the pinned versions from the current environment.
+lock:
+	$(PY) -m pip freeze --exclude-editable | grep -v '^kilobot-arena' > requirements.lock
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

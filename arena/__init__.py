@@ -1,0 +1,1 @@
+"""The shared contract of kilobot-arena: messages, frames, calibration models, config."""

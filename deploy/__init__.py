@@ -1,0 +1,1 @@
+"""Composition: the kbarena CLI, launch, node shells, configs."""
