@@ -176,6 +176,18 @@ class RobotsConfig:
     sensor_noise: float = 0.02
     motor_variation: float = 0.1
     threshold: float = 0.05
+    # Drive force of one robot (N): the cap on the joint that carries the
+    # commanded velocity to the body, i.e. traction of the legs (ARGoS style).
+    push_force: float = 0.03
+    # Model (b): direction of the sensor's best response relative to the
+    # heading, and how much the response falls with the angle to the light
+    # (1 = the ARGoS kilobot model's (1 - angle/pi) factor, 0 = none).
+    sensor_facing_deg: float = 0.0
+    sensor_directionality: float = 1.0
+    # Friction coefficient of robot-robot and robot-part contacts.
+    contact_friction: float = 0.3
+    # Colour of the robots' RGB LED as the camera sees it, floats in [0, 1].
+    led_rgb: tuple[float, float, float] = (0.0, 1.0, 0.0)
     # Where robots start: a disc around (spawn_x, spawn_y).
     spawn_x: float = -0.3
     spawn_y: float = 0.0
@@ -195,6 +207,9 @@ class PartConfig:
     marker: int | None
     friction: float
     density: float
+    # Friction coefficient where this part touches another part or a wall
+    # (``friction`` is the one against the table).
+    contact_friction: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -225,9 +240,13 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
-    dt: float = 0.02
+    # The paper's physics step; measured against 0.02 and 0.05 s a pushed part
+    # ends within a few mm, and 1000 robots only keep ~100x real time at 0.1 s.
+    dt: float = 0.1
     action_period: float = 1.0
     seed: int = 0
+    # Constraint-solver passes per physics step.
+    iterations: int = 10
 
 
 @dataclass(frozen=True)
@@ -302,10 +321,17 @@ def _robots(s: Section) -> RobotsConfig:
         sensor_noise=s.float("sensor_noise", d.sensor_noise, min=0.0, max=1.0),
         motor_variation=s.float("motor_variation", d.motor_variation, min=0.0, max=0.9),
         threshold=s.float("threshold", d.threshold, min=0.0, max=1.0),
+        push_force=s.float("push_force", d.push_force, min=0.0, max=100.0),
+        sensor_facing_deg=s.float("sensor_facing_deg", d.sensor_facing_deg, min=-180.0, max=180.0),
+        sensor_directionality=s.float("sensor_directionality", d.sensor_directionality, min=0.0, max=1.0),
+        contact_friction=s.float("contact_friction", d.contact_friction, min=0.0, max=5.0),
+        led_rgb=s.floats("led_rgb", d.led_rgb, length=3),
         spawn_x=s.float("spawn_x", d.spawn_x),
         spawn_y=s.float("spawn_y", d.spawn_y),
         spawn_spread=s.float("spawn_spread", d.spawn_spread, min=0.0),
     )
+    if not all(0.0 <= c <= 1.0 for c in r.led_rgb):
+        raise s.error("led_rgb", f"each channel must be within [0, 1], got {list(r.led_rgb)}")
     s.finish()
     return r
 
@@ -335,8 +361,11 @@ def _part(s: Section, index: int) -> PartConfig:
         y=s.float("y", 0.0),
         theta=math.radians(s.float("theta_deg", 0.0)),
         marker=None if marker < 0 or not s.bool("marked", True) else marker,
-        friction=s.float("friction", 0.4, min=0.0, max=5.0),
+        # Against the table: with density 2 (kg/m^2) a 0.15 m square needs the
+        # push of ~5 robots (robots.push_force 0.03 N) to move.
+        friction=s.float("friction", 0.3, min=0.0, max=5.0),
         density=s.float("density", 2.0, min=0.01, max=1000.0),
+        contact_friction=s.float("contact_friction", 0.3, min=0.0, max=5.0),
     )
     s.finish()
     return p
@@ -381,6 +410,7 @@ def _sim(s: Section) -> SimConfig:
         dt=s.float("dt", SimConfig.dt, min=1e-4, max=1.0, min_exclusive=True),
         action_period=s.float("action_period", SimConfig.action_period, min=1e-3, max=60.0),
         seed=s.int("seed", SimConfig.seed, min=0),
+        iterations=s.int("iterations", SimConfig.iterations, min=1, max=100),
     )
     s.finish()
     if r.action_period < r.dt:

@@ -1,0 +1,77 @@
+"""Part geometry in the part's own frame: origin at the centre of mass.
+
+A part's pose ``(x, y, theta)`` is the pose of this frame on the table. Shapes
+are made of axis-aligned bars so that physics can use convex pieces and vision
+and drawing can use the outline.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from .config import PartConfig
+
+
+def _box(x0, y0, x1, y1):
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
+
+
+def _pieces_raw(shape: str, w: float, h: float, t: float) -> list[np.ndarray]:
+    if shape in ("square", "rect"):
+        return [_box(0, 0, w, h)]
+    if shape == "L":
+        return [_box(0, 0, t, h), _box(t, 0, w, t)]
+    if shape == "T":
+        return [_box(0, h - t, w, h), _box((w - t) / 2, 0, (w + t) / 2, h - t)]
+    if shape == "C":
+        return [_box(0, 0, t, h), _box(t, h - t, w, h), _box(t, 0, w, t)]
+    raise ValueError(f"unknown part shape {shape!r}")
+
+
+def _outline_raw(shape: str, w: float, h: float, t: float) -> np.ndarray:
+    if shape in ("square", "rect"):
+        return _box(0, 0, w, h)
+    if shape == "L":
+        return np.array([[0, 0], [w, 0], [w, t], [t, t], [t, h], [0, h]], float)
+    if shape == "T":
+        a, b = (w - t) / 2, (w + t) / 2
+        return np.array([[a, 0], [b, 0], [b, h - t], [w, h - t], [w, h], [0, h], [0, h - t], [a, h - t]], float)
+    if shape == "C":
+        return np.array([[0, 0], [w, 0], [w, t], [t, t], [t, h - t], [w, h - t], [w, h], [0, h]], float)
+    raise ValueError(f"unknown part shape {shape!r}")
+
+
+@lru_cache(maxsize=256)
+def _geometry(shape: str, w: float, h: float, t: float):
+    pieces = _pieces_raw(shape, w, h, t)
+    areas = np.array([np.prod(p.max(0) - p.min(0)) for p in pieces])
+    centres = np.array([p.mean(0) for p in pieces])
+    com = (areas[:, None] * centres).sum(0) / areas.sum()
+    return tuple(p - com for p in pieces), _outline_raw(shape, w, h, t) - com, float(areas.sum())
+
+
+def part_pieces(part: PartConfig) -> list[np.ndarray]:
+    """Convex pieces (each (4, 2), counter-clockwise) in the part frame."""
+    return [p.copy() for p in _geometry(part.shape, part.width, part.height, part.thickness)[0]]
+
+
+def part_outline(part: PartConfig) -> np.ndarray:
+    """The outline polygon (M, 2), counter-clockwise, in the part frame."""
+    return _geometry(part.shape, part.width, part.height, part.thickness)[1].copy()
+
+
+def part_area(part: PartConfig) -> float:
+    return _geometry(part.shape, part.width, part.height, part.thickness)[2]
+
+
+def part_radius(part: PartConfig) -> float:
+    """Radius of the circle about the centre of mass that holds the whole part."""
+    return float(np.max(np.linalg.norm(part_outline(part), axis=1)))
+
+
+def outline_on_table(part: PartConfig, pose) -> np.ndarray:
+    pose = np.asarray(pose, float)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    o = part_outline(part)
+    return np.c_[pose[0] + c * o[:, 0] - s * o[:, 1], pose[1] + s * o[:, 0] + c * o[:, 1]]

@@ -1,0 +1,210 @@
+"""Hand-coded light controller: push one part to a goal pose.
+
+The light is a point attractor for the swarm. The controller gathers the swarm
+behind the part (on the side away from where the part must go), then pushes
+with the light a little past the part, offset sideways to turn it, and
+regathers when the swarm spreads or slips round to the front. This is the
+gather-then-push scheme of global-input Kilobot work, with a detour around the
+part so that the swarm never walks into the part on its way behind it.
+
+It reads an ``ArenaState`` and returns a ``LightCommand``; it knows nothing of
+where the state comes from.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from arena.geometry import clamp_to_polygon, wrap_angle
+from arena.messages import ArenaState, LightCommand
+
+PHASES = ("gather", "approach", "push", "done")
+
+
+@dataclass(frozen=True)
+class Goal:
+    part: int
+    x: float
+    y: float
+    theta: float
+    position_tolerance: float = 0.02
+    angle_tolerance: float = math.radians(10.0)
+
+
+@dataclass(frozen=True)
+class BaselineParams:
+    # Half-size of the part's footprint (circumscribed radius) and the robot radius.
+    part_radius: float = 0.106
+    robot_radius: float = 0.0165
+    # How far ahead of the swarm the light leads while routing: close enough that
+    # robots heading straight for it trace the light's own path.
+    lead: float = 0.04
+    # Where the light sits while pushing: this far beyond the part centre, far
+    # enough that robots behind the part all push along nearly the same line.
+    push_reach: float = 0.15
+    # Lateral offset of the light per radian of heading error, capped as a
+    # fraction of the part radius (about 5/8 of the half-length turns best).
+    turn_gain: float = 0.25
+    turn_max_fraction: float = 0.625
+    # Swarm spread (80th percentile distance to the median) as multiples of the
+    # radius of the swarm packed into a disc: gathered below ``spread_ok``,
+    # scattered above ``spread_max``.
+    spread_ok: float = 1.05
+    spread_max: float = 1.8
+    # Fraction of robots that must stay behind the part while pushing.
+    behind_min: float = 0.5
+    # Largest angle between the swarm->part line and the push direction.
+    misalign_max: float = math.radians(40.0)
+    # Standoff behind the part where the swarm gathers before a push.
+    standoff: float = 0.05
+    arrive: float = 0.03
+    # Decisions without 5 mm of progress after which an approach counts as
+    # arrived: a wall or another part can keep the swarm from the ideal spot.
+    stall_limit: int = 15
+    intensity: float = 1.0
+    light_radius: float = 0.2
+
+
+@dataclass
+class BaselineController:
+    goal: Goal
+    params: BaselineParams = field(default_factory=BaselineParams)
+    bound: tuple[tuple[float, float], ...] | None = None
+    phase: str = "gather"
+    seq: int = 0
+    _detour_side: float = 0.0
+    _gather_at: np.ndarray | None = None
+    _best: float = math.inf
+    _stall: int = 0
+
+    def reset(self):
+        self._enter("gather")
+        self.seq = 0
+
+    # --- what the controller sees -------------------------------------------------
+    def errors(self, state: ArenaState) -> tuple[np.ndarray, float]:
+        part = state.part(self.goal.part)
+        e_pos = np.array([self.goal.x - part.x, self.goal.y - part.y])
+        e_rot = float(wrap_angle(self.goal.theta - part.theta))
+        return e_pos, e_rot
+
+    def at_goal(self, state: ArenaState) -> bool:
+        e_pos, e_rot = self.errors(state)
+        return bool(np.linalg.norm(e_pos) <= self.goal.position_tolerance and abs(e_rot) <= self.goal.angle_tolerance)
+
+    def _push_direction(self, state: ArenaState, e_pos: np.ndarray, e_rot: float):
+        """Direction to push and the signed lateral offset of the light."""
+        p = self.params
+        part = state.part(self.goal.part)
+        dist = float(np.linalg.norm(e_pos))
+        cap = p.turn_max_fraction * p.part_radius
+        if dist > self.goal.position_tolerance:
+            # Pushing along u with the swarm offset to the right of the line of
+            # action turns the part counter-clockwise.
+            return e_pos / dist, float(-np.clip(p.turn_gain * e_rot, -cap, cap))
+        # Position reached, heading not: push a face sideways at a lever arm.
+        face = part.theta + (0.0 if e_rot > 0 else math.pi)
+        u = np.array([math.cos(face + math.pi / 2), math.sin(face + math.pi / 2)])
+        return u, float(-math.copysign(cap, e_rot))
+
+    def _enter(self, phase: str, centre=None):
+        self.phase = phase
+        self._detour_side = 0.0
+        self._gather_at = None if centre is None else np.array(centre, float)
+        self._best = math.inf
+        self._stall = 0
+
+    def _stalled(self, distance: float) -> bool:
+        if distance < self._best - 0.005:
+            self._best = distance
+            self._stall = 0
+        else:
+            self._stall += 1
+        return self._stall >= self.params.stall_limit
+
+    # --- the decision ---------------------------------------------------------------
+    def decide(self, state: ArenaState) -> LightCommand:
+        p = self.params
+        part = state.part(self.goal.part)
+        c_part = np.array([part.x, part.y])
+        e_pos, e_rot = self.errors(state)
+        if self.at_goal(state):
+            self._enter("done")
+            return self._command(state, c_part, intensity=0.0)
+        xy = state.robot_xy
+        if len(xy) == 0:
+            return self._command(state, c_part, intensity=0.0)
+        if self.phase == "done":
+            self._enter("gather")
+
+        centre = np.median(xy, axis=0)
+        packed = p.robot_radius * math.sqrt(len(xy) / 0.85)
+        spread = float(np.percentile(np.linalg.norm(xy - centre, axis=1), 80)) / packed
+        u, lateral = self._push_direction(state, e_pos, e_rot)
+        n = np.array([-u[1], u[0]])
+        behind_point = c_part - u * (p.part_radius + p.robot_radius + p.standoff + packed) + n * lateral
+        frac_behind = float(np.mean((xy - c_part) @ u < -0.5 * p.part_radius))
+        to_part = c_part - centre
+        misalign = abs(math.atan2(float(np.cross(u, to_part)), float(np.dot(u, to_part))))
+
+        if self.phase == "push":
+            if spread > p.spread_max or frac_behind < p.behind_min:
+                self._enter("gather", centre)
+            elif misalign > p.misalign_max:
+                self._enter("approach")
+        if self.phase == "gather":
+            if spread <= p.spread_ok:
+                self._enter("approach")
+            else:
+                if self._gather_at is None:
+                    self._gather_at = centre
+                return self._command(state, self._gather_at)
+        if self.phase == "approach":
+            if self.bound is not None:
+                behind_point = clamp_to_polygon(behind_point[None], np.asarray(self.bound))[0][0]
+            gap = float(np.linalg.norm(centre - behind_point))
+            if gap < p.arrive or self._stalled(gap):
+                self._enter("push")
+            else:
+                return self._command(state, self._route(centre, behind_point, c_part, spread * packed))
+        # push: the light sits past the part, offset sideways to turn it
+        return self._command(state, c_part + u * p.push_reach + n * lateral)
+
+    def _route(self, centre, goal, c_part, spread) -> np.ndarray:
+        """Light position leading the swarm towards ``goal`` around the part."""
+        p = self.params
+        clear = p.part_radius + p.robot_radius + max(spread, 0.03) + 0.02
+        to_goal = goal - centre
+        d = float(np.linalg.norm(to_goal))
+        if d < 1e-9:
+            return goal
+        # Does the straight line from the swarm to its goal pass the part too closely?
+        t = float(np.clip(np.dot(c_part - centre, to_goal) / d**2, 0.0, 1.0))
+        closest = centre + t * to_goal
+        waypoint = goal
+        if np.linalg.norm(closest - c_part) < clear and 0.0 < t < 1.0:
+            r = centre - c_part
+            r_norm = float(np.linalg.norm(r))
+            if self._detour_side == 0.0:
+                cross = r[0] * to_goal[1] - r[1] * to_goal[0]
+                self._detour_side = 1.0 if cross >= 0 else -1.0
+            # Walk round the part on a circle of radius `clear`, a step ahead of the swarm.
+            ang = math.atan2(r[1], r[0]) + self._detour_side * min(0.6, p.lead * 3 / max(r_norm, clear))
+            waypoint = c_part + clear * np.array([math.cos(ang), math.sin(ang)])
+        else:
+            self._detour_side = 0.0
+        step = waypoint - centre
+        ds = float(np.linalg.norm(step))
+        return centre + step * min(1.0, p.lead / ds) if ds > 1e-9 else waypoint
+
+    def _command(self, state: ArenaState, target, intensity: float | None = None) -> LightCommand:
+        target = np.asarray(target, float)
+        if self.bound is not None:
+            target = clamp_to_polygon(target[None], np.asarray(self.bound))[0][0]
+        self.seq += 1
+        return LightCommand(stamp=float(state.stamp), seq=self.seq, x=float(target[0]), y=float(target[1]),
+                            intensity=self.params.intensity if intensity is None else intensity,
+                            radius=self.params.light_radius)
+

@@ -1,0 +1,136 @@
+"""The closed loop in one process: twin -> state -> baseline -> light -> twin.
+
+The same step functions run here as in the lab; only where the state comes
+from (the twin's truth or the tracker on the twin's rendered frames) and where
+the light command goes (the twin's light) differ.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from arena.config import ArenaConfig
+from arena.geometry import wrap_angle
+from arena.shapes import part_radius
+from controller.baseline import BaselineController, BaselineParams, Goal
+from sim.world import Twin
+
+from .overlay import draw_overlay
+
+
+@dataclass(frozen=True)
+class DemoOptions:
+    out_dir: Path
+    seed: int | None = None
+    video: bool = True
+    video_width: int = 960
+    # One video frame per this many seconds of arena time.
+    frame_every: float = 2.0
+    video_fps: float = 15.0
+    quiet: bool = False
+
+
+def baseline_for(cfg: ArenaConfig) -> BaselineController:
+    g = cfg.goal
+    part = next(p for p in cfg.parts if p.id == g.part)
+    params = BaselineParams(part_radius=part_radius(part), robot_radius=cfg.robots.radius,
+                            light_radius=cfg.light.radius, intensity=cfg.light.intensity)
+    goal = Goal(g.part, g.x, g.y, g.theta, g.position_tolerance, g.angle_tolerance)
+    return BaselineController(goal, params, bound=cfg.table.polygon)
+
+
+def _progress(msg: str, quiet: bool):
+    if not quiet:
+        sys.stderr.write("\r" + msg.ljust(78))
+        sys.stderr.flush()
+
+
+def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
+    seed = cfg.sim.seed if opts.seed is None else opts.seed
+    twin = Twin(cfg, seed=seed)
+    ctrl = baseline_for(cfg)
+    steps = max(1, int(round(cfg.sim.action_period / cfg.sim.dt)))
+    opts.out_dir.mkdir(parents=True, exist_ok=True)
+    camera = writer = None
+    if opts.video:
+        from sim.camera import SyntheticCamera
+
+        camera = SyntheticCamera.from_config(cfg, seed=seed)
+        h = int(round(camera.model.height * opts.video_width / camera.model.width))
+        video_path = opts.out_dir / "demo.mp4"
+        writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), opts.video_fps,
+                                 (opts.video_width, h))
+        if not writer.isOpened():
+            raise RuntimeError(f"cannot open video writer for {video_path}")
+    goal_pose = (cfg.goal.part, cfg.goal.x, cfg.goal.y, cfg.goal.theta)
+    wall0 = time.perf_counter()
+    seq = 0
+    next_frame = 0.0
+    frames = 0
+    cmd = None
+    success = False
+    trace = []
+    while True:
+        state = twin.truth(seq=seq)
+        seq += 1
+        cmd = ctrl.decide(state)
+        part = state.part(cfg.goal.part)
+        e_pos = math.hypot(cfg.goal.x - part.x, cfg.goal.y - part.y)
+        e_rot = float(wrap_angle(cfg.goal.theta - part.theta))
+        trace.append((twin.time, part.x, part.y, part.theta, cmd.x, cmd.y, ctrl.phase))
+        if writer is not None and twin.time >= next_frame:
+            img, _ = camera.render(twin.scene())
+            small = cv2.resize(img, (opts.video_width, int(round(img.shape[0] * opts.video_width / img.shape[1]))),
+                               interpolation=cv2.INTER_AREA)
+            lines = [f"t = {twin.time:6.1f} s   phase: {ctrl.phase}",
+                     f"error {e_pos * 1000:5.0f} mm  {math.degrees(e_rot):+5.1f} deg"]
+            writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines))
+            frames += 1
+            next_frame += opts.frame_every
+        if ctrl.phase == "done":
+            success = True
+            break
+        if twin.time >= cfg.goal.time_limit:
+            break
+        _progress(f"demo: t = {twin.time:5.0f} s  error {e_pos * 1000:4.0f} mm {math.degrees(e_rot):+5.1f} deg"
+                  f"  [{ctrl.phase}]", opts.quiet)
+        twin.set_light_target(cmd.x, cmd.y, cmd.intensity, cmd.radius)
+        twin.step(steps)
+    if writer is not None:
+        # Hold the final pose for a second so a viewer sees the result.
+        for _ in range(int(opts.video_fps)):
+            writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines + ["goal reached" if success else "time limit"]))
+        writer.release()
+    if not opts.quiet:
+        sys.stderr.write("\n")
+    report = {
+        "success": success,
+        "time_to_goal_s": round(twin.time, 2) if success else None,
+        "sim_time_s": round(twin.time, 2),
+        "final_position_error_mm": round(e_pos * 1000, 2),
+        "final_heading_error_deg": round(math.degrees(e_rot), 2),
+        "goal": {"part": cfg.goal.part, "x": cfg.goal.x, "y": cfg.goal.y, "theta_deg": math.degrees(cfg.goal.theta)},
+        "robots": cfg.robots.count,
+        "robot_model": cfg.robots.model,
+        "seed": seed,
+        "config": cfg.file,
+        "video": "demo.mp4" if writer is not None else None,
+        "video_frames": frames,
+        "wall_time_s": round(time.perf_counter() - wall0, 2),
+    }
+    (opts.out_dir / "report.json").write_text(json.dumps(report, indent=2))
+    np.savetxt(opts.out_dir / "trace.csv", np.array([t[:6] for t in trace]), delimiter=",",
+               header="time,part_x,part_y,part_theta,light_x,light_y", comments="", fmt="%.5f")
+    return report
+
+
+def default_out_dir(root: Path = Path("runs")) -> Path:
+    return root / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")

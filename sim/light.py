@@ -1,0 +1,135 @@
+"""The twin's light: a circular spot on the table with an intensity profile,
+moved either in capped jumps or towards a target at capped speed.
+
+Profiles, with ``d`` the distance from the centre and ``r`` the radius:
+    flat      I inside r, 0 outside (a projected disc)
+    gaussian  I * exp(-d^2 / (2 (r/2)^2)): r is the 2-sigma edge where a camera
+              sees the spot end (13.5 % of the peak)
+    cone      I * max(0, 1 - d/r) (a lamp's falloff)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from arena.config import LightConfig
+from arena.geometry import clamp_to_polygon
+
+
+def profile_intensity(profile: str, d, radius: float, intensity: float) -> np.ndarray:
+    """Light intensity at distances ``d`` (any shape) from the spot centre."""
+    d = np.asarray(d, dtype=float)
+    if radius <= 0.0:
+        return np.zeros_like(d)
+    if profile == "flat":
+        return np.where(d <= radius, intensity, 0.0)
+    if profile == "gaussian":
+        sigma = radius / 2.0
+        return intensity * np.exp(-0.5 * (d / sigma) ** 2)
+    if profile == "cone":
+        return intensity * np.clip(1.0 - d / radius, 0.0, None)
+    raise ValueError(f"unknown light profile {profile!r}")
+
+
+@dataclass
+class LightState:
+    x: float
+    y: float
+    target_x: float
+    target_y: float
+    radius: float
+    intensity: float
+
+
+class TwinLight:
+    """``motion="step"``: every command jumps the spot at once, by at most
+    ``max_step`` from where it is. ``motion="target"``: the spot travels towards
+    the last target at up to ``max_speed``, as a lamp or projector does.
+    Targets are clamped to ``bound`` (the table polygon the light may reach)."""
+
+    def __init__(self, cfg: LightConfig, bound):
+        self.cfg = cfg
+        self.bound = np.asarray(bound, dtype=float)
+        x, y = self._clamp(cfg.x, cfg.y)
+        self.state = LightState(x, y, x, y, cfg.radius, cfg.intensity)
+
+    def _clamp(self, x, y):
+        p, _ = clamp_to_polygon(np.array([[x, y]], dtype=float), self.bound)
+        return float(p[0, 0]), float(p[0, 1])
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.state.x, self.state.y])
+
+    @property
+    def target(self) -> np.ndarray:
+        return np.array([self.state.target_x, self.state.target_y])
+
+    def intensity_at(self, pts) -> np.ndarray:
+        pts = np.asarray(pts, dtype=float)
+        d = np.hypot(pts[..., 0] - self.state.x, pts[..., 1] - self.state.y)
+        return profile_intensity(self.cfg.profile, d, self.state.radius, self.state.intensity)
+
+    def _set_look(self, intensity, radius):
+        if intensity is not None:
+            if not np.isfinite(intensity) or not 0.0 <= intensity <= 1.0:
+                raise ValueError(f"light intensity must be within [0, 1], got {intensity}")
+            self.state.intensity = float(intensity)
+        if radius is not None:
+            if not np.isfinite(radius) or radius < 0.0:
+                raise ValueError(f"light radius must be >= 0, got {radius}")
+            self.state.radius = float(radius)
+
+    def move(self, dx: float, dy: float) -> np.ndarray:
+        """Displace by (dx, dy), its norm capped at ``max_step``; returns the
+        displacement actually commanded (after capping and clamping)."""
+        d = np.array([dx, dy], dtype=float)
+        if not np.all(np.isfinite(d)):
+            raise ValueError(f"light displacement must be finite, got {(dx, dy)}")
+        n = float(np.hypot(*d))
+        if n > self.cfg.max_step:
+            d = d * (self.cfg.max_step / n)
+        base = self.xy if self.cfg.motion == "step" else self.target
+        return self._aim(*(base + d)) - base
+
+    def set_target(self, x: float, y: float, intensity=None, radius=None) -> None:
+        """Aim at (x, y). In step motion this is a jump capped at ``max_step``."""
+        if not (np.isfinite(x) and np.isfinite(y)):
+            raise ValueError(f"light target must be finite, got {(x, y)}")
+        self._set_look(intensity, radius)
+        if self.cfg.motion == "step":
+            self.move(x - self.state.x, y - self.state.y)
+        else:
+            self._aim(x, y)
+
+    def _aim(self, x, y) -> np.ndarray:
+        tx, ty = self._clamp(x, y)
+        self.state.target_x, self.state.target_y = tx, ty
+        if self.cfg.motion == "step":
+            self.state.x, self.state.y = tx, ty
+        return np.array([tx, ty])
+
+    def place(self, x: float, y: float) -> None:
+        """Put the spot (and its target) at (x, y) at once, ignoring caps."""
+        x, y = self._clamp(x, y)
+        self.state = replace(self.state, x=x, y=y, target_x=x, target_y=y)
+
+    def update(self, dt: float) -> None:
+        if self.cfg.motion != "target":
+            return
+        s = self.state
+        dx, dy = s.target_x - s.x, s.target_y - s.y
+        n = np.hypot(dx, dy)
+        reach = self.cfg.max_speed * dt
+        if n <= reach:
+            s.x, s.y = s.target_x, s.target_y
+        else:
+            s.x += dx * reach / n
+            s.y += dy * reach / n
+
+    def get_state(self) -> LightState:
+        return replace(self.state)
+
+    def set_state(self, state: LightState) -> None:
+        self.state = replace(state)

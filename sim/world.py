@@ -1,0 +1,340 @@
+"""The physics twin: Kilobots, parts, walls and the light in one pymunk space.
+
+Inside pymunk lengths are millimetres (``SCALE`` units per metre) so that the
+default collision slop of 0.1 unit is 0.1 mm; masses are kg and time is s.
+Everything that leaves this module is SI and in the table frame.
+
+Robots follow ARGoS: each robot body (a disc that cannot spin: its heading is
+the locomotion model's business) hangs on a kinematic control body by a pivot
+joint with no position correction and a force cap of ``robots.push_force``. The
+model's velocities are written to all control bodies in one ``pymunk.batch``
+call per step, and the joint hands them to the robot unless something pushes
+back harder than the robot's legs can.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from arena.config import ArenaConfig, PartConfig
+from arena.geometry import points_in_polygon, se2_apply, wrap_angle
+from arena.messages import ArenaState, LightObs, PartState
+
+from .kilobots import make_model
+from .light import LightState, TwinLight
+from .parts import build_part, part_geometry
+from .scene import Scene
+
+SCALE = 1000.0
+WALL_RADIUS = 5.0           # pymunk units; walls sit just outside the table edge
+_F = pb.BodyFields
+_READ = _F.ANGLE | _F.POSITION | _F.VELOCITY | _F.ANGULAR_VELOCITY
+_LAYOUT = pb.get_body_layout(_READ)
+_STRIDE = _LAYOUT.float_stride
+_ANG = _LAYOUT[_F.ANGLE][0]
+_POS = _LAYOUT[_F.POSITION][0]
+_VEL = _LAYOUT[_F.VELOCITY][0]
+_AVEL = _LAYOUT[_F.ANGULAR_VELOCITY][0]
+
+
+@dataclass(frozen=True)
+class TwinSnapshot:
+    """Everything needed to continue exactly from one instant."""
+    space: pymunk.Space
+    steps: int
+    light: LightState
+    model: dict
+    rng: dict
+
+
+class Twin:
+    def __init__(self, cfg: ArenaConfig, seed: int | None = None):
+        self.cfg = cfg
+        self.seed = cfg.sim.seed if seed is None else int(seed)
+        self.dt = cfg.sim.dt
+        self.parts: tuple[PartConfig, ...] = tuple(cfg.parts)
+        self._part_index = {p.id: j for j, p in enumerate(self.parts)}
+        self._geoms = [part_geometry(p) for p in self.parts]
+        self.n_robots = cfg.robots.count
+        self.robot_ids = np.arange(self.n_robots, dtype=np.int64)
+        self.reset(self.seed)
+
+    # ------------------------------------------------------------ building
+    def reset(self, seed: int | None = None) -> None:
+        """Rebuild the world from the config: robots spawned in a disc around
+        (robots.spawn_x, spawn_y), parts at their configured poses, the light
+        at (light.x, light.y). ``seed=None`` reuses the construction seed."""
+        if seed is not None:
+            self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self._steps = 0
+        self.light = TwinLight(self.cfg.light, self.cfg.table.polygon)
+        rc = self.cfg.robots
+        self.model = make_model(rc, self.n_robots, self.rng)
+        poses = np.array([(p.x, p.y, p.theta) for p in self.parts]).reshape(-1, 3)
+        xy = self.free_spots(self.n_robots, (rc.spawn_x, rc.spawn_y), rc.spawn_spread, part_poses=poses)
+        self._build_space(xy)
+
+    def _build_space(self, robot_xy: np.ndarray) -> None:
+        cfg = self.cfg
+        space = pymunk.Space()
+        space.iterations = cfg.sim.iterations
+        space.collision_slop = 0.1
+        w, h = cfg.table.width * SCALE / 2, cfg.table.height * SCALE / 2
+        r = WALL_RADIUS
+        corners = [(-w - r, -h - r), (w + r, -h - r), (w + r, h + r), (-w - r, h + r)]
+        for a, b in zip(corners, corners[1:] + corners[:1]):
+            seg = pymunk.Segment(space.static_body, a, b, r)
+            seg.friction = cfg.robots.contact_friction
+            space.add(seg)
+        for j, p in enumerate(self.parts):
+            build_part(space, p, SCALE, j)
+        rc = cfg.robots
+        for i in range(self.n_robots):
+            body = pymunk.Body(rc.mass, math.inf)
+            body.position = (robot_xy[i, 0] * SCALE, robot_xy[i, 1] * SCALE)
+            body.kb_role = ("robot", i)
+            disc = pymunk.Circle(body, rc.radius * SCALE)
+            disc.friction = rc.contact_friction
+            ctrl = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            ctrl.position = body.position
+            ctrl.kb_role = ("ctrl", i)
+            drive = pymunk.PivotJoint(ctrl, body, (0, 0), (0, 0))
+            drive.max_bias = 0.0
+            drive.max_force = rc.push_force * SCALE
+            space.add(body, disc, ctrl, drive)
+        self._adopt(space)
+
+    def _adopt(self, space: pymunk.Space) -> None:
+        """Make ``space`` the live one and map its batch rows to robots/parts."""
+        self._space = space
+        ids = pb.Buffer()
+        pb.get_space_bodies(space, _F.BODY_ID, ids)
+        row_of = {int(v): k for k, v in enumerate(np.frombuffer(ids.int_buf(), dtype=np.uintp))}
+        robots = np.zeros(self.n_robots, dtype=np.intp)
+        ctrls = np.zeros(self.n_robots, dtype=np.intp)
+        parts = np.zeros(len(self.parts), dtype=np.intp)
+        self._robot_bodies = [None] * self.n_robots
+        self._ctrl_bodies = [None] * self.n_robots
+        self._part_bodies = [None] * len(self.parts)
+        for b in space.bodies:
+            role = getattr(b, "kb_role", None)
+            if role is None:
+                continue
+            kind, i = role
+            table = {"robot": (robots, self._robot_bodies), "ctrl": (ctrls, self._ctrl_bodies),
+                     "part": (parts, self._part_bodies)}[kind]
+            table[0][i] = row_of[b.id]
+            table[1][i] = b
+        self._rows_robot, self._rows_ctrl, self._rows_part = robots, ctrls, parts
+        self._n_rows = len(row_of)
+        self._rbuf = pb.Buffer()
+        self._warr = np.zeros(self._n_rows * 2)
+        self._wview = self._warr.reshape(-1, 2)
+        self._wbuf = pb.Buffer()
+        self._wbuf.set_float_buf(self._warr)
+
+    # ------------------------------------------------------------ placement
+    def free_spots(self, n: int, center, spread: float, ring: float | None = None,
+                   noise: float = 0.0, part_poses=None) -> np.ndarray:
+        """``n`` non-overlapping robot positions on the table, clear of parts:
+        a random pick within ``spread`` of ``center`` (or within ``spread`` of
+        a circle of radius ``ring`` around it), filled outwards if too few fit.
+        ``noise`` (m) blurs the ordering so the cluster edge is ragged. Parts
+        are taken where they are now unless ``part_poses`` (P, 3) is given."""
+        if n == 0:
+            return np.zeros((0, 2))
+        rr = self.cfg.robots.radius
+        pitch = 2.0 * rr * 1.12
+        hw = self.cfg.table.width / 2 - rr * 1.05
+        hh = self.cfg.table.height / 2 - rr * 1.05
+        rows = np.arange(-hh, hh + 1e-12, pitch * math.sqrt(3) / 2)
+        cols = np.arange(-hw, hw + 1e-12, pitch)
+        gx, gy = np.meshgrid(cols, rows)
+        gx = gx + (np.arange(len(rows)) % 2)[:, None] * pitch / 2
+        pts = np.stack([gx.ravel(), gy.ravel()], -1)
+        pts = pts[(np.abs(pts[:, 0]) <= hw) & (np.abs(pts[:, 1]) <= hh)]
+        jitter = (pitch - 2.0 * rr) * 0.45
+        pts = pts + self.rng.uniform(-jitter, jitter, pts.shape)
+        if self.parts:
+            poses = self.part_poses() if part_poses is None else np.asarray(part_poses, dtype=float)
+            pts = pts[self._clear_of_parts(pts, rr * 1.1, poses)]
+        if len(pts) < n:
+            raise ValueError(f"{n} robots of radius {rr} m do not fit on a "
+                             f"{self.cfg.table.width} x {self.cfg.table.height} m table (room for {len(pts)})")
+        c = np.asarray(center, dtype=float)
+        d = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
+        if ring is not None:
+            d = np.abs(d - ring)
+        score = np.where(d <= spread, self.rng.random(len(pts)) * spread, d)
+        if noise > 0:
+            score = score + self.rng.normal(0.0, noise, len(pts))
+        return pts[np.argsort(score, kind="stable")[:n]]
+
+    def _clear_of_parts(self, pts: np.ndarray, margin: float, poses: np.ndarray) -> np.ndarray:
+        ok = np.ones(len(pts), dtype=bool)
+        for geo, pose in zip(self._geoms, poses):
+            for piece in geo.pieces:
+                poly = se2_apply(pose, piece)
+                inside = points_in_polygon(pts, poly)
+                ok &= ~inside & (_dist_to_polygon_edges(pts, poly) > margin)
+        return ok
+
+    def place_robots(self, xy, heading=None) -> None:
+        """Put every robot at ``xy`` (N, 2) at rest; heading (N,) or random."""
+        xy = np.asarray(xy, dtype=float)
+        if xy.shape != (self.n_robots, 2) or not np.all(np.isfinite(xy)):
+            raise ValueError(f"robot positions must be a finite ({self.n_robots}, 2) array, got shape {xy.shape}")
+        if heading is None:
+            heading = self.rng.uniform(-math.pi, math.pi, self.n_robots)
+        heading = np.broadcast_to(np.asarray(heading, dtype=float), (self.n_robots,))
+        for i in range(self.n_robots):
+            p = (xy[i, 0] * SCALE, xy[i, 1] * SCALE)
+            for b in (self._robot_bodies[i], self._ctrl_bodies[i]):
+                b.position = p
+                b.velocity = (0.0, 0.0)
+        self.model.set_heading(heading)
+
+    def place_part(self, part_id: int, x: float, y: float, theta: float) -> None:
+        if part_id not in self._part_index:
+            raise KeyError(f"no part with id {part_id} (have {sorted(self._part_index)})")
+        b = self._part_bodies[self._part_index[part_id]]
+        b.angle = float(theta)          # before the position: pymunk turns about the centre of mass
+        b.position = (x * SCALE, y * SCALE)
+        b.velocity = (0.0, 0.0)
+        b.angular_velocity = 0.0
+        self._space.reindex_shapes_for_body(b)
+
+    def place_light(self, x: float, y: float) -> None:
+        """Put the light (and its target) at (x, y) at once."""
+        self.light.place(x, y)
+
+    # ------------------------------------------------------------ the light
+    def set_light_target(self, x: float, y: float, intensity=None, radius=None) -> None:
+        self.light.set_target(x, y, intensity=intensity, radius=radius)
+
+    def move_light(self, dx: float, dy: float) -> np.ndarray:
+        """Displace the light (target) by at most ``light.max_step``; returns
+        the displacement actually commanded."""
+        return self.light.move(dx, dy)
+
+    # ------------------------------------------------------------ stepping
+    @property
+    def time(self) -> float:
+        return self._steps * self.dt
+
+    def step(self, n: int = 1) -> None:
+        dt = self.dt
+        space, model, light = self._space, self.model, self.light
+        rows_r, rows_c, wview = self._rows_robot, self._rows_ctrl, self._wview
+        for _ in range(int(n)):
+            light.update(dt)
+            a = self._read()
+            v = model.command(self.time, a[rows_r, _POS:_POS + 2] / SCALE, light, dt)
+            wview[:] = a[:, _VEL:_VEL + 2]
+            wview[rows_c] = v * SCALE
+            pb.set_space_bodies(space, _F.VELOCITY, self._wbuf)
+            space.step(dt)
+            self._steps += 1
+
+    def advance(self, seconds: float) -> None:
+        if not seconds >= 0.0:
+            raise ValueError(f"cannot advance by {seconds} s")
+        self.step(int(round(seconds / self.dt)))
+
+    def _read(self) -> np.ndarray:
+        """All bodies as rows [angle, x, y, vx, vy, w] (pymunk units); a view
+        valid until the next read."""
+        self._rbuf.clear()
+        pb.get_space_bodies(self._space, _READ, self._rbuf)
+        return np.frombuffer(self._rbuf.float_buf(), dtype=float).reshape(-1, _STRIDE)
+
+    # ------------------------------------------------------------ reading
+    def robot_xy(self) -> np.ndarray:
+        return self._read()[self._rows_robot, _POS:_POS + 2] / SCALE
+
+    def robot_heading(self) -> np.ndarray:
+        return np.asarray(wrap_angle(self.model.heading), dtype=float).reshape(-1)
+
+    def part_poses(self) -> np.ndarray:
+        """(P, 3) x, y, theta of every part, in config order."""
+        if not self.parts:
+            return np.zeros((0, 3))
+        a = self._read()[self._rows_part]
+        return np.column_stack([a[:, _POS:_POS + 2] / SCALE, np.asarray(wrap_angle(a[:, _ANG])).reshape(-1)])
+
+    def part_pose(self, part_id: int) -> np.ndarray:
+        return self.part_poses()[self._part_index[part_id]]
+
+    def scene(self) -> Scene:
+        a = self._read().copy()
+        rr, pr = a[self._rows_robot], a[self._rows_part]
+        n = self.n_robots
+        return Scene(
+            time=self.time,
+            robot_ids=self.robot_ids.copy(),
+            robot_xy=rr[:, _POS:_POS + 2] / SCALE,
+            robot_heading=self.robot_heading(),
+            robot_led=np.tile(np.asarray(self.cfg.robots.led_rgb, dtype=float), (n, 1)),
+            robot_velocity=rr[:, _VEL:_VEL + 2] / SCALE,
+            parts=self.parts,
+            part_poses=np.column_stack([pr[:, _POS:_POS + 2] / SCALE,
+                                        np.asarray(wrap_angle(pr[:, _ANG])).reshape(-1)]) if self.parts else np.zeros((0, 3)),
+            part_velocity=np.column_stack([pr[:, _VEL:_VEL + 2] / SCALE, pr[:, _AVEL]]) if self.parts else np.zeros((0, 3)),
+            light_xy=self.light.xy,
+            light_radius=self.light.state.radius,
+            light_intensity=self.light.state.intensity,
+            light_profile=self.cfg.light.profile,
+            robot_radius=self.cfg.robots.radius,
+        )
+
+    def truth(self, seq: int = 0) -> ArenaState:
+        poses = self.part_poses()
+        s = self.light.state
+        return ArenaState(
+            stamp=self.time,
+            seq=seq,
+            robot_ids=self.robot_ids.copy(),
+            robot_xy=self.robot_xy(),
+            robot_heading=self.robot_heading(),
+            parts=tuple(PartState(p.id, p.shape, float(q[0]), float(q[1]), float(q[2]))
+                        for p, q in zip(self.parts, poses)),
+            light=LightObs(s.x, s.y, s.radius, s.intensity),
+        )
+
+    # ------------------------------------------------------------ snapshots
+    def snapshot(self) -> TwinSnapshot:
+        """A copy of the whole state. pymunk's copy keeps bodies, joints and
+        contacts but not the solver's warm-start impulses, so the live world
+        continues from a copy too: running on after ``snapshot()`` and after
+        ``restore()`` gives the same trajectory bit for bit."""
+        snap = TwinSnapshot(
+            space=self._space.copy(),
+            steps=self._steps,
+            light=self.light.get_state(),
+            model=self.model.get_state(),
+            rng=self.rng.bit_generator.state,
+        )
+        self._adopt(snap.space.copy())
+        return snap
+
+    def restore(self, snap: TwinSnapshot) -> None:
+        self._adopt(snap.space.copy())
+        self._steps = snap.steps
+        self.light.set_state(snap.light)
+        self.model.set_state(snap.model)
+        self.rng.bit_generator.state = snap.rng
+
+
+def _dist_to_polygon_edges(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    ab = b - a
+    ap = pts[:, None, :] - a[None]
+    t = np.clip(np.einsum("nmk,mk->nm", ap, ab) / np.einsum("mk,mk->m", ab, ab), 0.0, 1.0)
+    proj = a[None] + t[..., None] * ab[None]
+    return np.sqrt(np.min(np.sum((pts[:, None, :] - proj) ** 2, -1), axis=1))
