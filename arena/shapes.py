@@ -1,8 +1,16 @@
-"""Part geometry in the part's own frame: origin at the centre of mass.
+"""Part geometry in the part's own frame.
 
-A part's pose ``(x, y, theta)`` is the pose of this frame on the table. Shapes
-are made of axis-aligned bars so that physics can use convex pieces and vision
-and drawing can use the outline.
+The part frame has its origin at the centre of the part's bounding box, x
+along the config's ``width`` and y along its ``height``; a part's pose
+``(x, y, theta)`` is the pose of this frame on the table. For the square and
+the rectangle that is also the centre of mass; for L, T and C the centre of
+mass is ``part_centroid``. Shapes are unions of axis-aligned bars of
+``thickness``, so physics can use the convex pieces and vision and drawing the
+outline:
+
+    L: a full-height bar on the left, a bar along the bottom
+    T: a full-width bar along the top, a stem down the middle
+    C: a full-height bar on the left, bars along the bottom and the top
 """
 from __future__ import annotations
 
@@ -47,8 +55,9 @@ def _geometry(shape: str, w: float, h: float, t: float):
     pieces = _pieces_raw(shape, w, h, t)
     areas = np.array([np.prod(p.max(0) - p.min(0)) for p in pieces])
     centres = np.array([p.mean(0) for p in pieces])
-    com = (areas[:, None] * centres).sum(0) / areas.sum()
-    return tuple(p - com for p in pieces), _outline_raw(shape, w, h, t) - com, float(areas.sum())
+    half = np.array([w, h]) / 2
+    com = (areas[:, None] * centres).sum(0) / areas.sum() - half
+    return tuple(p - half for p in pieces), _outline_raw(shape, w, h, t) - half, float(areas.sum()), com
 
 
 def part_pieces(part: PartConfig) -> list[np.ndarray]:
@@ -65,8 +74,13 @@ def part_area(part: PartConfig) -> float:
     return _geometry(part.shape, part.width, part.height, part.thickness)[2]
 
 
+def part_centroid(part: PartConfig) -> np.ndarray:
+    """Centre of mass (2,) in the part frame."""
+    return _geometry(part.shape, part.width, part.height, part.thickness)[3].copy()
+
+
 def part_radius(part: PartConfig) -> float:
-    """Radius of the circle about the centre of mass that holds the whole part."""
+    """Radius of the circle about the frame origin that holds the whole part."""
     return float(np.max(np.linalg.norm(part_outline(part), axis=1)))
 
 

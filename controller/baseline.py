@@ -147,7 +147,7 @@ class BaselineController:
         behind_point = c_part - u * (p.part_radius + p.robot_radius + p.standoff + packed) + n * lateral
         frac_behind = float(np.mean((xy - c_part) @ u < -0.5 * p.part_radius))
         to_part = c_part - centre
-        misalign = abs(math.atan2(float(np.cross(u, to_part)), float(np.dot(u, to_part))))
+        misalign = abs(math.atan2(float(u[0] * to_part[1] - u[1] * to_part[0]), float(np.dot(u, to_part))))
 
         if self.phase == "push":
             if spread > p.spread_max or frac_behind < p.behind_min:
