@@ -48,6 +48,8 @@ class BaselineParams:
     # fraction of the part radius (about 5/8 of the half-length turns best).
     turn_gain: float = 0.25
     turn_max_fraction: float = 0.625
+    # Above this translation/rotation ratio (the paper's w_des) push for rotation.
+    rotate_above: float = 0.4
     # Swarm spread (80th percentile distance to the median) as multiples of the
     # radius of the swarm packed into a disc: gathered below ``spread_ok``,
     # scattered above ``spread_max``.
@@ -95,18 +97,25 @@ class BaselineController:
         return bool(np.linalg.norm(e_pos) <= self.goal.position_tolerance and abs(e_rot) <= self.goal.angle_tolerance)
 
     def _push_direction(self, state: ArenaState, e_pos: np.ndarray, e_rot: float):
-        """Direction to push and the signed lateral offset of the light."""
+        """Direction to push and the signed lateral offset of the light.
+
+        Mostly translation: push along the position error, the light offset
+        sideways in proportion to the heading error. Mostly rotation (the
+        paper's w_des above ``rotate_above``): push one face of the part near
+        its end, choosing the face whose push also closes the position error.
+        """
         p = self.params
         part = state.part(self.goal.part)
         dist = float(np.linalg.norm(e_pos))
         cap = p.turn_max_fraction * p.part_radius
-        if dist > self.goal.position_tolerance:
+        w_des = abs(0.05 * e_rot) / (dist + abs(0.05 * e_rot) + 1e-8)
+        if w_des < p.rotate_above and dist > self.goal.position_tolerance:
             # Pushing along u with the swarm offset to the right of the line of
             # action turns the part counter-clockwise.
             return e_pos / dist, float(-np.clip(p.turn_gain * e_rot, -cap, cap))
-        # Position reached, heading not: push a face sideways at a lever arm.
-        face = part.theta + (0.0 if e_rot > 0 else math.pi)
-        u = np.array([math.cos(face + math.pi / 2), math.sin(face + math.pi / 2)])
+        normals = part.theta + np.arange(4) * (math.pi / 2)
+        faces = np.stack([np.cos(normals), np.sin(normals)], 1)
+        u = faces[int(np.argmax(faces @ e_pos))] if dist > 1e-3 else faces[0]
         return u, float(-math.copysign(cap, e_rot))
 
     def _enter(self, phase: str, centre=None):
@@ -175,7 +184,7 @@ class BaselineController:
     def _route(self, centre, goal, c_part, spread) -> np.ndarray:
         """Light position leading the swarm towards ``goal`` around the part."""
         p = self.params
-        clear = p.part_radius + p.robot_radius + max(spread, 0.03) + 0.02
+        clear = p.part_radius + p.robot_radius + 1.3 * max(spread, 0.03) + 0.03
         to_goal = goal - centre
         d = float(np.linalg.norm(to_goal))
         if d < 1e-9:
