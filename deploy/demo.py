@@ -47,10 +47,28 @@ def baseline_for(cfg: ArenaConfig) -> BaselineController:
     return BaselineController(goal, params, bound=cfg.table.polygon)
 
 
-def _progress(msg: str, quiet: bool):
-    if not quiet:
-        sys.stderr.write("\r" + msg.ljust(78))
-        sys.stderr.flush()
+class _Progress:
+    """One rewritten line on a terminal; a line every ``every`` seconds of arena time otherwise."""
+
+    def __init__(self, quiet: bool, every: float = 60.0):
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+        self.every = every
+        self.next = 0.0
+
+    def __call__(self, t: float, msg: str):
+        if self.quiet:
+            return
+        if self.tty:
+            sys.stderr.write("\r" + msg.ljust(78))
+            sys.stderr.flush()
+        elif t >= self.next:
+            sys.stderr.write(msg + "\n")
+            self.next += self.every
+
+    def close(self):
+        if self.tty and not self.quiet:
+            sys.stderr.write("\n")
 
 
 def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
@@ -71,6 +89,7 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         if not writer.isOpened():
             raise RuntimeError(f"cannot open video writer for {video_path}")
     goal_pose = (cfg.goal.part, cfg.goal.x, cfg.goal.y, cfg.goal.theta)
+    progress = _Progress(opts.quiet)
     wall0 = time.perf_counter()
     seq = 0
     next_frame = 0.0
@@ -100,8 +119,8 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
             break
         if twin.time >= cfg.goal.time_limit:
             break
-        _progress(f"demo: t = {twin.time:5.0f} s  error {e_pos * 1000:4.0f} mm {math.degrees(e_rot):+5.1f} deg"
-                  f"  [{ctrl.phase}]", opts.quiet)
+        progress(twin.time, f"demo: t = {twin.time:5.0f} s  error {e_pos * 1000:4.0f} mm "
+                            f"{math.degrees(e_rot):+5.1f} deg  [{ctrl.phase}]")
         twin.set_light_target(cmd.x, cmd.y, cmd.intensity, cmd.radius)
         twin.step(steps)
     if writer is not None:
@@ -109,8 +128,7 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         for _ in range(int(opts.video_fps)):
             writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines + ["goal reached" if success else "time limit"]))
         writer.release()
-    if not opts.quiet:
-        sys.stderr.write("\n")
+    progress.close()
     report = {
         "success": success,
         "time_to_goal_s": round(twin.time, 2) if success else None,
