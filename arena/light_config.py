@@ -24,12 +24,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .config import ArenaConfig, Section
+from .config import LIGHT_PROFILES, ArenaConfig, Section
 
 BACKENDS = ("projector", "dmx", "can", "twin")
 SAFE_MODES = ("dark", "park")
 DMX_PROTOCOLS = ("enttec", "open")
-PROJECTOR_PROFILES = ("flat", "gaussian", "cosine")
+PROJECTOR_PROFILES = LIGHT_PROFILES
 FIXTURE_ROLES = ("pan", "pan_fine", "tilt", "tilt_fine", "speed", "dimmer", "shutter")
 ZENOH_MODES = ("peer", "client")
 
@@ -68,8 +68,6 @@ class NodeConfig:
 class ProjectorConfig:
     map: str | None = None
     display: int = 0
-    width: int = 1920
-    height: int = 1080
     fullscreen: bool = True
     headless: bool = False
     profile: str = "gaussian"
@@ -213,8 +211,6 @@ def _projector(s: Section, base) -> ProjectorConfig:
     r = ProjectorConfig(
         map=_path(s, "map", base),
         display=s.int("display", d.display, min=0, max=16),
-        width=s.int("width", d.width, min=16, max=16384),
-        height=s.int("height", d.height, min=16, max=16384),
         fullscreen=s.bool("fullscreen", d.fullscreen),
         headless=s.bool("headless", d.headless),
         profile=s.choice("profile", PROJECTOR_PROFILES, d.profile),

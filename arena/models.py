@@ -249,9 +249,30 @@ class LampModel:
         t = np.degrees(np.arccos(np.clip(-v[:, 2], -1.0, 1.0)))
         horiz = np.hypot(v[:, 0], v[:, 1])
         p = np.where(horiz > 1e-12, np.degrees(np.arctan2(v[:, 1], v[:, 0])), 0.0)
-        pan = p / self.pan_scale + self.pan_offset_deg
-        tilt = t / self.tilt_scale + self.tilt_offset_deg
+        pan, tilt = self._fold(p, t)
         return pan.reshape(shape), tilt.reshape(shape)
+
+    def _fold(self, p, t):
+        """Beam angles -> fixture angles inside the fixture's range.
+
+        The same beam is reached at pan p + 360k and at (p + 180, -t). Preferred
+        in this order: the primary solution, one turn less, one turn more, then
+        the flipped tilt; where none is in range the primary one is returned
+        (``in_range`` then says False).
+        """
+        cands = [(p + 360.0 * k + 180.0 * b, t * (1 - 2 * b)) for b in (0, 1) for k in (0, -1, 1)]
+        pan0 = p / self.pan_scale + self.pan_offset_deg
+        tilt0 = t / self.tilt_scale + self.tilt_offset_deg
+        pan, tilt = pan0.copy(), tilt0.copy()
+        done = self.in_range(pan0, tilt0)
+        for cp, ct in cands[1:]:
+            cpan = cp / self.pan_scale + self.pan_offset_deg
+            ctilt = ct / self.tilt_scale + self.tilt_offset_deg
+            take = ~done & self.in_range(cpan, ctilt)
+            pan = np.where(take, cpan, pan)
+            tilt = np.where(take, ctilt, tilt)
+            done = done | take
+        return pan, tilt
 
     def in_range(self, pan_deg, tilt_deg) -> np.ndarray:
         pan_deg, tilt_deg = np.asarray(pan_deg), np.asarray(tilt_deg)
