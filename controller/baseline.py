@@ -62,9 +62,9 @@ class BaselineParams:
     # Standoff behind the part where the swarm gathers before a push.
     standoff: float = 0.05
     arrive: float = 0.03
-    # Decisions without 5 mm of progress after which an approach counts as
+    # Seconds without 5 mm of progress after which an approach counts as
     # arrived: a wall or another part can keep the swarm from the ideal spot.
-    stall_limit: int = 15
+    stall_seconds: float = 15.0
     intensity: float = 1.0
     light_radius: float = 0.2
 
@@ -79,7 +79,7 @@ class BaselineController:
     _detour_side: float = 0.0
     _gather_at: np.ndarray | None = None
     _best: float = math.inf
-    _stall: int = 0
+    _best_at: float | None = None
 
     def reset(self):
         self._enter("gather")
@@ -123,15 +123,13 @@ class BaselineController:
         self._detour_side = 0.0
         self._gather_at = None if centre is None else np.array(centre, float)
         self._best = math.inf
-        self._stall = 0
+        self._best_at = None
 
-    def _stalled(self, distance: float) -> bool:
-        if distance < self._best - 0.005:
-            self._best = distance
-            self._stall = 0
-        else:
-            self._stall += 1
-        return self._stall >= self.params.stall_limit
+    def _stalled(self, distance: float, now: float) -> bool:
+        if distance < self._best - 0.005 or self._best_at is None:
+            self._best = min(distance, self._best)
+            self._best_at = now
+        return now - self._best_at >= self.params.stall_seconds
 
     # --- the decision ---------------------------------------------------------------
     def decide(self, state: ArenaState) -> LightCommand:
@@ -174,7 +172,7 @@ class BaselineController:
             if self.bound is not None:
                 behind_point = clamp_to_polygon(behind_point[None], np.asarray(self.bound))[0][0]
             gap = float(np.linalg.norm(centre - behind_point))
-            if gap < p.arrive or self._stalled(gap):
+            if gap < p.arrive or self._stalled(gap, state.stamp):
                 self._enter("push")
             else:
                 return self._command(state, self._route(centre, behind_point, c_part, spread * packed))

@@ -20,7 +20,9 @@ import numpy as np
 from arena.config import ArenaConfig
 from arena.geometry import wrap_angle
 from arena.shapes import part_radius
+from arena.light_config import light_driver_config
 from controller.baseline import BaselineController, BaselineParams, Goal
+from light_driver import open_light
 from sim.world import Twin
 
 from .overlay import draw_overlay
@@ -75,6 +77,10 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     seed = cfg.sim.seed if opts.seed is None else opts.seed
     twin = Twin(cfg, seed=seed)
     ctrl = baseline_for(cfg)
+    # The light goes through the same safety filter and dead-man as on the
+    # table, on the arena's clock, so the demo obeys the same limits.
+    light = open_light(light_driver_config(cfg), "twin", sink=twin, clock=lambda: twin.time,
+                       stamp_clock=lambda: twin.time)
     steps = max(1, int(round(cfg.sim.action_period / cfg.sim.dt)))
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     camera = writer = None
@@ -121,8 +127,12 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
             break
         progress(twin.time, f"demo: t = {twin.time:5.0f} s  error {e_pos * 1000:4.0f} mm "
                             f"{math.degrees(e_rot):+5.1f} deg  [{ctrl.phase}]")
-        twin.set_light_target(cmd.x, cmd.y, cmd.intensity, cmd.radius)
-        twin.step(steps)
+        light.command(cmd)
+        for _ in range(steps):
+            light.tick()
+            twin.step(1)
+    light.shutdown()
+    status = light.status()
     if writer is not None:
         # Hold the final pose for a second so a viewer sees the result.
         for _ in range(int(opts.video_fps)):
@@ -142,6 +152,7 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         "config": cfg.file,
         "video": "demo.mp4" if writer is not None else None,
         "video_frames": frames,
+        "light_final_state": status.state,
         "wall_time_s": round(time.perf_counter() - wall0, 2),
     }
     (opts.out_dir / "report.json").write_text(json.dumps(report, indent=2))

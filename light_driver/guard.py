@@ -113,7 +113,7 @@ class SafeLight:
             return ESTOP
         if self.driver.link != LINK_UP or self.driver.fault:
             return FAULT
-        return ARMED if self._armed and fresh else SAFE
+        return ARMED if self._armed and fresh and not self._closed else SAFE
 
     # -- outputs ----------------------------------------------------------------
 
@@ -171,6 +171,8 @@ class SafeLight:
                 self.driver.go_safe(self.clock())
             finally:
                 self._closed = True
+                self._armed = False
+                self.state = self._state(False)
                 self.driver.close()
 
 

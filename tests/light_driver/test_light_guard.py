@@ -116,8 +116,10 @@ def test_shutdown_goes_safe_first():
     light.command(cmd(1))
     clock.advance(0.1)
     light.command(cmd(2))
+    assert light.status().state == "armed"
     light.shutdown()
     assert sink.last[2] == 0.0
+    assert light.state == "safe" and light.status().state == "safe"
     light.shutdown()
 
 
