@@ -1,0 +1,163 @@
+"""The ``[vision]`` config section: frame source, detection and tracking knobs.
+
+Every key is read through :class:`arena.config.Section`, so a typo or a bad
+value is reported with the file, the dotted key and the allowed range.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from arena.config import ArenaConfig, Section
+from arena.models import CameraModel
+
+SOURCE_KINDS = ("camera", "video", "images", "callable")
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    kind: str = "camera"
+    device: int | str = 0
+    path: str | None = None
+    width: int | None = None
+    height: int | None = None
+    fps: float | None = None
+    fourcc: str | None = "MJPG"
+    exposure: float | None = None
+
+
+@dataclass(frozen=True)
+class RobotDetectConfig:
+    # Height of a Kilobot's top above the table: its image centre is mapped
+    # through the camera model on this plane, so parallax is exact.
+    z: float = 0.034
+    # The work image is downscaled until a robot's radius is about this many
+    # pixels; detection cost then hardly depends on camera resolution.
+    work_radius_px: float = 7.0
+    # Minimum robot-ness (0..1) averaged over a robot's disc.
+    min_score: float = 0.45
+    # Robot-ness: 1 - brightness / local board brightness, scaled so a
+    # robot's body reads 1 at this contrast.
+    contrast: float = 0.45
+    led: bool = True
+    led_min: float = 40.0
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    gate: float = 0.025            # metres: largest jump a detection may make from its prediction
+    confirm_hits: int = 2
+    max_coast: int = 8             # frames a confirmed track is reported without detection
+    lost_timeout: float = 10.0     # seconds a lost track waits to be recovered
+    recover_gate: float = 0.05     # metres, around the last position of a lost track
+    accel_noise: float = 0.05      # m/s^2, white-acceleration process noise
+    meas_noise: float = 0.0007     # metres, detection noise (1 sigma)
+    min_heading_speed: float = 0.002  # m/s: slower than this, motion gives no heading
+
+
+@dataclass(frozen=True)
+class PartDetectConfig:
+    z: float = 0.01                      # height of the part tops carrying the markers
+    full_search_every: int = 30          # frames between whole-image ArUco searches
+    contour: bool = True
+
+
+@dataclass(frozen=True)
+class LightDetectConfig:
+    enabled: bool = True
+    min_excess: float = 0.12    # brightness above the board, relative, for a spot to count
+
+
+@dataclass(frozen=True)
+class VisionConfig:
+    source: SourceConfig = field(default_factory=SourceConfig)
+    robots: RobotDetectConfig = field(default_factory=RobotDetectConfig)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    parts: PartDetectConfig = field(default_factory=PartDetectConfig)
+    light: LightDetectConfig = field(default_factory=LightDetectConfig)
+    stale_after: float = 0.5     # seconds of capture-to-process latency before a state is stale
+
+
+def _source(s: Section, cfg: ArenaConfig) -> SourceConfig:
+    kind = s.choice("kind", SOURCE_KINDS, "camera")
+    dev = s._get("device", 0)
+    if isinstance(dev, bool) or not isinstance(dev, (int, str)) or (isinstance(dev, int) and dev < 0):
+        raise s.error("device", f"must be a camera index (0, 1, ...) or a device path, got {dev!r}")
+    path = s.str("path", None)
+    if path is not None and cfg.file and not Path(path).is_absolute():
+        path = str(Path(cfg.file).parent / path)
+    fourcc = s.str("fourcc", "MJPG")
+    if fourcc is not None and fourcc != "" and len(fourcc) != 4:
+        raise s.error("fourcc", f"must be a 4-character code such as \"MJPG\" or \"\", got {fourcc!r}")
+    r = SourceConfig(
+        kind=kind, device=dev, path=path,
+        width=s.int("width", cfg.camera.width, min=16, max=16384),
+        height=s.int("height", cfg.camera.height, min=16, max=16384),
+        fps=s.float("fps", cfg.camera.fps, min=0.1, max=10000.0),
+        fourcc=fourcc or None,
+        exposure=s.float("exposure", None),
+    )
+    if kind in ("video", "images") and not path:
+        raise s.error("path", f"is required for source kind {kind!r}")
+    s.finish()
+    return r
+
+
+def vision_config(cfg: ArenaConfig) -> VisionConfig:
+    """Read and check ``[vision]`` of an arena config."""
+    s = cfg.section("vision")
+    d = RobotDetectConfig()
+    rs = s.sub("robots")
+    robots = RobotDetectConfig(
+        z=rs.float("z", d.z, min=0.0, max=1.0),
+        work_radius_px=rs.float("work_radius_px", d.work_radius_px, min=3.0, max=100.0),
+        min_score=rs.float("min_score", d.min_score, min=0.05, max=1.0),
+        contrast=rs.float("contrast", d.contrast, min=0.02, max=1.0),
+        led=rs.bool("led", d.led),
+        led_min=rs.float("led_min", d.led_min, min=0.0, max=255.0),
+    )
+    rs.finish()
+    t = TrackConfig()
+    ts = s.sub("track")
+    track = TrackConfig(
+        gate=ts.float("gate", t.gate, min=0.0, min_exclusive=True, max=1.0),
+        confirm_hits=ts.int("confirm_hits", t.confirm_hits, min=1, max=100),
+        max_coast=ts.int("max_coast", t.max_coast, min=0, max=10000),
+        lost_timeout=ts.float("lost_timeout", t.lost_timeout, min=0.0),
+        recover_gate=ts.float("recover_gate", t.recover_gate, min=0.0, max=2.0),
+        accel_noise=ts.float("accel_noise", t.accel_noise, min=0.0, min_exclusive=True),
+        meas_noise=ts.float("meas_noise", t.meas_noise, min=0.0, min_exclusive=True),
+        min_heading_speed=ts.float("min_heading_speed", t.min_heading_speed, min=0.0),
+    )
+    ts.finish()
+    p = PartDetectConfig()
+    ps = s.sub("parts")
+    parts = PartDetectConfig(
+        z=ps.float("z", p.z, min=0.0, max=1.0),
+        full_search_every=ps.int("full_search_every", p.full_search_every, min=1),
+        contour=ps.bool("contour", p.contour),
+    )
+    ps.finish()
+    ls = s.sub("light")
+    light = LightDetectConfig(enabled=ls.bool("enabled", True),
+                              min_excess=ls.float("min_excess", LightDetectConfig.min_excess, min=0.0, max=10.0))
+    ls.finish()
+    r = VisionConfig(source=_source(s.sub("source"), cfg), robots=robots, track=track, parts=parts, light=light,
+                     stale_after=s.float("stale_after", VisionConfig.stale_after, min=0.0, min_exclusive=True))
+    s.finish()
+    return r
+
+
+def camera_model(cfg: ArenaConfig) -> CameraModel:
+    """The camera model the tracker maps pixels with: the calibration file
+    when ``camera.calibration`` is set, else the nominal overhead camera."""
+    c = cfg.camera
+    if c.calibration:
+        from arena import calibfile
+        path = Path(c.calibration)
+        if cfg.file and not path.is_absolute():
+            path = Path(cfg.file).parent / path
+        return calibfile.load(path, "camera")
+    return CameraModel.overhead(cfg.table.width, cfg.table.height, c.width, c.height, height_m=c.height_m,
+                                px_per_m=None if c.px_per_mm is None else c.px_per_mm * 1000.0,
+                                dist=c.distortion)
