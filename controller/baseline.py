@@ -80,10 +80,12 @@ class BaselineController:
     _gather_at: np.ndarray | None = None
     _best: float = math.inf
     _best_at: float | None = None
+    _last: tuple | None = None
 
     def reset(self):
         self._enter("gather")
         self.seq = 0
+        self._last = None
 
     # --- what the controller sees -------------------------------------------------
     def errors(self, state: ArenaState) -> tuple[np.ndarray, float]:
@@ -133,7 +135,13 @@ class BaselineController:
 
     # --- the decision ---------------------------------------------------------------
     def decide(self, state: ArenaState) -> LightCommand:
+        """One light command for this state.
+
+        A stale state, or one in which the goal part is not seen, holds the
+        light where it was (a fresh command, so the light stays armed)."""
         p = self.params
+        if state.stale or all(ps.id != self.goal.part for ps in state.parts):
+            return self._hold(state)
         part = state.part(self.goal.part)
         c_part = np.array([part.x, part.y])
         e_pos, e_rot = self.errors(state)
@@ -206,12 +214,20 @@ class BaselineController:
         ds = float(np.linalg.norm(step))
         return centre + step * min(1.0, p.lead / ds) if ds > 1e-9 else waypoint
 
+    def _hold(self, state: ArenaState) -> LightCommand:
+        if self._last is not None:
+            return self._command(state, self._last[:2], intensity=self._last[2])
+        if state.n_robots:
+            return self._command(state, np.median(state.robot_xy, axis=0))
+        return self._command(state, (0.0, 0.0), intensity=0.0)
+
     def _command(self, state: ArenaState, target, intensity: float | None = None) -> LightCommand:
         target = np.asarray(target, float)
         if self.bound is not None:
             target = clamp_to_polygon(target[None], np.asarray(self.bound))[0][0]
         self.seq += 1
+        intensity = self.params.intensity if intensity is None else intensity
+        self._last = (float(target[0]), float(target[1]), intensity)
         return LightCommand(stamp=float(state.stamp), seq=self.seq, x=float(target[0]), y=float(target[1]),
-                            intensity=self.params.intensity if intensity is None else intensity,
-                            radius=self.params.light_radius)
+                            intensity=intensity, radius=self.params.light_radius)
 

@@ -38,6 +38,9 @@ class DemoOptions:
     frame_every: float = 2.0
     video_fps: float = 15.0
     quiet: bool = False
+    # "tracker": the controller acts on what the tracker sees in the twin's
+    # rendered frames; "truth": on the twin's ground truth.
+    state: str = "tracker"
 
 
 def baseline_for(cfg: ArenaConfig) -> BaselineController:
@@ -83,11 +86,17 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
                        stamp_clock=lambda: twin.time)
     steps = max(1, int(round(cfg.sim.action_period / cfg.sim.dt)))
     opts.out_dir.mkdir(parents=True, exist_ok=True)
-    camera = writer = None
-    if opts.video:
+    camera = writer = pipeline = None
+    if opts.video or opts.state == "tracker":
         from sim.camera import SyntheticCamera
 
         camera = SyntheticCamera.from_config(cfg, seed=seed)
+    if opts.state == "tracker":
+        from vision import Pipeline
+        from vision.sources import Frame
+
+        pipeline = Pipeline(cfg, camera.model)
+    if opts.video:
         h = int(round(camera.model.height * opts.video_width / camera.model.width))
         video_path = opts.out_dir / "demo.mp4"
         writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), opts.video_fps,
@@ -103,16 +112,26 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     cmd = None
     success = False
     trace = []
+    track_errors = []
     while True:
-        state = twin.truth(seq=seq)
+        truth = twin.truth(seq=seq)
+        img = None
+        if pipeline is not None:
+            img, _ = camera.render(twin.scene())
+            state = pipeline.process(Frame(img, twin.time, seq, "twin"))
+            track_errors.append(_tracking_error(state, truth))
+        else:
+            state = truth
         seq += 1
         cmd = ctrl.decide(state)
-        part = state.part(cfg.goal.part)
+        # Success and errors are judged on the truth, whatever the controller saw.
+        part = truth.part(cfg.goal.part)
         e_pos = math.hypot(cfg.goal.x - part.x, cfg.goal.y - part.y)
         e_rot = float(wrap_angle(cfg.goal.theta - part.theta))
         trace.append((twin.time, part.x, part.y, part.theta, cmd.x, cmd.y, ctrl.phase))
         if writer is not None and twin.time >= next_frame:
-            img, _ = camera.render(twin.scene())
+            if img is None:
+                img, _ = camera.render(twin.scene())
             small = cv2.resize(img, (opts.video_width, int(round(img.shape[0] * opts.video_width / img.shape[1]))),
                                interpolation=cv2.INTER_AREA)
             lines = [f"t = {twin.time:6.1f} s   phase: {ctrl.phase}",
@@ -120,7 +139,7 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
             writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines))
             frames += 1
             next_frame += opts.frame_every
-        if ctrl.phase == "done":
+        if e_pos <= cfg.goal.position_tolerance and abs(e_rot) <= cfg.goal.angle_tolerance:
             success = True
             break
         if twin.time >= cfg.goal.time_limit:
@@ -153,12 +172,36 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         "video": "demo.mp4" if writer is not None else None,
         "video_frames": frames,
         "light_final_state": status.state,
+        "state_source": opts.state,
+        "tracking": _summarise_tracking(track_errors) if track_errors else None,
         "wall_time_s": round(time.perf_counter() - wall0, 2),
     }
     (opts.out_dir / "report.json").write_text(json.dumps(report, indent=2))
     np.savetxt(opts.out_dir / "trace.csv", np.array([t[:6] for t in trace]), delimiter=",",
                header="time,part_x,part_y,part_theta,light_x,light_y", comments="", fmt="%.5f")
     return report
+
+
+def _tracking_error(state, truth) -> dict:
+    """How far what the tracker reported is from the truth, this frame."""
+    out = {"robots_seen": int(state.n_robots), "robots": int(truth.n_robots)}
+    if state.n_robots and truth.n_robots:
+        d = np.linalg.norm(state.robot_xy[:, None, :] - truth.robot_xy[None, :, :], axis=2)
+        out["robot_mm"] = float(np.median(d.min(axis=1)) * 1000)
+    seen = {p.id: p for p in state.parts}
+    for p in truth.parts:
+        if p.id in seen:
+            out["part_mm"] = float(math.hypot(seen[p.id].x - p.x, seen[p.id].y - p.y) * 1000)
+    return out
+
+
+def _summarise_tracking(errors: list[dict]) -> dict:
+    def med(key):
+        vals = [e[key] for e in errors if key in e]
+        return round(float(np.median(vals)), 2) if vals else None
+    return {"frames": len(errors), "median_robot_mm": med("robot_mm"), "median_part_mm": med("part_mm"),
+            "mean_robots_seen": round(float(np.mean([e["robots_seen"] for e in errors])), 2),
+            "frames_without_part": sum("part_mm" not in e for e in errors)}
 
 
 def default_out_dir(root: Path = Path("runs")) -> Path:

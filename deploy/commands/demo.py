@@ -19,6 +19,9 @@ def register(sub):
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="arena config (TOML)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<timestamp>)")
     p.add_argument("--seed", type=int, default=None, help="override sim.seed")
+    p.add_argument("--state", choices=("tracker", "truth"), default="tracker",
+                   help="what the controller acts on: the tracker on the twin's rendered frames, "
+                        "or the twin's ground truth")
     p.add_argument("--no-video", action="store_true", help="skip rendering the video")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
@@ -29,7 +32,8 @@ def run(args) -> int:
     from deploy.demo import DemoOptions, default_out_dir, run_demo
 
     out = args.out or default_out_dir()
-    report = run_demo(cfg, DemoOptions(out_dir=out, seed=args.seed, video=not args.no_video, quiet=args.quiet))
+    report = run_demo(cfg, DemoOptions(out_dir=out, seed=args.seed, video=not args.no_video, quiet=args.quiet,
+                                          state=args.state))
     verdict = "reached the goal" if report["success"] else "did NOT reach the goal"
     t = report["time_to_goal_s"] if report["success"] else report["sim_time_s"]
     print(f"demo: {report['robots']} robots ({report['robot_model']}) {verdict} in {t:.0f} s of arena time; "

@@ -11,7 +11,7 @@ from deploy.demo import DemoOptions, run_demo
 
 def test_demo_loop_reaches_goal_on_fixed_seed(tmp_path):
     cfg = load_config(DEFAULT_CONFIG)
-    report = run_demo(cfg, DemoOptions(out_dir=tmp_path, video=False, quiet=True))
+    report = run_demo(cfg, DemoOptions(out_dir=tmp_path, video=False, quiet=True, state="truth"))
     assert report["success"], report
     assert report["final_position_error_mm"] <= cfg.goal.position_tolerance * 1000
     assert abs(report["final_heading_error_deg"]) <= np.degrees(cfg.goal.angle_tolerance)
@@ -60,3 +60,16 @@ def test_baseline_offsets_light_to_turn_and_goes_dark_at_goal():
     done = BaselineController(Goal(0, 0.0, 0.0, 0.0))
     cmd = done.decide(_state(behind))
     assert done.phase == "done" and cmd.intensity == 0.0
+
+
+def test_baseline_holds_the_light_when_the_part_is_not_seen():
+    ctrl = BaselineController(Goal(0, 0.3, 0.0, 0.0))
+    robots = np.random.default_rng(2).normal([-0.24, 0.0], 0.01, size=(15, 2))
+    first = ctrl.decide(_state(robots))
+    unseen = ArenaState(11.0, 2, np.arange(15), robots, np.full(15, np.nan), (), None)
+    held = ctrl.decide(unseen)
+    assert (held.x, held.y, held.intensity) == (first.x, first.y, first.intensity)
+    assert held.seq == first.seq + 1
+    stale = ArenaState(12.0, 3, np.arange(15), robots + 0.1, np.full(15, np.nan),
+                       (PartState(0, "square", 0.0, 0.0, 0.0),), None, stale=True)
+    assert ctrl.decide(stale).x == first.x
