@@ -79,11 +79,7 @@ class RawLamp:
         self._send()
 
     def _send(self):
-        pan, tilt, dim, on = self._cmd
-        if self.kind == "dmx":
-            self.driver._set(self.driver.map.universe(pan, tilt, dim, on))
-        else:
-            self.driver._set((round(pan, 2), round(tilt, 2), dim, on))
+        self.driver.set_raw(*self._cmd)
 
     def wait(self, seconds: float) -> None:
         t_end = time.monotonic() + seconds

@@ -116,6 +116,11 @@ class CanDriver(LightDriver):
         pan, tilt = self.aim.step(out.x, out.y, now)
         self._set((round(pan, 2), round(tilt, 2), out.intensity, out.intensity > 0.0))
 
+    def set_raw(self, pan_deg: float, tilt_deg: float, dimmer: float, shutter_open: bool) -> None:
+        """Fixture angles directly, for calibration sweeps; the sender's own
+        stall dead-man still applies, so the caller must keep refreshing."""
+        self._set((round(float(pan_deg), 2), round(float(tilt_deg), 2), float(dimmer), bool(shutter_open)))
+
     def go_safe(self, now: float) -> None:
         try:
             a = self.aim.step_park(now)

@@ -86,6 +86,11 @@ class DmxDriver(LightDriver):
         pan, tilt = self.aim.step(out.x, out.y, now)
         self._set(self.map.universe(pan, tilt, out.intensity, out.intensity > 0.0))
 
+    def set_raw(self, pan_deg: float, tilt_deg: float, dimmer: float, shutter_open: bool) -> None:
+        """Fixture angles directly, for calibration sweeps; the writer's own
+        stall dead-man still applies, so the caller must keep refreshing."""
+        self._set(self.map.universe(float(pan_deg), float(tilt_deg), float(dimmer), bool(shutter_open)))
+
     def go_safe(self, now: float) -> None:
         try:
             a = self.aim.step_park(now)

@@ -76,6 +76,12 @@ def test_command_reaches_the_lamp_and_status_comes_back(rig):
     assert emu.wait_for(lambda s: not s.lit, 2.0)
 
 
+def test_raw_angles_for_calibration_reach_the_lamp(rig):
+    ch, emu, light, sink = rig
+    light.driver.set_raw(250.0, 120.0, 1.0, True)
+    assert emu.wait_for(lambda s: s.lit and abs(s.pan - 250.0) < 0.05 and abs(s.tilt - 120.0) < 0.05, 2.0)
+
+
 def test_bad_checksum_and_stuck_counter_are_refused_by_the_lamp(rig):
     ch, emu, light, sink = rig
     _drive(light, 0.1, 0.1, n=10)

@@ -193,3 +193,16 @@ def test_twin_backend_moves_the_real_twin_light():
     clock.advance(1.0)
     light.tick()
     assert twin.light.get_state().intensity == 0.0
+
+
+def test_raw_angles_for_calibration_reach_the_head(emu):
+    from light_driver import open_driver
+
+    driver = open_driver(_cfg(emu.path), lamp=lamp_model())
+    try:
+        driver.set_raw(200.0, 100.0, 1.0, True)
+        assert emu.wait_for(lambda s: s.lit and abs(s.pan - 200.0) < 0.05 and abs(s.tilt - 100.0) < 0.05, 2.0)
+        driver.set_raw(200.0, 100.0, 0.0, False)
+        assert emu.wait_for(lambda s: not s.lit, 2.0)
+    finally:
+        driver.close()
