@@ -89,3 +89,22 @@ def outline_on_table(part: PartConfig, pose) -> np.ndarray:
     c, s = np.cos(pose[2]), np.sin(pose[2])
     o = part_outline(part)
     return np.c_[pose[0] + c * o[:, 0] - s * o[:, 1], pose[1] + s * o[:, 0] + c * o[:, 1]]
+
+
+def marker_layout(part: PartConfig, marker_size: float = 0.0) -> tuple[np.ndarray, float]:
+    """Where a part's ArUco marker is printed: centre (2,) in the part frame
+    and side length (black border included).
+
+    Squares and rectangles carry it in the middle; L, T and C on the thickest
+    solid spot: the corner of an L, the middle of a T's top bar, the middle of
+    a C's back. ``marker_size`` <= 0 picks the largest size that fits well.
+    """
+    w, h, t = part.width / 2, part.height / 2, part.thickness
+    if part.shape in ("square", "rect"):
+        c = np.zeros(2)
+        auto = min(0.45 * min(part.width, part.height), 0.08)
+    else:
+        c = {"L": np.array([-w + t / 2, -h + t / 2]), "T": np.array([0.0, h - t / 2]),
+             "C": np.array([-w + t / 2, 0.0])}[part.shape]
+        auto = 0.7 * t
+    return c, float(marker_size if marker_size > 0 else auto)

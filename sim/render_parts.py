@@ -1,8 +1,7 @@
 """Object parts: their outlines, printed ArUco markers, and drawing them.
 
-Part frame: origin at the centre of the part's bounding box, x along
-``width``, y along ``height``; L, T and C are built from bars of
-``thickness``. A marker (cv2.aruco DICT_4X4_50, id = PartConfig.marker) is
+Part frame and shapes: arena.shapes (origin at the centre of the part's
+bounding box). A marker (cv2.aruco DICT_4X4_50, id = PartConfig.marker) is
 printed on a white label with a one-cell quiet zone, its "up" along the part's
 +y, centred on the thickest solid spot of the part.
 
@@ -20,6 +19,8 @@ import cv2
 import numpy as np
 
 from arena.config import PartConfig
+from arena.shapes import marker_layout
+from arena.shapes import part_pieces as part_polygons
 
 from .render_geometry import RayMap
 
@@ -30,39 +31,6 @@ MATERIALS = (np.array([0.45, 0.62, 0.78]),   # plywood (BGR)
              np.array([0.70, 0.45, 0.25]),   # blue acrylic
              np.array([0.30, 0.60, 0.35]),   # green foam
              np.array([0.25, 0.40, 0.80]))   # orange acrylic
-
-
-def part_polygons(part: PartConfig) -> list[np.ndarray]:
-    """Convex pieces (4, 2) of the part outline in the part frame (metres)."""
-    w, h, t = part.width / 2, part.height / 2, part.thickness
-
-    def box(x0, y0, x1, y1):
-        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float)
-
-    if part.shape in ("square", "rect"):
-        return [box(-w, -h, w, h)]
-    if part.shape == "L":
-        return [box(-w, -h, -w + t, h), box(-w + t, -h, w, -h + t)]
-    if part.shape == "T":
-        return [box(-w, h - t, w, h), box(-t / 2, -h, t / 2, h - t)]
-    if part.shape == "C":
-        return [box(-w, -h, -w + t, h), box(-w + t, h - t, w, h), box(-w + t, -h, w, -h + t)]
-    raise ValueError(f"unknown part shape {part.shape!r}")
-
-
-def marker_layout(part: PartConfig, marker_size: float = 0.0) -> tuple[np.ndarray, float]:
-    """Marker centre (2,) in the part frame and its side length (black border included)."""
-    w, h, t = part.width / 2, part.height / 2, part.thickness
-    if part.shape in ("square", "rect"):
-        c, room = np.zeros(2), min(part.width, part.height)
-        auto = min(0.45 * room, 0.08)
-    else:
-        c = {"L": np.array([-w + t / 2, -h + t / 2]), "T": np.array([0.0, h - t / 2]),
-             "C": np.array([-w + t / 2, 0.0])}[part.shape]
-        room = t
-        auto = 0.7 * t
-    size = marker_size if marker_size > 0 else auto
-    return c, float(size)
 
 
 def marker_corners(part: PartConfig, pose, marker_size: float = 0.0) -> np.ndarray:
