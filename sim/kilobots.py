@@ -40,6 +40,8 @@ ADC_LEVELS = 1023.0
 
 
 class DirectModel:
+    """Per-robot state: the last velocity each robot moved with (its heading
+    is that direction, read on demand rather than every step)."""
     name = "direct"
 
     def __init__(self, cfg: RobotsConfig, n: int, rng: np.random.Generator):
@@ -47,29 +49,41 @@ class DirectModel:
         self.n = n
         self.heading = rng.uniform(-math.pi, math.pi, n)
 
+    @property
+    def heading(self) -> np.ndarray:
+        return np.arctan2(self.dir[:, 1], self.dir[:, 0])
+
+    @heading.setter
+    def heading(self, h) -> None:
+        h = np.asarray(h, dtype=float)
+        self.dir = np.stack([np.cos(h), np.sin(h)], -1)
+
     def command(self, t: float, xy: np.ndarray, light, dt: float) -> np.ndarray:
-        d = light.xy[None, :] - xy
-        dist = np.hypot(d[:, 0], d[:, 1])
+        d = np.subtract((light.state.x, light.state.y), xy)
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         # velocity = d / 1 s, capped at max_speed
         scale = np.minimum(1.0, self.cfg.max_speed / np.maximum(dist, 1e-12))
-        v = d * scale[:, None]
         if self.cfg.light_radius_only:
-            v[dist > light.state.radius] = 0.0
-        moving = np.hypot(v[:, 0], v[:, 1]) > 1e-6
-        self.heading = np.where(moving, np.arctan2(v[:, 1], v[:, 0]), self.heading)
+            scale[dist > light.state.radius] = 0.0
+        v = d * scale[:, None]
+        moving = dist * scale > 1e-6
+        np.copyto(self.dir, v, where=moving[:, None])
         return v
 
     def get_state(self) -> dict:
-        return {"heading": self.heading.copy()}
+        return {"dir": self.dir.copy()}
 
     def set_state(self, st: dict) -> None:
-        self.heading = st["heading"].copy()
+        self.dir = st["dir"].copy()
 
     def set_heading(self, heading: np.ndarray) -> None:
-        self.heading = np.asarray(heading, dtype=float).copy()
+        self.heading = np.broadcast_to(np.asarray(heading, dtype=float), (self.n,))
 
 
 class PhototaxisModel:
+    """Per-robot state: ``u`` = exp(i*heading) (heading as a unit complex
+    number, so turning is a multiplication and sensing needs no per-step
+    trigonometry), ``turn``, ``best``, ``next_sense`` and ``rates``."""
     name = "phototaxis"
 
     def __init__(self, cfg: RobotsConfig, n: int, rng: np.random.Generator):
@@ -88,42 +102,84 @@ class PhototaxisModel:
         self.next_sense = rng.uniform(0.0, self.period, n)
         self.sensor_angle = math.radians(cfg.sensor_angle_deg)
         self.sensor_facing = math.radians(cfg.sensor_facing_deg)
+        # sensor position and best direction relative to the heading
+        self._sensor_at = cfg.sensor_offset * complex(math.cos(self.sensor_angle), math.sin(self.sensor_angle))
+        self._facing = complex(math.cos(self.sensor_facing), math.sin(self.sensor_facing))
+        self._table_dt = None
+
+    @property
+    def heading(self) -> np.ndarray:
+        return np.arctan2(self.u.imag, self.u.real)
+
+    @heading.setter
+    def heading(self, h) -> None:
+        h = np.asarray(h, dtype=float)
+        self.u = np.cos(h) + 1j * np.sin(h)
+
+    def _pivot_table(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per robot, complex (n, 2): column 0 the velocity over a step as a
+        multiple of u (centre speed along the mid-step direction), column 1
+        the turn of the heading over the step. Returned as (mean, half
+        difference) of the left and right pivots, so that the value for
+        ``turn`` = +1 (left) or -1 (right) is ``mean + turn * half``: two
+        arithmetic passes instead of a gather."""
+        if self._table_dt != dt:
+            w = self.rates * np.array([1.0, -1.0])
+            tab = np.stack([self.rates * self.r_pivot * np.exp(0.5j * w * dt), np.exp(1j * w * dt)], -1)
+            self._table = (0.5 * (tab[:, 0] + tab[:, 1]), 0.5 * (tab[:, 0] - tab[:, 1]))
+            self._table_dt = dt
+        return self._table
 
     def sense(self, xy: np.ndarray, light) -> np.ndarray:
-        a = self.heading + self.sensor_angle
-        p = xy + self.cfg.sensor_offset * np.stack([np.cos(a), np.sin(a)], -1)
-        bearing = np.arctan2(light.state.y - p[:, 1], light.state.x - p[:, 0])
-        off = np.abs(np.mod(bearing - self.heading - self.sensor_facing + math.pi, 2 * math.pi) - math.pi)
-        gain = 1.0 - self.cfg.sensor_directionality * off / math.pi
-        r = light.intensity_at(p) * gain + self.rng.normal(0.0, self.cfg.sensor_noise, self.n)
-        return np.round(np.clip(r, 0.0, 1.0) * ADC_LEVELS) / ADC_LEVELS
+        """One light reading per robot on the 10-bit scale, in [0, 1]."""
+        z = np.ascontiguousarray(xy, dtype=float).view(complex).reshape(-1)
+        d = complex(light.state.x, light.state.y) - (z + self.u * self._sensor_at)
+        # the bearing of the light in the frame of the sensor's best direction
+        rel = d * (self.u * self._facing).conj()
+        off = np.abs(np.arctan2(rel.imag, rel.real))
+        gain = ADC_LEVELS - (ADC_LEVELS * self.cfg.sensor_directionality / math.pi) * off
+        d2 = d.real * d.real
+        d2 += d.imag * d.imag
+        r = light.intensity_sq(d2) * gain
+        r += self.rng.normal(0.0, self.cfg.sensor_noise * ADC_LEVELS, self.n)
+        np.maximum(r, 0.0, out=r)
+        np.minimum(r, ADC_LEVELS, out=r)
+        np.rint(r, out=r)
+        r *= 1.0 / ADC_LEVELS
+        return r
 
     def command(self, t: float, xy: np.ndarray, light, dt: float) -> np.ndarray:
-        due = t + 1e-9 >= self.next_sense
+        due = self.next_sense <= t + 1e-9
         if due.any():
             r = self.sense(xy, light)
-            drop = due & (self.best >= 0.0) & (r < self.best * (1.0 - self.cfg.threshold))
+            # best is -1 before the first reading and r >= 0: no drop then
+            drop = r < self.best * (1.0 - self.cfg.threshold)
+            if not due.all():
+                drop &= due
+                np.copyto(r, self.best, where=~due)
             self.turn = np.where(drop, -self.turn, self.turn)
-            self.best = np.where(drop, r, np.where(due, np.maximum(self.best, r), self.best))
+            self.best = np.where(drop, r, np.maximum(self.best, r))
             # one sensing per robot per physics step at most; late ones catch up in phase
-            missed = np.floor((t - self.next_sense) / self.period) + 1.0
-            self.next_sense = np.where(due, self.next_sense + missed * self.period, self.next_sense)
-        rate = np.where(self.turn > 0, self.rates[:, 0], self.rates[:, 1])
-        omega = self.turn * rate
-        mid = self.heading + 0.5 * omega * dt
-        speed = rate * self.r_pivot
-        self.heading = np.mod(self.heading + omega * dt + math.pi, 2 * math.pi) - math.pi
-        return speed[:, None] * np.stack([np.cos(mid), np.sin(mid)], -1)
+            late = np.floor((t - self.next_sense) / self.period) + 1.0
+            np.maximum(late, 0.0, out=late)
+            self.next_sense = self.next_sense + late * self.period
+        mean, half = self._pivot_table(dt)
+        p = half * self.turn[:, None]
+        p += mean
+        v = self.u * p[:, 0]
+        self.u = self.u * p[:, 1]
+        return v.view(float).reshape(-1, 2)
 
     def get_state(self) -> dict:
-        return {k: getattr(self, k).copy() for k in ("heading", "turn", "best", "next_sense", "rates")}
+        return {k: getattr(self, k).copy() for k in ("u", "turn", "best", "next_sense", "rates")}
 
     def set_state(self, st: dict) -> None:
         for k, v in st.items():
             setattr(self, k, v.copy())
+        self._table_dt = None
 
     def set_heading(self, heading: np.ndarray) -> None:
-        self.heading = np.asarray(heading, dtype=float).copy()
+        self.heading = np.broadcast_to(np.asarray(heading, dtype=float), (self.n,))
         self.best = np.full(self.n, -1.0)
 
 

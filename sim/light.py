@@ -32,6 +32,21 @@ def profile_intensity(profile: str, d, radius: float, intensity: float) -> np.nd
     raise ValueError(f"unknown light profile {profile!r}")
 
 
+def profile_intensity_sq(profile: str, d2, radius: float, intensity: float) -> np.ndarray:
+    """``profile_intensity`` from squared distances: the per-step sensing
+    path, where the Gaussian and the flat disc need no square root."""
+    d2 = np.asarray(d2, dtype=float)
+    if radius <= 0.0:
+        return np.zeros_like(d2)
+    if profile == "flat":
+        return np.where(d2 <= radius * radius, intensity, 0.0)
+    if profile == "gaussian":
+        return intensity * np.exp(d2 * (-2.0 / (radius * radius)))
+    if profile == "cone":
+        return intensity * np.clip(1.0 - np.sqrt(d2) / radius, 0.0, None)
+    raise ValueError(f"unknown light profile {profile!r}")
+
+
 @dataclass
 class LightState:
     x: float
@@ -70,6 +85,10 @@ class TwinLight:
         pts = np.asarray(pts, dtype=float)
         d = np.hypot(pts[..., 0] - self.state.x, pts[..., 1] - self.state.y)
         return profile_intensity(self.cfg.profile, d, self.state.radius, self.state.intensity)
+
+    def intensity_sq(self, d2) -> np.ndarray:
+        """Intensity at squared distances ``d2`` (m^2) from the spot centre."""
+        return profile_intensity_sq(self.cfg.profile, d2, self.state.radius, self.state.intensity)
 
     def _set_look(self, intensity, radius):
         if intensity is not None:

@@ -9,7 +9,8 @@ the locomotion model's business) hangs on a kinematic control body by a pivot
 joint with no position correction and a force cap of ``robots.push_force``. The
 model's velocities are written to all control bodies in one ``pymunk.batch``
 call per step, and the joint hands them to the robot unless something pushes
-back harder than the robot's legs can.
+back harder than the robot's legs can. Robot bodies and control bodies each
+fill one contiguous block of batch rows, so a step moves data by slices.
 """
 from __future__ import annotations
 
@@ -39,12 +40,21 @@ _ANG = _LAYOUT[_F.ANGLE][0]
 _POS = _LAYOUT[_F.POSITION][0]
 _VEL = _LAYOUT[_F.VELOCITY][0]
 _AVEL = _LAYOUT[_F.ANGULAR_VELOCITY][0]
+# What a step reads back: positions for the model, velocities to write back.
+_STEP_READ = _F.POSITION | _F.VELOCITY
+_STEP_LAYOUT = pb.get_body_layout(_STEP_READ)
+_STEP_STRIDE = _STEP_LAYOUT.float_stride
+_SPOS = _STEP_LAYOUT[_F.POSITION][0]
+_SVEL = _STEP_LAYOUT[_F.VELOCITY][0]
 
 
 @dataclass(frozen=True)
 class TwinSnapshot:
-    """Everything needed to continue exactly from one instant."""
-    space: pymunk.Space
+    """Everything needed to continue exactly from one instant. Bodies are
+    rows [angle, x, y, vx, vy, w] in pymunk units."""
+    robots: np.ndarray
+    ctrls: np.ndarray
+    parts: np.ndarray
     steps: int
     light: LightState
     model: dict
@@ -94,19 +104,29 @@ class Twin:
         for j, p in enumerate(self.parts):
             build_part(space, p, SCALE, j)
         rc = cfg.robots
+        # All robot bodies, then all control bodies: each kind fills one
+        # contiguous block of batch rows, so the step reads and writes them
+        # through slices rather than gathers.
+        robots, ctrls = [], []
         for i in range(self.n_robots):
             body = pymunk.Body(rc.mass, math.inf)
             body.position = (robot_xy[i, 0] * SCALE, robot_xy[i, 1] * SCALE)
             body.kb_role = ("robot", i)
             disc = pymunk.Circle(body, rc.radius * SCALE)
             disc.friction = rc.contact_friction
+            space.add(body, disc)
+            robots.append(body)
+        for i, body in enumerate(robots):
             ctrl = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             ctrl.position = body.position
             ctrl.kb_role = ("ctrl", i)
+            space.add(ctrl)
+            ctrls.append(ctrl)
+        for body, ctrl in zip(robots, ctrls):
             drive = pymunk.PivotJoint(ctrl, body, (0, 0), (0, 0))
             drive.max_bias = 0.0
             drive.max_force = rc.push_force * SCALE
-            space.add(body, disc, ctrl, drive)
+            space.add(drive)
         self._adopt(space)
 
     def _adopt(self, space: pymunk.Space) -> None:
@@ -131,12 +151,15 @@ class Twin:
             table[0][i] = row_of[b.id]
             table[1][i] = b
         self._rows_robot, self._rows_ctrl, self._rows_part = robots, ctrls, parts
+        self._sel_robot, self._sel_ctrl = _as_slice(robots), _as_slice(ctrls)
         self._n_rows = len(row_of)
         self._rbuf = pb.Buffer()
+        self._sbuf = pb.Buffer()
         self._warr = np.zeros(self._n_rows * 2)
         self._wview = self._warr.reshape(-1, 2)
         self._wbuf = pb.Buffer()
         self._wbuf.set_float_buf(self._warr)
+        self._xy = np.zeros((self.n_robots, 2))
 
     # ------------------------------------------------------------ placement
     def free_spots(self, n: int, center, spread: float, ring: float | None = None,
@@ -230,13 +253,21 @@ class Twin:
     def step(self, n: int = 1) -> None:
         dt = self.dt
         space, model, light = self._space, self.model, self.light
-        rows_r, rows_c, wview = self._rows_robot, self._rows_ctrl, self._wview
+        sel_r, sel_c, wview, xy = self._sel_robot, self._sel_ctrl, self._wview, self._xy
+        ctrl_v = wview[sel_c]
+        inv = 1.0 / SCALE
         for _ in range(int(n)):
             light.update(dt)
-            a = self._read()
-            v = model.command(self.time, a[rows_r, _POS:_POS + 2] / SCALE, light, dt)
-            wview[:] = a[:, _VEL:_VEL + 2]
-            wview[rows_c] = v * SCALE
+            a = self._read_step()
+            np.multiply(a[sel_r, _SPOS:_SPOS + 2], inv, out=xy)
+            v = model.command(self._steps * dt, xy, light, dt)
+            # Every body's velocity is written back: the robots' and parts' as
+            # the solver left them, the control bodies' as commanded.
+            wview[:] = a[:, _SVEL:_SVEL + 2]
+            if isinstance(sel_c, slice):
+                np.multiply(v, SCALE, out=ctrl_v)
+            else:
+                wview[sel_c] = v * SCALE
             pb.set_space_bodies(space, _F.VELOCITY, self._wbuf)
             space.step(dt)
             self._steps += 1
@@ -245,6 +276,13 @@ class Twin:
         if not seconds >= 0.0:
             raise ValueError(f"cannot advance by {seconds} s")
         self.step(int(round(seconds / self.dt)))
+
+    def _read_step(self) -> np.ndarray:
+        """All bodies as rows [x, y, vx, vy] (pymunk units); a view valid
+        until the next read."""
+        self._sbuf.clear()
+        pb.get_space_bodies(self._space, _STEP_READ, self._sbuf)
+        return np.frombuffer(self._sbuf.float_buf(), dtype=float).reshape(-1, _STEP_STRIDE)
 
     def _read(self) -> np.ndarray:
         """All bodies as rows [angle, x, y, vx, vy, w] (pymunk units); a view
@@ -308,26 +346,63 @@ class Twin:
 
     # ------------------------------------------------------------ snapshots
     def snapshot(self) -> TwinSnapshot:
-        """A copy of the whole state. pymunk's copy keeps bodies, joints and
-        contacts but not the solver's warm-start impulses, so the live world
-        continues from a copy too: running on after ``snapshot()`` and after
-        ``restore()`` gives the same trajectory bit for bit."""
+        """A copy of the whole state: every body's pose and velocity, the
+        light, the locomotion model and the random generator. A world rebuilt
+        from it has no cached contacts or warm-start impulses, so the live
+        world continues from a rebuilt one too: running on after
+        ``snapshot()`` and after ``restore()`` gives the same trajectory bit
+        for bit. Rebuilding costs about what ``reset()`` does, far less than
+        copying the pymunk space."""
+        a = self._read()
         snap = TwinSnapshot(
-            space=self._space.copy(),
+            robots=a[self._rows_robot].copy(),
+            ctrls=a[self._rows_ctrl].copy(),
+            parts=a[self._rows_part].copy(),
             steps=self._steps,
             light=self.light.get_state(),
             model=self.model.get_state(),
             rng=self.rng.bit_generator.state,
         )
-        self._adopt(snap.space.copy())
+        self._rebuild(snap)
         return snap
 
     def restore(self, snap: TwinSnapshot) -> None:
-        self._adopt(snap.space.copy())
+        if snap.robots.shape != (self.n_robots, _STRIDE) or snap.parts.shape != (len(self.parts), _STRIDE):
+            raise ValueError(f"snapshot of {len(snap.robots)} robots and {len(snap.parts)} parts does not fit "
+                             f"a twin of {self.n_robots} robots and {len(self.parts)} parts")
+        self._rebuild(snap)
         self._steps = snap.steps
         self.light.set_state(snap.light)
         self.model.set_state(snap.model)
         self.rng.bit_generator.state = snap.rng
+
+    def _rebuild(self, snap: TwinSnapshot) -> None:
+        """A fresh space with every body as in ``snap``."""
+        self._build_space(snap.robots[:, _POS:_POS + 2] / SCALE)
+        rows = self._read().copy()          # the static body keeps its own row
+        rows[self._rows_robot] = snap.robots
+        rows[self._rows_ctrl] = snap.ctrls
+        rows[self._rows_part] = snap.parts
+        buf = pb.Buffer()
+        buf.set_float_buf(rows.reshape(-1))
+        # the batch writes each body's angle before its position, so parts
+        # keep their frame origin (pymunk turns a body about its centre of mass)
+        pb.set_space_bodies(self._space, _READ, buf)
+        for b in self._part_bodies:
+            self._space.reindex_shapes_for_body(b)
+
+
+def _as_slice(rows: np.ndarray):
+    """``rows`` as a slice when they are evenly spaced (a view, no gather),
+    else the index array itself."""
+    if len(rows) == 0:
+        return slice(0, 0)
+    if len(rows) == 1:
+        return slice(int(rows[0]), int(rows[0]) + 1)
+    step = int(rows[1] - rows[0])
+    if step > 0 and np.array_equal(np.diff(rows), np.full(len(rows) - 1, step)):
+        return slice(int(rows[0]), int(rows[-1]) + 1, step)
+    return rows
 
 
 def _dist_to_polygon_edges(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:

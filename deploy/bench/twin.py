@@ -1,9 +1,28 @@
 """Twin physics speed: real-time factor per robot count, both locomotion models.
 
-Physics alone (no rendering): one square part, the light circling it in
-"target" motion, the swarm following. ``rtf`` is the direct model (a),
-``rtf_realistic`` the phototaxis model (b); both with one thread. Rendering
-times come from the renderer's own measurement when it is installed.
+Physics alone (no rendering), one thread, ``sim.dt`` and ``sim.iterations`` of
+the default config unless overridden. Every measurement has one square part
+(0.15 m) at the table centre and the light in "target" motion circling it at
+0.25 m, one lap per minute, with the swarm following. The table grows with
+the swarm so that robots cover 15 % of it (ARK: ~1000 Kilobots on a 2 m
+table), a square never narrower than the default 1.2 m. Two scenarios:
+
+``spread``    robots start at random over the whole table, as they stand when
+              an experiment begins; during the measurement the swarm gathers
+              towards the light (model (a) draws every robot to it, and 1000
+              of them end the default two minutes packed round it).
+``gathered``  robots start packed edge to edge round the light (the densest
+              contact graph: pushed together, a robot touches 5 to 6
+              others). The worst case for the contact solver.
+
+Each measurement runs ``--warmup`` untimed simulated seconds, then
+``--seconds`` timed ones, the light re-aimed once a second. ``rtf*`` are
+simulated over wall-clock seconds; the machine may be shared, so ``cpu_rtf``
+gives the same over process CPU time. ``contacts_per_robot`` is the mean
+number of other robots each robot touches (within 1 mm) at the end of the
+timed run: how dense the measured swarm was. ``rtf`` / ``rtf_realistic`` are
+models (a) "direct" / (b) "phototaxis" in the spread scenario, ``*_gathered``
+the same in the gathered one.
 """
 from __future__ import annotations
 
@@ -12,55 +31,100 @@ import sys
 import time
 from dataclasses import replace
 
+from scipy.spatial import cKDTree
+
 from arena.config import ArenaConfig, TableConfig, config_from_dict
 from arena.errors import ConfigError
 from sim.world import Twin
 
 DEFAULT_COUNTS = (15, 100, 1000)
+SCENARIOS = ("spread", "gathered")
+MODELS = (("rtf", "direct"), ("rtf_realistic", "phototaxis"))
+COVER = 0.15
+LIGHT_START = (-0.25, 0.0)
+LIGHT_ORBIT = 0.25          # m around the part
+LAP = 60.0                  # s per lap of the light
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--counts", default=",".join(map(str, DEFAULT_COUNTS)),
                         help="comma-separated robot counts (default %(default)s)")
     parser.add_argument("--seconds", type=float, default=120.0,
-                        help="simulated seconds per measurement (default %(default)s; 1000+ robots run a quarter)")
+                        help="timed simulated seconds per measurement (default %(default)s)")
+    parser.add_argument("--warmup", type=float, default=5.0,
+                        help="untimed simulated seconds before each measurement (default %(default)s)")
+    parser.add_argument("--scenario", choices=("both",) + SCENARIOS, default="both",
+                        help="robot start: spread over the table, gathered round the light, or both (default %(default)s)")
     parser.add_argument("--dt", type=float, default=None, help="physics step in s (default: sim.dt of the config)")
+    parser.add_argument("--iterations", type=int, default=None,
+                        help="constraint-solver passes per step (default: sim.iterations of the config)")
     parser.add_argument("--no-render", action="store_true", help="skip the renderer timing")
 
 
-def bench_config(n: int, model: str, dt: float | None) -> ArenaConfig:
-    # Room for the swarm at about 15 % cover, never smaller than the default table.
-    side = max(1.2, math.sqrt(n * math.pi * 0.0165 ** 2 / 0.15))
+def table_side(n: int) -> tuple[float, float]:
+    """A square table (m) on which ``n`` robots cover ``COVER`` of it, at
+    least as wide as the default one."""
+    side = max(TableConfig().width, math.sqrt(n * math.pi * ArenaConfig().robots.radius ** 2 / COVER))
+    return side, side
+
+
+def bench_config(n: int, model: str, dt: float | None = None, scenario: str = "gathered",
+                 iterations: int | None = None) -> ArenaConfig:
+    if scenario not in SCENARIOS:
+        raise ConfigError(None, "--scenario", f"must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
+    w, h = table_side(n)
+    if scenario == "spread":
+        # a spread wider than the table: every free spot is equally likely
+        spawn = {"spawn_x": 0.0, "spawn_y": 0.0, "spawn_spread": 2.0 * math.hypot(w, h)}
+    else:
+        # free_spots fills outwards from the light when the disc is full
+        spawn = {"spawn_x": LIGHT_START[0], "spawn_y": LIGHT_START[1], "spawn_spread": 0.1}
     cfg = config_from_dict({
-        "robots": {"count": n, "model": model, "spawn_x": -0.25, "spawn_y": 0.0, "spawn_spread": 0.1},
+        "robots": {"count": n, "model": model, **spawn},
         "parts": [{"shape": "square"}],
-        "light": {"motion": "target", "x": -0.25, "y": 0.0},
+        "light": {"motion": "target", "x": LIGHT_START[0], "y": LIGHT_START[1]},
     })
-    cfg = replace(cfg, table=TableConfig(width=side, height=max(0.9, side)))
+    cfg = replace(cfg, table=TableConfig(width=w, height=h))
+    sim = cfg.sim
     if dt is not None:
-        cfg = replace(cfg, sim=replace(cfg.sim, dt=dt))
-    return cfg
+        sim = replace(sim, dt=dt)
+    if iterations is not None:
+        sim = replace(sim, iterations=iterations)
+    return replace(cfg, sim=sim)
 
 
-def measure_rtf(n: int, model: str, seconds: float, dt: float | None = None) -> float:
-    twin = Twin(bench_config(n, model, dt), seed=0)
-    twin.advance(5.0)                              # let the swarm gather first
-    wall = 0.0
-    for k in range(int(seconds)):
-        a = 2 * math.pi * k / 60.0
-        t0 = time.perf_counter()
-        twin.set_light_target(0.25 * math.cos(a + math.pi), 0.25 * math.sin(a + math.pi))
+def measure(n: int, model: str, seconds: float, dt: float | None = None, scenario: str = "gathered",
+            warmup: float = 5.0, iterations: int | None = None) -> dict:
+    """Real-time factors (wall and CPU) and the final contact density of one run."""
+    twin = Twin(bench_config(n, model, dt, scenario, iterations), seed=0)
+    twin.advance(warmup)
+    wall = cpu = 0.0
+    whole = int(seconds)
+    for k in range(whole):
+        a = 2 * math.pi * k / LAP + math.pi
+        w0, c0 = time.perf_counter(), time.process_time()
+        twin.set_light_target(LIGHT_ORBIT * math.cos(a), LIGHT_ORBIT * math.sin(a))
         twin.advance(1.0)
-        wall += time.perf_counter() - t0
-    return round(int(seconds) / wall, 1)
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+    return {"rtf": round(whole / wall, 1), "cpu_rtf": round(whole / max(cpu, 1e-9), 1),
+            "contacts_per_robot": round(robot_contacts(twin) / n, 2)}
+
+
+def robot_contacts(twin: Twin, gap: float = 0.001) -> int:
+    """Robot-robot touches (each counted for both robots): centres closer
+    than a diameter plus ``gap``."""
+    xy = twin.robot_xy()
+    pairs = cKDTree(xy).query_pairs(2.0 * twin.cfg.robots.radius + gap, output_type="ndarray")
+    return 2 * len(pairs)
 
 
 def _render_timing() -> dict:
     try:
-        from deploy.bench._render_timing import measure
+        from deploy.bench._render_timing import measure as render_measure
     except ImportError as e:
         return {"render_ms": None, "render_note": f"renderer timing not available ({e})"}
-    return {"render_ms": measure()}
+    return {"render_ms": render_measure()}
 
 
 def run(args) -> dict:
@@ -72,15 +136,37 @@ def run(args) -> dict:
         raise ConfigError(None, "--counts", f"need robot counts >= 1, got {args.counts!r}")
     if not args.seconds >= 1.0:
         raise ConfigError(None, "--seconds", f"must be >= 1, got {args.seconds}")
-    out: dict = {"rtf": {}, "rtf_realistic": {}}
-    for key, model in (("rtf", "direct"), ("rtf_realistic", "phototaxis")):
-        for n in counts:
-            secs = args.seconds / 4 if n >= 1000 else args.seconds
-            r = measure_rtf(n, model, max(secs, 1.0), args.dt)
-            print(f"twin bench: {model} {n} robots: {r}x real time", file=sys.stderr)
-            out[key][str(n)] = r
-    dt = args.dt if args.dt is not None else ArenaConfig().sim.dt
-    out["dt"] = dt
+    if not args.warmup >= 0.0:
+        raise ConfigError(None, "--warmup", f"must be >= 0, got {args.warmup}")
+    if args.dt is not None and not 0.0 < args.dt <= 1.0:
+        raise ConfigError(None, "--dt", f"must be within (0, 1] s, got {args.dt}")
+    if args.iterations is not None and args.iterations < 1:
+        raise ConfigError(None, "--iterations", f"must be >= 1, got {args.iterations}")
+    scenarios = SCENARIOS if args.scenario == "both" else (args.scenario,)
+    out: dict = {}
+    cpu: dict = {}
+    contacts: dict = {}
+    for scenario in scenarios:
+        suffix = "" if scenario == "spread" else "_" + scenario
+        for key, model in MODELS:
+            k = key + suffix
+            out[k], cpu[k], contacts[k] = {}, {}, {}
+            for n in counts:
+                r = measure(n, model, args.seconds, args.dt, scenario, args.warmup, args.iterations)
+                print(f"twin bench: {scenario} {model} {n} robots: {r['rtf']}x real time "
+                      f"({r['cpu_rtf']}x on CPU time, {r['contacts_per_robot']} contacts per robot)", file=sys.stderr)
+                out[k][str(n)], cpu[k][str(n)], contacts[k][str(n)] = r["rtf"], r["cpu_rtf"], r["contacts_per_robot"]
+    d = ArenaConfig().sim
+    out["cpu_rtf"] = cpu
+    out["contacts_per_robot"] = contacts
+    out["dt"] = args.dt if args.dt is not None else d.dt
+    out["iterations"] = args.iterations if args.iterations is not None else d.iterations
+    out["seconds"] = float(int(args.seconds))
+    out["warmup"] = args.warmup
+    out["tables_m"] = {str(n): [round(v, 2) for v in table_side(n)] for n in counts}
+    out["scenario"] = ("one square part at the centre, light circling it at 0.25 m once a minute; robots cover "
+                       "15 % of the table; rtf*: robots start spread at random over the table; *_gathered: robots "
+                       "start packed round the light")
     if args.no_render:
         out.update({"render_ms": None, "render_note": "skipped (--no-render)"})
     else:

@@ -190,3 +190,157 @@ def test_part_frame_matches_the_renderer():
         ours = sorted(map(tuple, np.round(np.concatenate(part_geometry(p).pieces), 9)))
         theirs = sorted(map(tuple, np.round(np.concatenate(render_parts.part_polygons(p)), 9)))
         assert ours == theirs, shape
+
+
+def _reference_phototaxis_step(m, t, xy, light, dt, noise):
+    """The phototaxis rule written with angles, as the model's docstring states it."""
+    cfg = m.cfg
+    h = m.heading.copy()
+    due = t + 1e-9 >= m.next_sense
+    a = h + m.sensor_angle
+    p = xy + cfg.sensor_offset * np.stack([np.cos(a), np.sin(a)], -1)
+    bearing = np.arctan2(light.state.y - p[:, 1], light.state.x - p[:, 0])
+    off = np.abs(np.mod(bearing - h - m.sensor_facing + math.pi, 2 * math.pi) - math.pi)
+    gain = 1.0 - cfg.sensor_directionality * off / math.pi
+    r = np.round(np.clip(light.intensity_at(p) * gain + noise, 0.0, 1.0) * 1023) / 1023
+    drop = due & (m.best >= 0.0) & (r < m.best * (1.0 - cfg.threshold))
+    turn = np.where(drop, -m.turn, m.turn)
+    best = np.where(drop, r, np.where(due, np.maximum(m.best, r), m.best))
+    rate = np.where(turn > 0, m.rates[:, 0], m.rates[:, 1])
+    omega = turn * rate
+    mid = h + 0.5 * omega * dt
+    v = (rate * m.r_pivot)[:, None] * np.stack([np.cos(mid), np.sin(mid)], -1)
+    return v, turn, best, h + omega * dt
+
+
+@pytest.mark.parametrize("profile,facing,hz", [("gaussian", 0.0, 10.0), ("cone", 30.0, 7.0), ("flat", -60.0, 3.0)])
+def test_phototaxis_model_matches_the_angle_formulas(profile, facing, hz):
+    from sim.kilobots import PhototaxisModel
+    from sim.light import TwinLight
+    cfg = config_from_dict({"robots": {"model": "phototaxis", "sensor_facing_deg": facing, "sensing_hz": hz},
+                            "light": {"profile": profile, "radius": 0.25}})
+    light = TwinLight(cfg.light, cfg.table.polygon)
+    n = 300
+    m = PhototaxisModel(cfg.robots, n, np.random.default_rng(3))
+    xy = np.random.default_rng(1).uniform(-0.3, 0.3, (n, 2))
+    flips = partial = 0
+    for k in range(60):
+        t = k * 0.1
+        probe = np.random.Generator(np.random.PCG64())
+        probe.bit_generator.state = m.rng.bit_generator.state           # the draw the model will make
+        noise = probe.normal(0.0, cfg.robots.sensor_noise * 1023, n) / 1023
+        v_ref, turn_ref, best_ref, h_ref = _reference_phototaxis_step(m, t, xy, light, 0.1, noise)
+        partial += 0 < np.count_nonzero(t + 1e-9 >= m.next_sense) < n
+        turn_before = m.turn.copy()
+        v = m.command(t, xy, light, 0.1)
+        # readings agree to one 10-bit level where rounding ties fall differently
+        assert np.mean(m.turn == turn_ref) > 0.99 and np.allclose(m.best, best_ref, atol=1.01 / 1023)
+        same = m.turn == turn_ref
+        assert np.allclose(v[same], v_ref[same], atol=1e-12)
+        assert np.allclose(np.angle(np.exp(1j * (m.heading - h_ref)))[same], 0.0, atol=1e-9)
+        flips += np.count_nonzero(m.turn != turn_before)
+        xy = xy + v * 0.1
+    assert flips > 50
+    assert (partial > 0) == (hz < 10.0)
+
+
+def test_squared_distance_profiles_match_the_distance_ones():
+    from sim.light import profile_intensity, profile_intensity_sq
+    d = np.linspace(0.0, 0.5, 101)
+    for profile in ("flat", "gaussian", "cone"):
+        assert np.allclose(profile_intensity_sq(profile, d ** 2, 0.2, 0.7), profile_intensity(profile, d, 0.2, 0.7))
+        assert np.all(profile_intensity_sq(profile, d ** 2, 0.0, 0.7) == 0.0)
+    with pytest.raises(ValueError):
+        profile_intensity_sq("square", d, 0.2, 1.0)
+
+
+def test_direct_heading_follows_travel_and_survives_snapshots():
+    t = make(robots={"count": 3, "model": "direct", "light_radius_only": True},
+             light={"x": 0.0, "y": 0.0, "radius": 0.2})
+    t.place_robots(np.array([[-0.1, 0.0], [0.0, 0.1], [0.4, 0.4]]), heading=np.array([0.3, 0.3, 0.3]))
+    assert np.allclose(t.robot_heading(), 0.3)
+    t.advance(1.0)
+    h = t.robot_heading()
+    assert h[0] == pytest.approx(0.0, abs=1e-9) and h[1] == pytest.approx(-math.pi / 2, abs=1e-9)
+    assert h[2] == pytest.approx(0.3)             # outside the light: still, heading kept
+    snap = t.snapshot()
+    t.advance(3.0)
+    after = (t.robot_xy(), t.robot_heading())
+    t.restore(snap)
+    assert np.allclose(t.robot_heading(), h)
+    t.advance(3.0)
+    assert np.array_equal(t.robot_xy(), after[0]) and np.array_equal(t.robot_heading(), after[1])
+
+
+def test_batch_rows_become_slices_only_when_evenly_spaced():
+    from sim.world import _as_slice
+    rows = np.arange(3, 13, 2)
+    sel = _as_slice(rows)
+    assert isinstance(sel, slice)
+    assert np.array_equal(np.arange(20)[sel], rows)
+    assert isinstance(_as_slice(np.array([4])), slice) and np.arange(9)[_as_slice(np.array([4]))].tolist() == [4]
+    assert np.arange(5)[_as_slice(np.zeros(0, dtype=np.intp))].size == 0
+    odd = np.array([1, 2, 5])
+    assert _as_slice(odd) is odd
+    assert _as_slice(np.array([5, 3, 1])).tolist() == [5, 3, 1]
+
+
+def test_robot_and_control_rows_are_contiguous_blocks_after_restore():
+    t = make(robots={"count": 6, "model": "direct"}, parts=[{"shape": "L", "x": 0.2}])
+    t.advance(1.0)
+    snap = t.snapshot()
+    for _ in range(2):
+        assert isinstance(t._sel_robot, slice) and t._sel_robot.step == 1
+        assert isinstance(t._sel_ctrl, slice) and t._sel_ctrl.step == 1
+        rows = t._read()
+        assert np.array_equal(rows[t._sel_robot, 1:3] / 1000.0, t.robot_xy())
+        t.restore(snap)
+
+
+def test_empty_swarm_steps():
+    t = make(robots={"count": 0}, parts=[{"shape": "square"}], light={"motion": "target"})
+    t.set_light_target(0.2, 0.1)
+    t.advance(2.0)
+    assert t.robot_xy().shape == (0, 2) and np.allclose(t.part_pose(0), 0.0)
+
+
+def test_bench_scenarios_and_output(capsys):
+    import argparse
+    from deploy.bench import twin as bench
+    spread = Twin(bench.bench_config(400, "direct", scenario="spread"), seed=0)
+    packed = Twin(bench.bench_config(400, "direct", scenario="gathered"), seed=0)
+    spread.advance(4.0)
+    packed.advance(4.0)
+    side = bench.table_side(400)[0]
+    assert side == pytest.approx(math.sqrt(400 * math.pi * 0.0165 ** 2 / 0.15))
+    # spread: robots over the whole table and rarely touching; gathered: packed round the light
+    assert np.ptp(spread.robot_xy(), axis=0).min() > 0.85 * side
+    assert bench.robot_contacts(spread) / 400 < 0.5 and bench.robot_contacts(packed) / 400 > 3.5
+    assert np.ptp(packed.robot_xy(), axis=0).max() < 0.5 * side
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    out = bench.run(p.parse_args(["--counts", "5", "--seconds", "2", "--warmup", "1", "--no-render",
+                                  "--iterations", "4"]))
+    for key in ("rtf", "rtf_realistic", "rtf_gathered", "rtf_realistic_gathered"):
+        assert out[key]["5"] > 0 and out["cpu_rtf"][key]["5"] > 0 and out["contacts_per_robot"][key]["5"] >= 0
+    assert out["iterations"] == 4 and out["dt"] == 0.1 and out["tables_m"]["5"] == [1.2, 1.2]
+    assert "spread" in out["scenario"]
+    for bad in (["--counts", "x"], ["--seconds", "0"], ["--iterations", "0"], ["--dt", "-1"]):
+        with pytest.raises(ConfigError):
+            bench.run(p.parse_args(bad))
+
+
+def test_snapshot_keeps_every_body_exactly_and_checks_its_fit():
+    t = make(robots={"count": 9, "model": "direct"}, parts=[{"shape": "L", "x": 0.1, "theta_deg": 37}])
+    t.place_part(0, 0.123456789, -0.0987654321, 2.5)     # the L's centre of mass is off its frame origin
+    t.advance(1.5)
+    before = t._read().copy()
+    snap = t.snapshot()
+    assert np.array_equal(t._read(), before)
+    t.advance(2.0)
+    t.restore(snap)
+    assert np.array_equal(t._read(), before)
+    assert t.time == pytest.approx(1.5)
+    other = make(robots={"count": 4}, parts=[{"shape": "L"}])
+    with pytest.raises(ValueError, match="does not fit"):
+        other.restore(snap)
