@@ -75,18 +75,23 @@ def points_in_polygon(pts, poly):
     return np.count_nonzero(crosses & (x < xint), axis=1) % 2 == 1
 
 
-def clamp_to_polygon(pts, poly):
-    """Nearest point inside a convex or simple polygon; returns (clamped, was_outside)."""
+def nearest_on_edges(pts, poly):
+    """For points (N, 2): the nearest point on the polygon's boundary and the distance to it."""
     pts = np.asarray(pts, dtype=float).reshape(-1, 2)
-    poly = np.asarray(poly, dtype=float)
-    inside = points_in_polygon(pts, poly)
-    a = poly
-    b = np.roll(poly, -1, axis=0)
-    ab = b - a
+    a = np.asarray(poly, dtype=float)
+    ab = np.roll(a, -1, axis=0) - a
     ap = pts[:, None, :] - a[None]
     t = np.clip(np.einsum("nmk,mk->nm", ap, ab) / np.einsum("mk,mk->m", ab, ab), 0.0, 1.0)
     proj = a[None] + t[..., None] * ab[None]
     d2 = np.sum((pts[:, None, :] - proj) ** 2, -1)
-    nearest = proj[np.arange(len(pts)), np.argmin(d2, axis=1)]
-    out = np.where(inside[:, None], pts, nearest)
-    return out, ~inside
+    k = np.argmin(d2, axis=1)
+    idx = np.arange(len(pts))
+    return proj[idx, k], np.sqrt(d2[idx, k])
+
+
+def clamp_to_polygon(pts, poly):
+    """Nearest point inside a simple polygon; returns (clamped, was_outside)."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+    inside = points_in_polygon(pts, poly)
+    nearest, _ = nearest_on_edges(pts, poly)
+    return np.where(inside[:, None], pts, nearest), ~inside

@@ -1,14 +1,8 @@
-"""Object parts: their outlines, convex pieces, and pymunk bodies that rest on
-the table with Coulomb friction.
+"""Object parts as pymunk bodies that rest on the table with Coulomb friction.
 
-Part frame (shared with the renderer, sim/render_parts.py): the origin is the
-centre of the part's bounding box, x along ``width`` and y along ``height`` of
-the config; for L, T and C the centre of mass sits elsewhere (``centroid``).
-L, T and C are unions of bars of ``thickness``:
-
-    L: a full-height bar on the left, a bar along the bottom
-    T: a full-width bar along the top, a stem down the middle
-    C: a full-height bar on the left, bars along the bottom and the top
+Shapes and the part frame come from arena.shapes (origin at the centre of the
+part's bounding box; for L, T and C the centre of mass sits elsewhere,
+``PartGeometry.centroid``).
 """
 from __future__ import annotations
 
@@ -18,42 +12,9 @@ import numpy as np
 import pymunk
 
 from arena.config import PartConfig
+from arena.shapes import part_outline, part_pieces
 
 GRAVITY = 9.81
-
-
-def _rect(x0, y0, x1, y1):
-    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
-
-
-def _pieces_bbox(shape: str, w: float, h: float, t: float) -> list[np.ndarray]:
-    """Convex pieces in bounding-box coordinates ([0, w] x [0, h])."""
-    if shape in ("square", "rect"):
-        return [_rect(0, 0, w, h)]
-    if shape == "L":
-        return [_rect(0, 0, t, h), _rect(t, 0, w, t)]
-    if shape == "T":
-        c = w / 2
-        return [_rect(0, h - t, w, h), _rect(c - t / 2, 0, c + t / 2, h - t)]
-    if shape == "C":
-        return [_rect(0, 0, t, h), _rect(t, 0, w, t), _rect(t, h - t, w, h)]
-    raise ValueError(f"unknown part shape {shape!r}")
-
-
-def _outline_bbox(shape: str, w: float, h: float, t: float) -> np.ndarray:
-    if shape in ("square", "rect"):
-        return _rect(0, 0, w, h)
-    if shape == "L":
-        pts = [(0, 0), (w, 0), (w, t), (t, t), (t, h), (0, h)]
-    elif shape == "T":
-        c = w / 2
-        pts = [(c - t / 2, 0), (c + t / 2, 0), (c + t / 2, h - t), (w, h - t), (w, h),
-               (0, h), (0, h - t), (c - t / 2, h - t)]
-    elif shape == "C":
-        pts = [(0, 0), (w, 0), (w, t), (t, t), (t, h - t), (w, h - t), (w, h), (0, h)]
-    else:
-        raise ValueError(f"unknown part shape {shape!r}")
-    return np.array(pts, dtype=float)
 
 
 def _area_centroid(pieces: list[np.ndarray]) -> tuple[float, np.ndarray]:
@@ -79,10 +40,9 @@ class PartGeometry:
 
 
 def part_geometry(cfg: PartConfig) -> PartGeometry:
-    half = np.array([cfg.width, cfg.height]) / 2
-    pieces = [p - half for p in _pieces_bbox(cfg.shape, cfg.width, cfg.height, cfg.thickness)]
+    pieces = part_pieces(cfg)
     area, c = _area_centroid(pieces)
-    outline = _outline_bbox(cfg.shape, cfg.width, cfg.height, cfg.thickness) - half
+    outline = part_outline(cfg)
     return PartGeometry(tuple(pieces), outline, float(area), c, _mean_radius([p - c for p in pieces]))
 
 

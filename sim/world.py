@@ -22,7 +22,7 @@ import pymunk
 import pymunk.batch as pb
 
 from arena.config import ArenaConfig, PartConfig
-from arena.geometry import points_in_polygon, se2_apply, wrap_angle
+from arena.geometry import nearest_on_edges, points_in_polygon, se2_apply, wrap_angle
 from arena.messages import ArenaState, LightObs, PartState
 
 from .kilobots import make_model
@@ -204,7 +204,7 @@ class Twin:
             for piece in geo.pieces:
                 poly = se2_apply(pose, piece)
                 inside = points_in_polygon(pts, poly)
-                ok &= ~inside & (_dist_to_polygon_edges(pts, poly) > margin)
+                ok &= ~inside & (nearest_on_edges(pts, poly)[1] > margin)
         return ok
 
     def place_robots(self, xy, heading=None) -> None:
@@ -403,13 +403,3 @@ def _as_slice(rows: np.ndarray):
     if step > 0 and np.array_equal(np.diff(rows), np.full(len(rows) - 1, step)):
         return slice(int(rows[0]), int(rows[-1]) + 1, step)
     return rows
-
-
-def _dist_to_polygon_edges(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    a = poly
-    b = np.roll(poly, -1, axis=0)
-    ab = b - a
-    ap = pts[:, None, :] - a[None]
-    t = np.clip(np.einsum("nmk,mk->nm", ap, ab) / np.einsum("mk,mk->m", ab, ab), 0.0, 1.0)
-    proj = a[None] + t[..., None] * ab[None]
-    return np.sqrt(np.min(np.sum((pts[:, None, :] - proj) ** 2, -1), axis=1))
