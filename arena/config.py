@@ -14,12 +14,13 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .errors import ConfigError
+from .light_profile import PROFILES
 
 _MISSING = object()
 
 PART_SHAPES = ("square", "rect", "L", "T", "C")
 ROBOT_MODELS = ("direct", "phototaxis")
-LIGHT_PROFILES = ("flat", "gaussian", "cone")
+LIGHT_PROFILES = PROFILES
 LIGHT_MOTIONS = ("step", "target")
 
 

@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from arena.light_config import ProjectorConfig
+from arena.light_profile import profile_q
 from arena.models import ProjectorMap
 
 from .base import LINK_DOWN, LINK_UP, LightDriver, LightOutput, register_backend
@@ -32,12 +33,8 @@ def disc(radius_px: float, profile: str, intensity: float, color=(1.0, 1.0, 1.0)
     xs = (np.arange(x0, x1, dtype=np.float32) - np.float32(cx)) / np.float32(max(radius_px, 1e-9))
     ys = (np.arange(y0, y1, dtype=np.float32) - np.float32(cy)) / np.float32(max(radius_px, 1e-9))
     d2 = ys[:, None] * ys[:, None] + xs[None, :] * xs[None, :]
-    if profile == "flat":
-        v = (d2 <= 1.0).astype(np.float32)
-    elif profile == "cone":
-        v = np.maximum(np.float32(1.0) - np.sqrt(d2), np.float32(0.0))
-    else:
-        v = np.exp(np.float32(-2.0) * d2)
+    v = profile_q(profile, d2)
+    if profile == "gaussian":
         v[d2 > _CUT["gaussian"] ** 2] = 0.0
     rgb = np.empty(v.shape + (3,), np.uint8)
     for c, k in enumerate(np.clip(np.asarray(color, float) * intensity, 0.0, 1.0)):

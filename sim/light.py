@@ -15,21 +15,13 @@ import numpy as np
 
 from arena.config import LightConfig
 from arena.geometry import clamp_to_polygon
+from arena.light_profile import profile as light_profile
+from arena.light_profile import profile_q
 
 
 def profile_intensity(profile: str, d, radius: float, intensity: float) -> np.ndarray:
     """Light intensity at distances ``d`` (any shape) from the spot centre."""
-    d = np.asarray(d, dtype=float)
-    if radius <= 0.0:
-        return np.zeros_like(d)
-    if profile == "flat":
-        return np.where(d <= radius, intensity, 0.0)
-    if profile == "gaussian":
-        sigma = radius / 2.0
-        return intensity * np.exp(-0.5 * (d / sigma) ** 2)
-    if profile == "cone":
-        return intensity * np.clip(1.0 - d / radius, 0.0, None)
-    raise ValueError(f"unknown light profile {profile!r}")
+    return intensity * light_profile(profile, d, radius)
 
 
 def profile_intensity_sq(profile: str, d2, radius: float, intensity: float) -> np.ndarray:
@@ -38,13 +30,7 @@ def profile_intensity_sq(profile: str, d2, radius: float, intensity: float) -> n
     d2 = np.asarray(d2, dtype=float)
     if radius <= 0.0:
         return np.zeros_like(d2)
-    if profile == "flat":
-        return np.where(d2 <= radius * radius, intensity, 0.0)
-    if profile == "gaussian":
-        return intensity * np.exp(d2 * (-2.0 / (radius * radius)))
-    if profile == "cone":
-        return intensity * np.clip(1.0 - np.sqrt(d2) / radius, 0.0, None)
-    raise ValueError(f"unknown light profile {profile!r}")
+    return intensity * profile_q(profile, d2 * (1.0 / (radius * radius)))
 
 
 @dataclass

@@ -13,22 +13,18 @@ import math
 import cv2
 import numpy as np
 
+from arena.light_profile import profile as light_profile
+
 from .render_geometry import RayMap
 
-PROFILES = ("flat", "gaussian", "cone")
 _STEP = 8
 
 
 def profile(d: np.ndarray, radius: float, kind: str) -> np.ndarray:
-    if radius <= 0:
-        return np.zeros_like(d)
-    if kind == "flat":
+    """arena.light_profile, with the flat disc's edge softened as a lens does."""
+    if kind == "flat" and radius > 0:
         return np.clip((1.05 * radius - d) / (0.1 * radius), 0.0, 1.0)
-    if kind == "gaussian":
-        return np.exp(-2.0 * (d / radius) ** 2)
-    if kind == "cone":
-        return np.clip(1.0 - d / radius, 0.0, 1.0)
-    raise ValueError(f"unknown light profile {kind!r}; expected one of {', '.join(PROFILES)}")
+    return light_profile(kind, d, radius)
 
 
 def extent(radius: float, kind: str) -> float:
