@@ -27,6 +27,7 @@ class Scenario:
     # Called before each frame with (twin, frame index): scripts the motion.
     script: Callable | None = None
     warmup: float = 0.0               # seconds of twin time before the first frame
+    learn: bool = True                # learn the board from lamp-off reference frames first
 
 
 def _base(width=1280, height=960, px_per_mm=1.0, table=(1.2, 0.9), robots=None, light=None, parts=None,
@@ -97,6 +98,13 @@ class TwinFeed:
         self.frames = frames
         self.k = 0
         self.truths = []
+
+    def reference(self, n: int = 3) -> list:
+        """Frames of the table as it stands with the lamp off (robots and
+        parts in place): what a lab takes at start-up to learn the board."""
+        from dataclasses import replace
+        scene = replace(self.twin.scene(), light_intensity=0.0)
+        return [self.camera.render(scene)[0] for _ in range(n)]
 
     def __call__(self):
         if self.frames is not None and self.k >= self.frames:
@@ -185,6 +193,8 @@ def run_scenario(sc: Scenario, seed: int = 0, progress: bool = False, keep=None)
     if sc.warmup:
         feed.twin.advance(sc.warmup)
     pipe = Pipeline(cfg, camera=feed.camera.model)
+    if sc.learn:
+        pipe.learn_background(feed.reference(3))
     src = CallableSource(feed, fps=sc.fps, name=f"twin:{sc.name}")
     score = Score()
     t_proc = 0.0
@@ -205,3 +215,69 @@ def run_scenario(sc: Scenario, seed: int = 0, progress: bool = False, keep=None)
         out["errors"] = pipe.stats.errors
         out["last_error"] = pipe.stats.last_error
     return out
+
+
+def toml_text(d: dict) -> str:
+    """A config dict as TOML (tables, arrays of tables, scalars, flat lists)."""
+    def val(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+    lines, tables = [], []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            tables.append((k, v))
+        else:
+            lines.append(f"{k} = {val(v)}")
+    for k, v in tables:
+        if isinstance(v, dict):
+            sub = toml_text({kk: vv for kk, vv in v.items() if not isinstance(vv, dict)})
+            lines += ["", f"[{k}]"] + ([sub] if sub else [])
+            for kk, vv in v.items():
+                if isinstance(vv, dict):
+                    lines += ["", toml_text({f"{k}.{kk}": vv}).lstrip()]
+        else:
+            for item in v:
+                lines += ["", f"[[{k}]]", toml_text(item)]
+    return "\n".join(lines).strip("\n")
+
+
+def write_clip(sc: Scenario, out_dir, frames: int | None = None, seed: int = 0, fourcc: str = "MJPG"):
+    """Render a scenario to a clean video file (no overlays), a lamp-off
+    reference image and the arena config as TOML, for ``kbarena track``.
+
+    Returns (video path, reference path, config path, truths: list of ArenaState)."""
+    import cv2
+    from pathlib import Path
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = make_config(sc, str(out / "arena.toml"))
+    n = frames or sc.frames
+    feed = TwinFeed(cfg, sc.render, sc.fps, seed, sc.script, n)
+    if sc.warmup:
+        feed.twin.advance(sc.warmup)
+    ref = out / "reference.png"
+    cv2.imwrite(str(ref), feed.reference(1)[0])
+    video = out / ("clip.avi" if fourcc == "MJPG" else "clip.mp4")
+    w, h = feed.camera.width, feed.camera.height
+    wr = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*fourcc), sc.fps, (w, h))
+    if not wr.isOpened():
+        raise RuntimeError(f"cannot open a {fourcc} video writer for {video}")
+    while True:
+        got = feed()
+        if got is None:
+            break
+        wr.write(got[0])
+    wr.release()
+    conf = out / "arena.toml"
+    conf.write_text(toml_text(sc.config) + "\n")
+    return video, ref, conf, feed.truths

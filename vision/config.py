@@ -31,16 +31,19 @@ class RobotDetectConfig:
     # Height of a Kilobot's top above the table: its image centre is mapped
     # through the camera model on this plane, so parallax is exact.
     z: float = 0.034
-    # The work image is downscaled until a robot's radius is about this many
-    # pixels; detection cost then hardly depends on camera resolution.
-    work_radius_px: float = 7.0
-    # Minimum robot-ness (0..1) averaged over a robot's disc.
-    min_score: float = 0.45
-    # Robot-ness: 1 - brightness / local board brightness, scaled so a
-    # robot's body reads 1 at this contrast.
-    contrast: float = 0.45
+    # Candidates are found on an image halved until a robot's radius is about
+    # this many pixels (never below it), edges are fitted on one halved until
+    # the radius is about refine_radius_px: cost hardly depends on resolution.
+    detect_radius_px: float = 5.0
+    refine_radius_px: float = 8.0
+    # Ring-template contrast (coin cell vs PCB ring), 0..1.
+    min_score: float = 0.3
+    # Fraction of edge rays that must cross a dark ring.
+    min_ring: float = 0.8
+    rays: int = 24
     led: bool = True
     led_min: float = 40.0
+    led_offset: float = 0.76     # LED distance from the centre in robot radii
 
 
 @dataclass(frozen=True)
@@ -65,7 +68,13 @@ class PartDetectConfig:
 @dataclass(frozen=True)
 class LightDetectConfig:
     enabled: bool = True
-    min_excess: float = 0.12    # brightness above the board, relative, for a spot to count
+    min_excess: float = 0.05    # lamp gain above the board, relative, for a cell to count
+
+
+@dataclass(frozen=True)
+class BackgroundConfig:
+    update_every: int = 5       # frames between running board updates (0: never)
+    rate: float = 0.05          # blend factor of one update
 
 
 @dataclass(frozen=True)
@@ -75,6 +84,7 @@ class VisionConfig:
     track: TrackConfig = field(default_factory=TrackConfig)
     parts: PartDetectConfig = field(default_factory=PartDetectConfig)
     light: LightDetectConfig = field(default_factory=LightDetectConfig)
+    background: BackgroundConfig = field(default_factory=BackgroundConfig)
     stale_after: float = 0.5     # seconds of capture-to-process latency before a state is stale
 
 
@@ -110,11 +120,14 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
     rs = s.sub("robots")
     robots = RobotDetectConfig(
         z=rs.float("z", d.z, min=0.0, max=1.0),
-        work_radius_px=rs.float("work_radius_px", d.work_radius_px, min=3.0, max=100.0),
+        detect_radius_px=rs.float("detect_radius_px", d.detect_radius_px, min=3.0, max=100.0),
+        refine_radius_px=rs.float("refine_radius_px", d.refine_radius_px, min=4.0, max=200.0),
         min_score=rs.float("min_score", d.min_score, min=0.05, max=1.0),
-        contrast=rs.float("contrast", d.contrast, min=0.02, max=1.0),
+        min_ring=rs.float("min_ring", d.min_ring, min=0.0, max=1.0),
+        rays=rs.int("rays", d.rays, min=8, max=256),
         led=rs.bool("led", d.led),
         led_min=rs.float("led_min", d.led_min, min=0.0, max=255.0),
+        led_offset=rs.float("led_offset", d.led_offset, min=0.0, max=1.0),
     )
     rs.finish()
     t = TrackConfig()
@@ -142,7 +155,13 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
     light = LightDetectConfig(enabled=ls.bool("enabled", True),
                               min_excess=ls.float("min_excess", LightDetectConfig.min_excess, min=0.0, max=10.0))
     ls.finish()
+    bs = s.sub("background")
+    b = BackgroundConfig()
+    background = BackgroundConfig(update_every=bs.int("update_every", b.update_every, min=0),
+                                  rate=bs.float("rate", b.rate, min=0.0, max=1.0))
+    bs.finish()
     r = VisionConfig(source=_source(s.sub("source"), cfg), robots=robots, track=track, parts=parts, light=light,
+                     background=background,
                      stale_after=s.float("stale_after", VisionConfig.stale_after, min=0.0, min_exclusive=True))
     s.finish()
     return r

@@ -1,34 +1,27 @@
-"""The light spot: centre and radius in table metres.
+"""The light spot: centre, radius and gain in table metres, in closed form.
 
-Works on the board brightness (robots already removed by the max filter, so
-robots sitting in the spot do not pull it around). The board is modelled as a
-smooth room-light surface S (quadratic in table x, y: vignetting and
-gradients) times (1 + g * profile(|p - c| / radius)), the profile being the
-arena's configured one. For given (c, radius, g) the surface is linear, so the
-fit solves only four parameters nonlinearly, warm-started from the last frame.
+Input is the lamp's gain over the board, ``frame / board`` on a coarse grid
+(1/8 of the camera resolution or so), with robots, parts, shadows and clipped
+pixels masked out. On bare board that ratio is ``1 + A p(|x - c| / r)``:
+
+- gaussian (``p = exp(-2 d^2 / r^2)``, r the 1/e^2 radius): ``ln(g - 1)`` is a
+  quadratic ``c0 + c1 x + c2 y + c3 (x^2 + y^2)``; one weighted linear least
+  squares gives centre, radius and gain, and it needs only the flanks, so a
+  cluster of robots covering the middle of the spot does not bias it.
+- cone / flat: an algebraic circle fit (Kasa) through the pixels at half the
+  peak gain; the radius follows from the profile (cone: twice the half-level
+  radius; flat: the half level is the edge).
+
+Only pixels within reach of the last fit are used once the spot is found, so
+board-model errors elsewhere cannot pull it.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from arena.messages import LightObs
-
-
-def profile(kind: str, d: np.ndarray, radius: float, edge: float) -> np.ndarray:
-    """Relative light over distance d (gaussian: radius = 2 sigma, the 1/e^2
-    beam radius; cone: linear to zero at the radius; flat: a disc whose edge
-    ``edge`` softens, so the fit has a gradient to follow)."""
-    radius = max(radius, 1e-4)
-    if kind == "gaussian":
-        return np.exp(-0.5 * (d / (radius / 2.0)) ** 2)
-    if kind == "cone":
-        return np.clip(1.0 - d / radius, 0.0, None)
-    if kind == "flat":
-        return 0.5 * (1.0 - np.tanh((d - radius) / edge))
-    raise ValueError(f"unknown light profile {kind!r}")
 
 
 @dataclass
@@ -37,85 +30,147 @@ class LightFit:
     y: float
     radius: float
     gain: float
-    cost: float
+    points: int
+    rms: float = 0.0
+
+
+def profile(kind: str, d: np.ndarray, radius: float) -> np.ndarray:
+    """Relative light over distance d (the renderer's and the lamp's definitions)."""
+    radius = max(radius, 1e-6)
+    if kind == "gaussian":
+        return np.exp(-2.0 * (d / radius) ** 2)
+    if kind == "cone":
+        return np.clip(1.0 - d / radius, 0.0, None)
+    if kind == "flat":
+        return np.clip((1.05 * radius - d) / (0.1 * radius), 0.0, 1.0)
+    raise ValueError(f"unknown light profile {kind!r}")
+
+
+def _circle_fit(p: np.ndarray, w: np.ndarray):
+    A = np.c_[p, np.ones(len(p))]
+    b = -(p ** 2).sum(1)
+    sw = np.sqrt(w)[:, None]
+    sol, *_ = np.linalg.lstsq(A * sw, b * sw[:, 0], rcond=None)
+    cx, cy = -sol[0] / 2, -sol[1] / 2
+    r2 = cx * cx + cy * cy - sol[2]
+    return cx, cy, float(np.sqrt(max(r2, 0.0)))
 
 
 class LightDetector:
-    """Fits the spot in a window around it, where room light is close to a
-    plane; glare and uneven room light further away cannot pull the fit."""
-
     def __init__(self, kind: str, nominal_radius: float, table_w: float, table_h: float,
-                 min_excess: float = 0.12, max_points: int = 1500):
+                 min_excess: float = 0.05):
+        if kind not in ("gaussian", "cone", "flat"):
+            raise ValueError(f"unknown light profile {kind!r}")
         self.kind = kind
         self.nominal_radius = nominal_radius
         self.table = (table_w, table_h)
         self.min_excess = min_excess
-        self.max_points = max_points
         self.last: LightFit | None = None
+        self.radius_prior = float(nominal_radius)
 
-    def _model(self, theta, pts):
-        cx, cy, r, g = theta
-        d = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy)
-        return 1.0 + g * profile(self.kind, d, r, 0.05 * max(r, 1e-3))
+    def gain_at(self, xy: np.ndarray) -> np.ndarray | float:
+        """The last fitted lamp gain at table points (..., 2); 1 without a fit."""
+        f = self.last
+        if f is None:
+            return 1.0
+        d = np.hypot(xy[..., 0] - f.x, xy[..., 1] - f.y)
+        return (1.0 + f.gain * profile(self.kind, d, f.radius)).astype(np.float32)
 
-    def _residual(self, theta, b, basis, pts):
-        A = basis * self._model(theta, pts)[:, None]
-        coef = np.linalg.solve(A.T @ A + 1e-9 * np.eye(A.shape[1]), A.T @ b)
-        return A @ coef - b
-
-    def detect(self, board_small: np.ndarray, xy: np.ndarray, valid: np.ndarray | None = None) -> LightObs | None:
-        """``board_small``: board brightness (h, w); ``xy``: table xy of those
-        pixels (h, w, 2); ``valid``: pixels where the board was actually seen
-        and not clipped."""
+    def detect(self, gain: np.ndarray, xy: np.ndarray, valid: np.ndarray, extra=None) -> LightObs | None:
+        """``gain``: frame / board (h, w); ``xy``: table xy of those cells
+        (h, w, 2); ``valid``: cells showing bare, unclipped board. ``extra``:
+        optional (xy (M, 2), gain (M,), weight (M,)) samples taken elsewhere
+        (the lamp's gain on robot tops, where robots hide the board)."""
         w, h = self.table
-        inside = (np.abs(xy[..., 0]) < w / 2 - 0.03) & (np.abs(xy[..., 1]) < h / 2 - 0.03)
-        seen = inside if valid is None else inside & valid
+        inside = (np.abs(xy[..., 0]) < w / 2 - 0.01) & (np.abs(xy[..., 1]) < h / 2 - 0.01)
+        ok = valid & inside
+        e = gain[ok].astype(np.float64) - 1.0
+        p = xy[ok].reshape(-1, 2).astype(np.float64)
+        wx = np.ones(len(e))
+        if extra is not None and len(extra[0]):
+            p = np.concatenate([p, np.asarray(extra[0], float).reshape(-1, 2)])
+            e = np.concatenate([e, np.asarray(extra[1], float) - 1.0])
+            wx = np.concatenate([wx, np.asarray(extra[2], float)])
         if self.last is not None:
-            c0 = np.array([self.last.x, self.last.y])
-            r0 = max(self.last.radius, 0.5 * self.nominal_radius)
+            reach = 2.2 * max(self.last.radius, 0.5 * self.nominal_radius) + 0.05
+            near = np.hypot(p[:, 0] - self.last.x, p[:, 1] - self.last.y) < reach
         else:
-            # Cold start: the brightest part of the board against a plane.
-            b = board_small[inside].astype(np.float64)
-            p = xy[inside]
-            A = np.c_[np.ones(len(p)), p]
-            coef = np.linalg.lstsq(A, b, rcond=None)[0]
-            ex = b / np.maximum(A @ coef, 1.0) - 1.0
-            # Clipped pixels are the brightest of all: count them in here.
-            i = int(np.argmax(ex))
-            if ex[i] < self.min_excess * 0.5:
-                return None
-            top = ex >= ex[i] - 0.5 * (ex[i] - np.median(ex))
-            c0 = np.average(p[top], axis=0, weights=ex[top] - ex[top].min() + 1e-6)
-            r0 = self.nominal_radius
-        fit = None
-        for _ in range(2):
-            reach = 2.6 * r0 if self.kind != "flat" else 1.8 * r0
-            sel = seen & (np.hypot(xy[..., 0] - c0[0], xy[..., 1] - c0[1]) < reach)
-            b = board_small[sel].astype(np.float64)
-            pts = xy[sel]
-            if len(b) < 30:
-                return None
-            if len(b) > self.max_points:
-                k = np.linspace(0, len(b) - 1, self.max_points).astype(np.int64)
-                b, pts = b[k], pts[k]
-            scale = float(np.median(b)) or 1.0
-            b = b / scale
-            basis = np.c_[np.ones(len(pts)), pts - c0]
-            s0 = [c0[0], c0[1], r0, self.last.gain if self.last else 0.5]
-            lo = [-w, -h, 0.01, 0.0]
-            hi = [w, h, max(w, h), 20.0]
-            s0 = np.clip(s0, np.array(lo) + 1e-6, np.array(hi) - 1e-6)
-            fit = least_squares(self._residual, s0, args=(b, basis, pts), bounds=(lo, hi), loss="soft_l1",
-                                f_scale=0.02, x_scale=[0.02, 0.02, 0.02, 0.1], max_nfev=40)
-            c_new = fit.x[:2]
-            moved = np.hypot(*(c_new - c0))
-            c0, r0 = c_new, fit.x[2]
-            if moved < 0.1 * r0:
-                break
-        cx, cy, r, g = fit.x
-        if g < self.min_excess:
+            near = np.ones(len(e), bool)
+        sel = near & (e > self.min_excess)
+        if np.count_nonzero(sel) < 8:
+            if self.last is not None:
+                # Lost in the window: look over the whole board once.
+                self.last = None
+                return self.detect(gain, xy, valid, extra)
+            return None
+        e, p, wx = e[sel], p[sel], wx[sel]
+        if self.kind == "gaussian":
+            fit = self._gaussian(e, p, None, wx)
+            # Seen only on one flank (robots and clipping hide the rest), a
+            # wider, weaker spot further off fits about as well: then the
+            # radius is held at the one of recent frames unless the data
+            # clearly say it changed.
+            r0 = self.radius_prior
+            if fit is None or abs(fit.radius / r0 - 1.0) > 0.15:
+                held = self._gaussian(e, p, r0, wx)
+                if held is not None and (fit is None or held.rms < 1.5 * fit.rms):
+                    fit = held
+        else:
+            fit = self._level(e, p)
+        if fit is None or fit.gain < self.min_excess or not (0.2 * self.nominal_radius < fit.radius
+                                                              < 5 * self.nominal_radius + 0.05):
             self.last = None
             return None
-        self.last = LightFit(cx, cy, r, g, fit.cost)
-        # intensity: the measured relative brightening at the spot centre.
-        return LightObs(float(cx), float(cy), float(r), float(g))
+        self.last = fit
+        self.radius_prior += 0.2 * (fit.radius - self.radius_prior)
+        return LightObs(float(fit.x), float(fit.y), float(fit.radius), float(fit.gain))
+
+    def _gaussian(self, e, p, radius: float | None = None, wx=None) -> LightFit | None:
+        """Weighted least squares of ln e = c0 + c1 x + c2 y + c3 (x^2 + y^2);
+        with ``radius`` given, c3 = -2 / radius^2 is held."""
+        o = np.average(p, axis=0, weights=e)   # centred coordinates, for conditioning
+        q = p - o
+        r2 = (q ** 2).sum(1)
+        y = np.log(e)
+        c3 = None if radius is None else -2.0 / radius ** 2
+        A = np.c_[np.ones(len(q)), q, r2] if c3 is None else np.c_[np.ones(len(q)), q]
+        t = y if c3 is None else y - c3 * r2
+        # var(ln e) ~ sigma^2 / e^2: weight by e^2.
+        wgt = e * e * (1.0 if wx is None else wx)
+        for _ in range(3):
+            sw = np.sqrt(wgt)[:, None]
+            c, *_ = np.linalg.lstsq(A * sw, t * sw[:, 0], rcond=None)
+            cc3 = c[3] if c3 is None else c3
+            if cc3 >= 0:
+                return None
+            # Drop cells that disagree strongly (a shadow or robot the mask missed).
+            res = t - A @ c
+            rms = float(np.sqrt(np.average(res ** 2, weights=wgt)))
+            keep = np.abs(res) < max(3.0 * rms, 0.05)
+            if keep.all():
+                break
+            A, t, wgt = A[keep], t[keep], wgt[keep]
+            if len(t) < 12:
+                return None
+        cx, cy = -c[1] / (2 * cc3), -c[2] / (2 * cc3)
+        rad = float(np.sqrt(-2.0 / cc3))
+        gain = float(np.exp(c[0] - cc3 * (cx * cx + cy * cy)))
+        return LightFit(float(cx + o[0]), float(cy + o[1]), rad, gain, len(t), rms)
+
+    def _level(self, e, p) -> LightFit | None:
+        peak = float(np.percentile(e, 97))
+        band = (e > 0.3 * peak) & (e < 0.7 * peak)
+        if np.count_nonzero(band) < 12:
+            return None
+        wgt = 1.0 - np.abs(e[band] / peak - 0.5) / 0.2
+        cx, cy, r = _circle_fit(p[band], np.clip(wgt, 0.05, None))
+        if self.kind == "flat":
+            return LightFit(cx, cy, r, peak, int(np.count_nonzero(band)))
+        # Cone: the gain falls linearly with distance; a line through (d, e)
+        # gives peak and radius without relying on the few cells at the tip.
+        d = np.hypot(p[:, 0] - cx, p[:, 1] - cy)
+        use = e > 0.15 * peak
+        sol, *_ = np.linalg.lstsq(np.c_[np.ones(np.count_nonzero(use)), d[use]], e[use], rcond=None)
+        if sol[1] >= 0:
+            return None
+        return LightFit(cx, cy, float(-sol[0] / sol[1]), float(sol[0]), int(np.count_nonzero(band)))

@@ -15,7 +15,7 @@ import numpy as np
 
 from arena.config import PartConfig
 from arena.messages import PartState
-from arena.shapes import part_outline, part_radius
+from arena.shapes import part_outline
 
 from .mapping import PixelMap
 
@@ -47,6 +47,16 @@ def _detector():
 
 
 class PartTracker:
+    """Part poses from their markers.
+
+    Every frame: a marker search in a small full-resolution window around
+    each part's last marker. Every ``full_search_every`` frames, and every
+    few frames while a part is missing, a whole-image search on a downscaled
+    grey copy finds what moved unseen; its hits are refined in full-resolution
+    windows at once. A part whose marker is hidden (a robot on it, glare)
+    keeps its last pose and is listed in ``hidden``.
+    """
+
     def __init__(self, parts: tuple[PartConfig, ...], pixmap: PixelMap, z: float = 0.01,
                  full_search_every: int = 30):
         self.parts = tuple(parts)
@@ -54,58 +64,87 @@ class PartTracker:
         self.offsets = {p.id: marker_offset(p) for p in self.parts}
         self.pixmap = pixmap
         self.z = z
-        self.full_every = full_search_every
+        self.full_every = max(1, int(full_search_every))
         self.detector = _detector()
         self.last: dict[int, PartState] = {}
+        self.corners: dict[int, np.ndarray] = {}     # marker id -> last corners (full pixels)
+        self.hidden: set[int] = set()
+        self.side: dict[int, float] = {}   # part id -> marker side (metres) last seen
         self.frames = 0
 
-    def _rois(self, shape):
-        """Pixel windows around the last known poses, or None for a full search."""
-        if self.frames % self.full_every == 0 or len(self.last) < len(self.by_marker):
-            return None
-        h, w = shape
-        out = []
-        for part in self.by_marker.values():
-            st = self.last[part.id]
-            c = self.pixmap.to_pixels([[st.x, st.y]], self.z)[0]
-            rad = part_radius(part) * self.pixmap.px_per_m((st.x, st.y), self.z) * 1.2 + 20
-            x0, y0 = int(max(0, c[0] - rad)), int(max(0, c[1] - rad))
-            x1, y1 = int(min(w, c[0] + rad)), int(min(h, c[1] + rad))
-            if x1 - x0 > 16 and y1 - y0 > 16:
-                out.append((x0, y0, x1, y1))
-        return out
+    def reset(self):
+        self.last.clear()
+        self.corners.clear()
+        self.hidden.clear()
+        self.frames = 0
 
-    def detect(self, image: np.ndarray) -> tuple[PartState, ...]:
-        """Parts in a camera frame (BGR or grey, full resolution)."""
-        rois = self._rois(image.shape[:2])
-        self.frames += 1
-        found: dict[int, np.ndarray] = {}
-        windows = [(0, 0, image.shape[1], image.shape[0])] if rois is None else rois
-        for x0, y0, x1, y1 in windows:
-            win = image[y0:y1, x0:x1]
-            if win.ndim == 3:
-                win = cv2.cvtColor(win, cv2.COLOR_BGR2GRAY)
-            corners, ids, _ = self.detector.detectMarkers(win)
-            if ids is None:
-                continue
+    def _window(self, c: np.ndarray, shape, margin: float = 14.0):
+        h, w = shape
+        centre = c.mean(axis=0)
+        rad = float(np.max(np.linalg.norm(c - centre, axis=1))) * 1.5 + margin
+        x0, y0 = int(max(0, centre[0] - rad)), int(max(0, centre[1] - rad))
+        x1, y1 = int(min(w, centre[0] + rad + 1)), int(min(h, centre[1] + rad + 1))
+        return (x0, y0, x1, y1) if x1 - x0 > 12 and y1 - y0 > 12 else None
+
+    def _search(self, grey: np.ndarray, x0=0, y0=0, scale=1):
+        corners, ids, _ = self.detector.detectMarkers(grey)
+        out = {}
+        if ids is not None:
             for c, i in zip(corners, ids.ravel()):
                 if int(i) in self.by_marker:
-                    found[int(i)] = c.reshape(4, 2) + (x0, y0)
+                    out[int(i)] = c.reshape(4, 2).astype(np.float64) * scale + (scale - 1) / 2.0 + (x0, y0)
+        return out
+
+    def _refine(self, image: np.ndarray, guesses: dict) -> dict:
+        found = {}
+        for mid, c in guesses.items():
+            win = self._window(c, image.shape[:2])
+            if win is None:
+                continue
+            x0, y0, x1, y1 = win
+            roi = image[y0:y1, x0:x1]
+            if roi.ndim == 3:
+                roi = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
+            hit = self._search(roi, x0, y0)
+            if mid in hit:
+                found[mid] = hit[mid]
+        return found
+
+    def detect(self, image: np.ndarray, small_grey: np.ndarray | None = None, small_scale: int = 1
+               ) -> tuple[PartState, ...]:
+        """Parts in a camera frame (BGR or grey, full resolution); ``small_grey``
+        is a grey copy downscaled by ``small_scale`` for whole-image searches."""
+        k = self.frames
+        self.frames += 1
+        if not self.by_marker:
+            return ()
+        found = self._refine(image, {m: self.corners[m] for m in self.by_marker if m in self.corners})
+        missing = [m for m in self.by_marker if m not in found]
+        if k % self.full_every == 0 or (missing and k % 5 == 0):
+            if small_grey is not None and small_scale > 1:
+                coarse = self._search(small_grey, scale=small_scale)
+                coarse = {m: c for m, c in coarse.items() if m not in found}
+                found.update(self._refine(image, coarse))
+            else:
+                g = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+                found.update({m: c for m, c in self._search(g).items() if m not in found})
         states = []
         for mid, c in found.items():
             part = self.by_marker[mid]
+            self.corners[mid] = c
             t = self.pixmap.to_table(c, self.z)
+            self.side[part.id] = float(np.mean(np.linalg.norm(t - np.roll(t, 1, axis=0), axis=1)))
             # ArUco corner order: top-left, top-right, bottom-right, bottom-left.
             xdir = (t[1] - t[0]) + (t[2] - t[3])
             theta = math.atan2(xdir[1], xdir[0])
-            c, s_ = math.cos(theta), math.sin(theta)
+            cs, sn = math.cos(theta), math.sin(theta)
             o = self.offsets[part.id]
-            centre = t.mean(axis=0) - np.array([c * o[0] - s_ * o[1], s_ * o[0] + c * o[1]])
+            centre = t.mean(axis=0) - np.array([cs * o[0] - sn * o[1], sn * o[0] + cs * o[1]])
             st = PartState(part.id, part.shape, float(centre[0]), float(centre[1]), theta)
             self.last[part.id] = st
             states.append(st)
-        # A part whose marker is hidden this frame (a robot on it, glare) keeps
-        # its last pose: parts only move when pushed, slowly.
         seen = {s.id for s in states}
+        self.hidden = {pid for pid in self.last if pid not in seen}
+        # Parts move only when pushed, slowly: a hidden marker keeps the last pose.
         states += [s for pid, s in self.last.items() if pid not in seen]
         return tuple(sorted(states, key=lambda s: s.id))

@@ -1,7 +1,18 @@
 """One call per frame: ``Pipeline.process(frame) -> ArenaState``.
 
-Frame -> work image (downscaled so a robot is ~7 px in radius, grey) ->
-board model -> light spot, parts, robots -> table metres -> tracker.
+Per frame the full-resolution image is touched only by one 2x downscale (and
+small windows around the part markers):
+
+    frame -(halve)-> refinement colour + grey (robot radius ~8 px)
+          -(halve)-> detection grey (radius ~5 px) / board model
+                     -> ring template, peaks -> edge fit on the refinement grey
+          -(halve)-> light grid: gain = grey / board -> closed-form spot fit
+    markers in windows around the last poses -> parts
+    table metres (camera model, exact parallax per plane) -> tracker
+
+The board model is learned from reference frames (``learn_background``) or
+bootstrapped from the first frame, and kept current by a slow running update
+over bare-board pixels.
 """
 from __future__ import annotations
 
@@ -13,13 +24,15 @@ import cv2
 import numpy as np
 
 from arena.config import ArenaConfig
-from arena.messages import ArenaState
+from arena.messages import ArenaState, PartState
 from arena.models import CameraModel
 from arena.shapes import outline_on_table
 
+from .background import BackgroundModel, halve
 from .config import VisionConfig, camera_model, vision_config
 from .light import LightDetector
 from .mapping import PixelMap
+from .outline import OutlineTracker
 from .parts import PartTracker
 from .robots import RobotDetections, RobotDetectorParams, detect_robots
 from .sources import Frame
@@ -36,73 +49,190 @@ class PipelineStats:
     timings: dict = field(default_factory=dict)
 
 
+def _halvings(radius: float, target: float) -> int:
+    k = 0
+    while radius / 2 ** (k + 1) >= target:
+        k += 1
+    return k
+
+
+def _size_after(w: int, h: int, k: int) -> tuple[int, int]:
+    for _ in range(k):
+        w, h = w // 2, h // 2
+    return w, h
+
+
+def _disc_kernel(r: float) -> np.ndarray:
+    k = 2 * int(math.ceil(r)) + 1
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+
+
 class Pipeline:
     def __init__(self, cfg: ArenaConfig, camera: CameraModel | None = None, vcfg: VisionConfig | None = None):
         self.cfg = cfg
         self.vcfg = vcfg or vision_config(cfg)
         self.camera = camera or camera_model(cfg)
         rc = self.vcfg.robots
-        base = PixelMap(self.camera, 1)
-        r_px = cfg.robots.radius * base.px_per_m((0.0, 0.0), rc.z)
-        self.scale = max(1, int(round(r_px / rc.work_radius_px)))
-        self.pixmap = PixelMap(self.camera, self.scale)
-        self.robot_radius_work = r_px / self.scale
-        self.robot_params = RobotDetectorParams(self.robot_radius_work, min_score=rc.min_score,
-                                                lo=0.45 * rc.contrast, hi=rc.contrast, led=rc.led,
-                                                led_min=rc.led_min)
-        self.work_size = (self.camera.width // self.scale, self.camera.height // self.scale)
+        W, H = int(self.camera.width), int(self.camera.height)
+        self.full_map = PixelMap(self.camera, 1)
+        r_full = cfg.robots.radius * self.full_map.px_per_m((0.0, 0.0), rc.z)
+        self.robot_radius_px = r_full
+        self.ref_h = _halvings(r_full, rc.refine_radius_px)
+        self.det_h = _halvings(r_full / 2 ** self.ref_h, rc.detect_radius_px)
+        # The light grid: cells of about 8 camera pixels.
+        self.light_h = max(0, 3 - self.ref_h - self.det_h)
+        self.ref_scale = 2 ** self.ref_h
+        self.det_scale = self.ref_scale * 2 ** self.det_h
+        self.light_scale = self.det_scale * 2 ** self.light_h
+        self.ref_size = _size_after(W, H, self.ref_h)
+        self.det_size = _size_after(*self.ref_size, self.det_h)
+        self.light_size = _size_after(*self.det_size, self.light_h)
+        self.ref_map = PixelMap(self.camera, self.ref_scale)
+        self.det_map = PixelMap(self.camera, self.det_scale)
+        self.light_map = PixelMap(self.camera, self.light_scale)
+        self.robot_params = RobotDetectorParams(
+            r_full / self.det_scale, ref_factor=2 ** self.det_h, min_score=rc.min_score, rays=rc.rays,
+            led=rc.led, led_min=rc.led_min, led_offset=rc.led_offset, min_ring=rc.min_ring)
+        lw, lh = self.light_size
+        self._light_xy, _ = self.light_map.table_grid(self.light_scale, 0.0)
+        self._light_xy = self._light_xy[:lh, :lw].astype(np.float32)
+        self._radius_grid = self._radius_lookup(rc.z)
+        self._det_xy = None
+        self._ref_cells = None          # (xy, coin-cell brightness) of robots in the reference frames
+        self._cell_ref = np.zeros(0)    # by track id: coin-cell brightness with the lamp off (NaN: unknown)
         self.tracker = Tracker(self.vcfg.track)
-        self.parts = PartTracker(cfg.parts, self.pixmap, self.vcfg.parts.z, self.vcfg.parts.full_search_every)
+        self.parts = PartTracker(cfg.parts, self.full_map, self.vcfg.parts.z, self.vcfg.parts.full_search_every)
+        self.outlines = OutlineTracker(cfg.parts, self.full_map, self.vcfg.parts.z) if self.vcfg.parts.contour else None
         self.light = (LightDetector(cfg.light.profile, cfg.light.radius, cfg.table.width, cfg.table.height,
                                     self.vcfg.light.min_excess) if self.vcfg.light.enabled else None)
-        self._light_grid = None
+        self.background = BackgroundModel((self.det_size[1], self.det_size[0]), self.light_h,
+                                          self.vcfg.background.rate)
         self.last_state: ArenaState | None = None
         self.last_detections: RobotDetections | None = None
         self.stats = PipelineStats()
+        self._k = 0
 
-    # -- helpers
-    def _work_images(self, image: np.ndarray):
-        w, h = self.work_size
-        if self.scale > 1:
-            small = cv2.resize(image[:h * self.scale, :w * self.scale], (w, h), interpolation=cv2.INTER_AREA)
+    # ------------------------------------------------------------------ geometry
+    def _radius_lookup(self, z: float) -> np.ndarray:
+        """Robot radius in refinement pixels on a coarse grid over the image
+        (the lens makes it vary by a few per cent)."""
+        step = 64
+        W, H = self.camera.width, self.camera.height
+        us = np.arange(0, W + step, step, dtype=float).clip(0, W - 1)
+        vs = np.arange(0, H + step, step, dtype=float).clip(0, H - 1)
+        gu, gv = np.meshgrid(us, vs)
+        px = np.c_[gu.ravel(), gv.ravel()]
+        xy = self.full_map.to_table(px, z)
+        d = 0.005
+        q = self.full_map.to_pixels(np.concatenate([xy + [d, 0], xy - [d, 0], xy + [0, d], xy - [0, d]]), z)
+        n = len(xy)
+        s = 0.25 * (np.linalg.norm(q[:n] - q[n:2 * n], axis=1) + np.linalg.norm(q[2 * n:3 * n] - q[3 * n:], axis=1)) / d
+        r = self.cfg.robots.radius * s / self.ref_scale
+        r = np.where(np.isfinite(r), r, self.robot_radius_px / self.ref_scale)
+        return r.reshape(len(vs), len(us)).astype(np.float32)
+
+    def _radius_ref(self, uv: np.ndarray) -> np.ndarray:
+        px = self.ref_map.work_to_camera(uv) / 64.0
+        g = self._radius_grid
+        return cv2.remap(g, px[:, 0].astype(np.float32)[None], px[:, 1].astype(np.float32)[None], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
+
+    def _det_grid_xy(self) -> np.ndarray:
+        if self._det_xy is None:
+            # Only the lamp's smooth gain is evaluated on it: the light grid,
+            # interpolated, is exact enough and costs nothing to build.
+            self._det_xy = cv2.resize(self._light_xy, self.det_size, interpolation=cv2.INTER_LINEAR)
+        return self._det_xy
+
+    # ------------------------------------------------------------------ images
+    def _levels(self, image: np.ndarray):
+        ref = halve(image, self.ref_h) if self.ref_h else image
+        if ref.ndim == 3:
+            ref_grey = cv2.cvtColor(ref, cv2.COLOR_BGR2GRAY)
+            colour = ref
         else:
-            small = image
-        if small.ndim == 3:
-            return cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), small
-        return small, None
+            ref_grey, colour = ref, None
+        det = halve(ref_grey, self.det_h) if self.det_h else ref_grey
+        return colour, ref_grey, det
 
-    def _grid(self, small_shape, step):
-        if self._light_grid is None or self._light_grid[0] != small_shape:
-            h, w = small_shape
-            block = self.scale * step
-            ys = np.arange(h) * block + (block - 1) / 2.0
-            xs = np.arange(w) * block + (block - 1) / 2.0
-            gx, gy = np.meshgrid(xs, ys)
-            xy = self.pixmap.to_table(np.stack([gx, gy], -1).reshape(-1, 2), 0.0).reshape(h, w, 2)
-            self._light_grid = (small_shape, xy)
-        return self._light_grid[1]
-
-    def _part_mask(self, parts) -> np.ndarray | None:
+    def _part_mask(self, parts, grow: float = -0.002, level: str = "det") -> np.ndarray | None:
+        """uint8 mask at the detection (or light) resolution, 1 inside the
+        parts' outlines grown by ``grow`` metres (negative: shrunk, so a robot
+        pressed against an edge stays visible)."""
         if not parts:
             return None
-        w, h = self.work_size
-        mask = np.ones((h, w), np.uint8)
+        pixmap, (w, h) = (self.det_map, self.det_size) if level == "det" else (self.light_map, self.light_size)
+        mask = np.zeros((h, w), np.uint8)
         cfg_parts = {p.id: p for p in self.cfg.parts}
         for st in parts:
             p = cfg_parts.get(st.id)
             if p is None:
                 continue
-            # Shrunk by 2 mm: a robot pressed against the edge must stay visible.
             outline = outline_on_table(p, (st.x, st.y, st.theta))
             c = outline.mean(axis=0)
             d = outline - c
             n = np.linalg.norm(d, axis=1, keepdims=True)
-            outline = c + d * np.maximum(n - 0.002, 0) / np.maximum(n, 1e-9)
-            px = self.pixmap.camera_to_work(self.pixmap.to_pixels(outline, self.vcfg.parts.z))
-            cv2.fillPoly(mask, [np.round(px * 16).astype(np.int32)], 0, cv2.LINE_8, shift=4)
-        return mask.astype(bool)
+            outline = c + d * np.maximum(n + grow, 0) / np.maximum(n, 1e-9)
+            px = pixmap.camera_to_work(self.full_map.to_pixels(outline, self.vcfg.parts.z))
+            cv2.fillPoly(mask, [np.round(px * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
+        return mask
 
-    # -- the call
+    def _robot_mask(self, uv_ref: np.ndarray, size, scale_from_ref: float, radius: float) -> np.ndarray:
+        """uint8 mask of discs (robot and its shadow) around robot centres."""
+        w, h = size
+        m = np.zeros((h, w), np.uint8)
+        if len(uv_ref):
+            p = np.round((uv_ref + 0.5) / scale_from_ref - 0.5).astype(np.int64)
+            ok = (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
+            m[p[ok, 1], p[ok, 0]] = 1
+            m = cv2.dilate(m, _disc_kernel(radius))
+        return m
+
+    # ------------------------------------------------------------------ background
+    def learn_background(self, frames) -> None:
+        """Learn the bare board from reference frames (Frame objects or
+        images), best taken with the lamp off. Robots and marked parts in them
+        are found and painted over from the board around them."""
+        greys, masks, cells = [], [], []
+        for f in frames:
+            image = f.image if isinstance(f, Frame) else np.asarray(f)
+            self._check_shape(image)
+            colour, ref_grey, det = self._levels(image)
+            greys.append(det)
+            m, dets = self._objects_mask(image, colour, ref_grey, det)
+            masks.append(m)
+            cells.append(dets)
+        if not greys:
+            raise ValueError("learn_background needs at least one frame")
+        # The coin cells as they look with the lamp off: a robot's later
+        # brightness over this is the lamp's gain on it.
+        d = cells[0]
+        self._ref_cells = (self.ref_map.to_table(self.ref_map.work_to_camera(d.uv), self.vcfg.robots.z), d.cell)
+        mask = np.bitwise_or.reduce(np.stack(masks)) if len(masks) > 1 else masks[0]
+        self.background.set(BackgroundModel.from_images(greys, mask), "learned")
+
+    def _objects_mask(self, image, colour, ref_grey, det) -> np.ndarray:
+        pt = PartTracker(self.cfg.parts, self.full_map, self.vcfg.parts.z, 1)
+        parts = pt.detect(image, ref_grey, self.ref_scale)
+        pm = self._part_mask(parts, grow=0.006)
+        # Parts without a marker: around their configured pose, generously.
+        free = [PartState(p.id, p.shape, p.x, p.y, p.theta) for p in self.cfg.parts if p.marker is None]
+        if free:
+            fm = self._part_mask(free, grow=0.03)
+            pm = fm if pm is None else pm | fm
+        dets = detect_robots(det.astype(np.float32), ref_grey, self.robot_params, colour,
+                             None if pm is None else pm == 0, self._radius_ref)
+        m = self._robot_mask(dets.uv, self.det_size, 2 ** self.det_h, 1.8 * self.robot_params.radius)
+        if pm is not None:
+            m |= pm
+        return m, dets
+
+    def _check_shape(self, image):
+        if image.shape[:2] != (self.camera.height, self.camera.width):
+            raise ValueError(f"frame is {image.shape[1]}x{image.shape[0]}, camera model is "
+                             f"{self.camera.width}x{self.camera.height}")
+
+    # ------------------------------------------------------------------ the call
     def process(self, frame: Frame) -> ArenaState:
         t0 = time.perf_counter()
         self.stats.frames += 1
@@ -129,45 +259,157 @@ class Pipeline:
             return ArenaState(frame.stamp, frame.seq, stale=True)
         return ArenaState(s.stamp, frame.seq, s.robot_ids, s.robot_xy, s.robot_heading, s.parts, s.light, stale=True)
 
+    def _tick(self, name: str, t0: float) -> float:
+        t = time.perf_counter()
+        self.stats.timings[name] = self.stats.timings.get(name, 0.0) + (t - t0)
+        return t
+
     def _process(self, frame: Frame) -> ArenaState:
         image = frame.image
-        if image.shape[:2] != (self.camera.height, self.camera.width):
-            raise ValueError(f"frame is {image.shape[1]}x{image.shape[0]}, camera model is "
-                             f"{self.camera.width}x{self.camera.height}")
-        grey, colour = self._work_images(image)
-        from .robots import board_brightness
-        board = board_brightness(grey, self.robot_radius_work)
-        light = None
-        if self.light is not None:
-            xy = self._grid(board.small.shape, board.step)
-            # Clipped pixels say only "bright": the flanks of the spot carry its shape.
-            light = self.light.detect(board.small, xy, ~board.filled & (board.small < 250.0))
-        parts = self.parts.detect(image) if self.parts.by_marker else ()
-        mask = self._part_mask(parts)
-        det, _, _ = detect_robots(grey, self.robot_params, colour, mask, board)
-        self.last_detections = det
+        self._check_shape(image)
+        t = time.perf_counter()
+        colour, ref_grey, det = self._levels(image)
+        t = self._tick("levels", t)
+        bg = self.background
+        if not bg.ready:
+            bg.set(BackgroundModel.from_images([det], self._objects_mask(image, colour, ref_grey, det)[0]),
+                   "bootstrap")
+        norm = bg.normalise(det)
+        t = self._tick("background", t)
+        parts = self.parts.detect(image, ref_grey, self.ref_scale)
+        if self.outlines is not None and self.outlines.parts:
+            # Outline fits for parts without a marker, and for parts whose
+            # marker is too small for the angle (under 4 cm a side).
+            seen = {p.id: p for p in parts if p.id not in self.parts.hidden}
+            small = {i for i, sd in self.parts.side.items() if sd < 0.04 and i in seen}
+            unmarked = {p.id for p in self.cfg.parts if p.marker is None}
+            fits = self.outlines.detect(image, {i: seen[i].pose for i in small},
+                                        only=small | unmarked)
+            good = {f.id: f for f in fits if f.id in unmarked or f.id not in self.outlines.hidden}
+            parts = tuple(sorted([good.get(p.id, p) for p in parts] +
+                                 [f for i, f in good.items() if i in unmarked], key=lambda s: s.id))
+        pm = self._part_mask(parts)
+        t = self._tick("parts", t)
+        p = self.robot_params
+        dets = detect_robots(norm, ref_grey, p, colour, None if pm is None else pm == 0, self._radius_ref)
+        t = self._tick("robots", t)
         z = self.vcfg.robots.z
-        xy = self.pixmap.to_table(self.pixmap.work_to_camera(det.uv), z)
+        xy = self.ref_map.to_table(self.ref_map.work_to_camera(dets.uv), z)
         # Walls keep every robot on the table: anything beyond is clutter.
         hw = self.cfg.table.width / 2 - 0.4 * self.cfg.robots.radius
         hh = self.cfg.table.height / 2 - 0.4 * self.cfg.robots.radius
         on = (np.abs(xy[:, 0]) <= hw) & (np.abs(xy[:, 1]) <= hh)
         if not on.all():
-            det = RobotDetections(det.uv[on], det.score[on], det.led_uv[on])
+            dets = dets.subset(on)
             xy = xy[on]
-            self.last_detections = det
+        self.last_detections = dets
         heading = np.full(len(xy), np.nan)
-        lit = np.flatnonzero(np.isfinite(det.led_uv[:, 0]))
+        lit = np.flatnonzero(np.isfinite(dets.led_uv[:, 0]))
         if len(lit):
-            lxy = self.pixmap.to_table(self.pixmap.work_to_camera(det.led_uv[lit]), z)
+            lxy = self.ref_map.to_table(self.ref_map.work_to_camera(dets.led_uv[lit]), z)
             d = lxy - xy[lit]
             heading[lit] = np.arctan2(d[:, 1], d[:, 0])
+        t = self._tick("mapping", t)
+
         out = self.tracker.update(frame.stamp, xy, heading)
+        t = self._tick("tracking", t)
+        light = None
+        objects = None
+        ue = self.vcfg.background.update_every
+        k = self._k
+        self._k += 1
+        update = bool(ue) and k % ue == ue - 1
+        if self.light is not None or update:
+            objects = self._robot_mask(dets.uv, self.light_size, self.light_scale / self.ref_scale,
+                                       1.8 * p.radius / 2 ** self.light_h + 1.0)
+            if parts:
+                objects |= self._part_mask(parts, grow=0.008, level="light")
+        if self.light is not None:
+            light = self._light(det, objects, out, xy, dets.cell)
+        t = self._tick("light", t)
+        if update:
+            # One band of rows per update keeps the cost flat.
+            w, h = self.det_size
+            nb = 8
+            band = (k // ue) % nb
+            rows = slice(band * h // nb, (band + 1) * h // nb)
+            exclude = cv2.resize(objects, (w, h), interpolation=cv2.INTER_NEAREST)[rows]
+            gain = self.light.gain_at(self._det_grid_xy()[rows]) if self.light is not None else 1.0
+            bg.update(det[rows], gain, exclude, rows)
+        t = self._tick("background", t)
         return ArenaState(frame.stamp, frame.seq, out.ids, out.xy, out.heading, parts, light)
+
+    def _robot_gains(self, out, xy, cell, xy0):
+        """The lamp's gain on tracked robots: coin-cell brightness over the
+        same robot's brightness with the lamp off (from the reference frames,
+        or learned while the robot is outside the spot). Returns (xy, gain),
+        xy where the robot top's pixel ray meets the table (``xy0``): the
+        lamp sits by the camera, so that is where its profile is read."""
+        if not len(xy) or not len(out.ids):
+            return np.zeros((0, 2)), np.zeros(0)
+        from scipy.spatial import cKDTree
+        d, j = cKDTree(xy).query(out.xy, distance_upper_bound=0.003)
+        hit = np.isfinite(d) & out.detected
+        ids, txy, c, sxy = out.ids[hit], out.xy[hit], cell[j[hit]].astype(float), xy0[j[hit]]
+        # Track ids count up from 0: the lamp-off brightness lives in an array indexed by id.
+        if len(ids) and ids.max() >= len(self._cell_ref):
+            grow = np.full(int(ids.max()) + 1 - len(self._cell_ref) + 256, np.nan)
+            self._cell_ref = np.concatenate([self._cell_ref, grow])
+        ref = self._cell_ref
+        new = np.isnan(ref[ids])
+        if new.any() and self._ref_cells is not None and len(self._ref_cells[0]):
+            rd, rj = cKDTree(self._ref_cells[0]).query(txy[new], distance_upper_bound=0.004)
+            ok = np.isfinite(rd)
+            ref[ids[new][ok]] = self._ref_cells[1][rj[ok]]
+        g_now = np.ones(len(txy))
+        if self.light.last is not None:
+            g_now = np.asarray(self.light.gain_at(txy), float).reshape(-1)
+        # Outside the spot the robot shows its own lamp-off brightness.
+        dark = (g_now < 1.03) & (c < 245)
+        cur = ref[ids[dark]]
+        est = c[dark] / g_now[dark]
+        ref[ids[dark]] = np.where(np.isnan(cur), est, cur + 0.1 * (est - np.nan_to_num(cur)))
+        cref = ref[ids]
+        use = np.isfinite(cref) & (c < 245) & (cref > 5)
+        return sxy[use], c[use] / cref[use]
+
+    def _light(self, det: np.ndarray, objects: np.ndarray, out=None, xy=None, cell=None):
+        s = 2 ** self.light_h
+        lw, lh = self.light_size
+        grey_l = halve(det, self.light_h) if self.light_h else det
+        gain = cv2.divide(grey_l, self.background.light_board, dtype=cv2.CV_32F)
+        if s > 1:
+            k = cv2.getStructuringElement(cv2.MORPH_RECT, (s + 1, s + 1))
+            o = s // 2
+            hi = cv2.dilate(det, k)[o::s, o::s][:lh, :lw]
+        else:
+            hi = det
+        # Bare, unclipped board only: no robot, part or shadow in the cell.
+        valid = (hi < 235) & (objects == 0)
+        extra = None
+        if out is not None:
+            xy0 = self.ref_map.to_table(self.ref_map.work_to_camera(self.last_detections.uv), 0.0)
+            rxy, rg = self._robot_gains(out, xy, cell, xy0)
+            # A robot is one sample against a cell's 64 pixels of bare board.
+            extra = (rxy, rg, np.full(len(rg), 0.15))
+        return self.light.detect(gain, self._light_xy, valid, extra)
+
+    @property
+    def hidden_parts(self) -> set[int]:
+        """Ids of parts reported at their last pose because they were not seen
+        this frame (a robot on the marker, glare, a failed outline fit)."""
+        h = set(self.parts.hidden)
+        if self.outlines is not None:
+            unmarked = {p.id for p in self.cfg.parts if p.marker is None}
+            h |= self.outlines.hidden & unmarked
+        return h
 
     def reset(self):
         self.tracker.reset()
-        self.parts.last.clear()
+        self._cell_ref = np.zeros(0)
+        self.parts.reset()
+        if self.outlines is not None:
+            self.outlines.reset()
         if self.light is not None:
             self.light.last = None
         self.last_state = None

@@ -1,16 +1,25 @@
-"""Kilobot detection on a grey work image with a known robot radius.
+"""Kilobot detection: a ring template at low resolution, then the PCB's outer
+edge fitted along rays at a finer one.
 
-1. Board brightness: a max filter removes the dark robots; a second, much wider
-   one fills dense clusters where no board shows within a robot's reach. Both
-   run on a further downscaled copy, so the cost is negligible.
-2. Robot-ness: how much darker than the board each pixel is (a ratio, so the
-   light spot, vignetting and room-light gradients cancel), mapped to 0..1.
-3. Score: robot-ness averaged with a tent kernel of the robot's radius. Its
-   peaks sit on robot centres even when robots touch (the kernel of a robot
-   centre does not reach into its neighbours), unlike Hough circles.
-4. Peaks: local maxima over a window just wider than the radius, a size
-   check (a robot has board around it somewhere, a big dark blob does not),
-   then sub-pixel centres from a parabola through the score.
+Seen from above a Kilobot is a dark PCB ring around a bright coin cell. That
+pattern, not "a dark disc", is what separates robots packed edge to edge:
+
+1. Template score on the detection image (a robot ~5-10 px in radius):
+   ``(C - M) / C`` with C the mean over a box inside the coin cell and M the
+   mean over the square annulus around it (the dark ring). Two box filters,
+   O(1) per pixel, and a ratio, so the light spot, vignetting and clipping
+   cancel. Between two touching robots the centre box covers dark PCB, so the
+   score dips there and peaks sit on robot centres.
+2. Peaks: local maxima over a window of the robot's radius (touching robots
+   are a diameter apart), above ``min_score``.
+3. Edge fit on the refinement image: along ``rays`` rays from the peak, the
+   crossing of each ray's own midpoint between the dark ring and whatever lies
+   outside (board, shadowed board, light spot) gives one edge point. Rays that
+   run into a touching neighbour have no bright outside and drop out; the
+   centre follows from the rest with the radius held at the frame's robust
+   estimate. Everything is vectorised over robots (one cv2.remap per pass).
+4. LED: samples on the circle the LED sits on; the brightest coloured one
+   gives the direction the robot faces.
 """
 from __future__ import annotations
 
@@ -20,87 +29,62 @@ import cv2
 import numpy as np
 
 
-def _odd(x: float) -> int:
-    k = int(round(x))
-    return k + 1 if k % 2 == 0 else k
-
-
 @dataclass(frozen=True, eq=False)
 class RobotDetections:
-    uv: np.ndarray       # (N, 2) work-image pixels, sub-pixel
-    score: np.ndarray    # (N,) mean robot-ness on the disc, 0..1
-    led_uv: np.ndarray   # (N, 2) LED centroid in work pixels, NaN where none is lit
+    uv: np.ndarray        # (N, 2) refinement-image pixels, sub-pixel
+    score: np.ndarray     # (N,) template score, 0..1
+    led_uv: np.ndarray    # (N, 2) a point on the LED direction (refinement pixels), NaN where no LED is lit
+    fitted: np.ndarray    # (N,) bool: the edge fit converged (else the template peak is kept)
+    cell: np.ndarray      # (N,) coin-cell brightness (grey levels): it carries the lamp's gain on the robot
 
     def __len__(self):
         return len(self.uv)
 
+    def subset(self, keep) -> "RobotDetections":
+        return RobotDetections(self.uv[keep], self.score[keep], self.led_uv[keep], self.fitted[keep],
+                               self.cell[keep])
 
-@dataclass(frozen=True, eq=False)
-class BoardModel:
-    board: np.ndarray        # float32 work-size board brightness (robots removed)
-    small: np.ndarray        # float32, board at 1/step of the work size
-    filled: np.ndarray       # bool at small size: taken from the wide filter (no board in reach)
-    step: int
-
-
-def board_brightness(grey: np.ndarray, radius: float, step: int = 4) -> BoardModel:
-    h, w = grey.shape
-    sw, sh = max(1, w // step), max(1, h // step)
-    small = cv2.resize(grey, (sw, sh), interpolation=cv2.INTER_AREA)
-    rs = radius / step
-    # Closing (max then min filter) removes dark things smaller than the
-    # kernel and keeps the shape of bright ones: the light spot stays round.
-    k_near = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_odd(4.6 * rs), _odd(4.6 * rs)))
-    k_wide = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_odd(16 * rs), _odd(16 * rs)))
-    near = cv2.morphologyEx(small, cv2.MORPH_CLOSE, k_near).astype(np.float32)
-    wide = cv2.morphologyEx(small, cv2.MORPH_CLOSE, k_wide).astype(np.float32)
-    # Inside a dense cluster no board shows within the near kernel.
-    filled = near < 0.75 * wide
-    bg = np.where(filled, wide, near)
-    k = _odd(2 * rs)
-    bg = cv2.blur(bg, (k, k))
-    board = cv2.resize(bg, (w, h), interpolation=cv2.INTER_LINEAR)
-    return BoardModel(board, bg, filled, step)
+    @staticmethod
+    def empty() -> "RobotDetections":
+        return RobotDetections(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0))
 
 
-def robotness(grey: np.ndarray, board: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """0 where a pixel is at most ``lo`` darker than the board (relative), 1
-    from ``hi`` on."""
-    ratio = cv2.divide(grey.astype(np.float32), np.maximum(board, 1.0))
-    # darkness d = 1 - ratio; r = (d - lo) / (hi - lo)
-    a = -1.0 / (hi - lo)
-    b = (1.0 - lo) / (hi - lo)
-    r = cv2.addWeighted(ratio, a, ratio, 0.0, b)
-    return np.clip(r, 0.0, 1.0, out=r)
+@dataclass(frozen=True)
+class RobotDetectorParams:
+    radius: float              # robot radius in detection-image pixels
+    ref_factor: int = 1        # refinement pixels per detection pixel (a power of two)
+    min_score: float = 0.3     # template contrast (C - M) / C
+    rays: int = 24
+    min_rays: int = 4
+    min_ring: float = 0.8      # fraction of rays that must cross a dark ring
+    led: bool = True
+    led_min: float = 40.0      # LED chroma (max - min over BGR) above the ring's median
+    led_offset: float = 0.76   # LED distance from the centre, in robot radii (12.5 mm of 16.5 mm)
 
 
-def tent_score(r: np.ndarray, radius: float) -> np.ndarray:
-    k = _odd(radius)
-    s = cv2.blur(r, (k, k), borderType=cv2.BORDER_REPLICATE)
-    return cv2.blur(s, (k, k), borderType=cv2.BORDER_REPLICATE)
-
-
-def _ring_offsets(radius: float, n: int = 16) -> np.ndarray:
-    a = np.arange(n) * 2 * np.pi / n
-    return np.stack([np.cos(a), np.sin(a)], -1) * radius
-
-
-def _sample(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    h, w = img.shape[:2]
-    u = np.clip(np.round(uv[..., 0]).astype(np.int64), 0, w - 1)
-    v = np.clip(np.round(uv[..., 1]).astype(np.int64), 0, h - 1)
-    return img[v, u]
+def template_score(img: np.ndarray, radius: float) -> np.ndarray:
+    """Ring-template score (float32, same size as ``img``)."""
+    a = max(1, int(round(0.36 * radius)))
+    b = max(a + 1, int(round(0.78 * radius)))
+    ka, kb = 2 * a + 1, 2 * b + 1
+    c = cv2.boxFilter(img, cv2.CV_32F, (ka, ka), borderType=cv2.BORDER_REPLICATE)
+    big = cv2.boxFilter(img, cv2.CV_32F, (kb, kb), borderType=cv2.BORDER_REPLICATE)
+    na, nb = float(ka * ka), float(kb * kb)
+    # M = (big nb - c na) / (nb - na); score = (c - M) / c = (c nb - big nb) / (c (nb - na))
+    num = cv2.subtract(c, big)
+    den = cv2.max(c, 1e-3)
+    s = cv2.divide(num, den, scale=nb / (nb - na))
+    return s
 
 
 def find_peaks(score: np.ndarray, radius: float, min_score: float, mask: np.ndarray | None = None):
-    k = _odd(2.2 * radius)
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    m = cv2.dilate(score, kernel)
+    h = max(1, int(round(0.9 * radius)))
+    m = cv2.dilate(score, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * h + 1, 2 * h + 1)))
     peaks = (score >= m) & (score >= min_score)
     if mask is not None:
         peaks &= mask
     v, u = np.nonzero(peaks)
-    return u, v
+    return u.astype(np.int64), v.astype(np.int64)
 
 
 def subpixel(score: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -118,15 +102,15 @@ def subpixel(score: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.stack([u + np.clip(dx, -0.5, 0.5), v + np.clip(dy, -0.5, 0.5)], -1)
 
 
-def merge_close(uv: np.ndarray, score: np.ndarray, min_dist: float):
-    """Drop the weaker of any two peaks closer than ``min_dist`` (plateau ties)."""
+def merge_close(uv: np.ndarray, score: np.ndarray, min_dist: float) -> np.ndarray:
+    """Keep-mask dropping the weaker of any two peaks closer than ``min_dist``
+    (plateaus give several maxima for one robot)."""
+    keep = np.ones(len(uv), bool)
     if len(uv) < 2:
-        return np.ones(len(uv), bool)
+        return keep
     from scipy.spatial import cKDTree
     pairs = cKDTree(uv).query_pairs(min_dist, output_type="ndarray")
-    keep = np.ones(len(uv), bool)
     if len(pairs):
-        # Strongest first so a chain of ties keeps one representative per blob.
         order = np.argsort(-np.minimum(score[pairs[:, 0]], score[pairs[:, 1]]))
         for i, j in pairs[order]:
             if keep[i] and keep[j]:
@@ -134,108 +118,183 @@ def merge_close(uv: np.ndarray, score: np.ndarray, min_dist: float):
     return keep
 
 
-def refine_centroid(r: np.ndarray, uv: np.ndarray, radius: float, iters: int = 2) -> np.ndarray:
-    """Mean shift of the robot-ness inside a disc of the robot's radius: it
-    converges on the disc centre because a touching neighbour never enters a
-    window centred on the right place."""
-    if len(uv) == 0:
-        return uv
-    n = int(np.ceil(radius)) + 1
-    oy, ox = np.mgrid[-n:n + 1, -n:n + 1]
-    h, w = r.shape
-    for _ in range(iters):
-        base = np.round(uv).astype(np.int64)
-        fx = uv[:, 0] - base[:, 0]
-        fy = uv[:, 1] - base[:, 1]
-        xs = np.clip(base[:, 0, None, None] + ox, 0, w - 1)
-        ys = np.clip(base[:, 1, None, None] + oy, 0, h - 1)
-        patch = r[ys, xs]
-        dx = ox[None] - fx[:, None, None]
-        dy = oy[None] - fy[:, None, None]
-        # Soft-edged window: weight falls from 1 to 0 across the last pixel.
-        win = np.clip(radius + 0.5 - np.sqrt(dx * dx + dy * dy), 0.0, 1.0)
-        wgt = patch * win
-        tot = wgt.sum(axis=(1, 2))
-        ok = tot > 1e-6
-        sx = (wgt * dx).sum(axis=(1, 2))
-        sy = (wgt * dy).sum(axis=(1, 2))
-        step = np.zeros_like(uv)
-        step[ok, 0] = sx[ok] / tot[ok]
-        step[ok, 1] = sy[ok] / tot[ok]
-        uv = uv + np.clip(step, -1.0, 1.0)
-    return uv
+def _fit_centres(e, valid, cos, sin, r0):
+    """Least-squares centre shift (dx, dy) from edge radii e (N, K) with the
+    radius fixed to r0 (N,): e_k - r0 = dx cos_k + dy sin_k."""
+    w = valid.astype(np.float64)
+    res = np.where(valid, e - r0[:, None], 0.0)
+    a11 = (w * cos * cos).sum(1)
+    a12 = (w * cos * sin).sum(1)
+    a22 = (w * sin * sin).sum(1)
+    b1 = (w * res * cos).sum(1)
+    b2 = (w * res * sin).sum(1)
+    det = a11 * a22 - a12 * a12
+    good = det > 0.05 * np.maximum(w.sum(1), 1) ** 2 / 4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dx = np.where(good, (a22 * b1 - a12 * b2) / det, 0.0)
+        dy = np.where(good, (a11 * b2 - a12 * b1) / det, 0.0)
+    return dx, dy, good
 
 
-def led_centroids(colour: np.ndarray | None, uv: np.ndarray, radius: float, min_level: float) -> np.ndarray:
-    """LED centroid per robot from the colour image: the LED is the only
-    saturated or bright spot on a dark robot body."""
-    out = np.full((len(uv), 2), np.nan)
-    if colour is None or colour.ndim != 3 or len(uv) == 0:
+_RHO = np.arange(0.7, 1.33, 1.0 / 16.0).astype(np.float32)   # sample radii, in robot radii
+_J_IN = int(np.count_nonzero(_RHO <= 0.97))                    # inside: the PCB ring
+_J_OUT = int(np.argmax(_RHO >= 1.06))                          # outside: up to 1.3 R
+
+
+def edge_radii(img: np.ndarray, uv: np.ndarray, radius: np.ndarray, rays: int):
+    """Edge crossing distance along each ray: (e (N, K), valid (N, K), cos, sin, lo (N, K))."""
+    n = len(uv)
+    ang = np.arange(rays) * (2 * np.pi / rays)
+    cos, sin = np.cos(ang)[None, :], np.sin(ang)[None, :]
+    J = len(_RHO)
+    rho = radius.astype(np.float32)[:, None] * _RHO[None, :]                  # (N, J)
+    mx = uv[:, 0, None, None].astype(np.float32) + cos.astype(np.float32)[:, :, None] * rho[:, None, :]
+    my = uv[:, 1, None, None].astype(np.float32) + sin.astype(np.float32)[:, :, None] * rho[:, None, :]
+    # Maps one row per robot: cv2.remap takes fewer than 32767 rows.
+    V = cv2.remap(img, mx.reshape(n, rays * J), my.reshape(n, rays * J), cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_REPLICATE).reshape(n * rays, J)
+    inner = V[:, :_J_IN]
+    jmin = inner.argmin(axis=1)
+    m = n * rays
+    rows = np.arange(m)
+    lo = inner[rows, jmin].astype(np.float32)
+    hi = V[:, _J_OUT:].max(axis=1).astype(np.float32)
+    thr = 0.5 * (lo + hi)
+    thr_v = np.ceil(thr).astype(V.dtype) if V.dtype == np.uint8 else thr
+    above = (V >= thr_v[:, None]) & (np.arange(J)[None, :] > jmin[:, None])
+    first = above.argmax(axis=1)
+    valid = (first > 0) & (hi > 1.8 * lo + 4.0)
+    f = np.maximum(first, 1)
+    v0 = V[rows, f - 1].astype(np.float32)
+    v1 = V[rows, f].astype(np.float32)
+    t = np.clip((thr - v0) / np.maximum(v1 - v0, 1e-3), 0.0, 1.0)
+    e = (_RHO[f - 1] + t * np.float32(1.0 / 16.0)).reshape(n, rays) * radius[:, None]
+    return e, valid.reshape(n, rays), cos, sin, lo.reshape(n, rays)
+
+
+_CELL = np.r_[[0.0], 0.33 * np.cos(np.arange(12) * np.pi / 6)], np.r_[[0.0], 0.33 * np.sin(np.arange(12) * np.pi / 6)]
+
+
+def centre_level(img: np.ndarray, uv: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Mean brightness of the coin cell: its centre and a ring at 0.33 R
+    (the ring's mean does not change as the robot turns)."""
+    ox, oy = _CELL
+    mx = (uv[:, 0, None] + radius[:, None] * ox[None]).astype(np.float32)
+    my = (uv[:, 1, None] + radius[:, None] * oy[None]).astype(np.float32)
+    return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32).mean(1)
+
+
+def refine_centres(img: np.ndarray, uv: np.ndarray, radius: np.ndarray, rays: int = 24, iters: int = 1,
+                   min_rays: int = 4):
+    """Sub-pixel robot centres from the PCB's outer edge. Returns (uv, fitted,
+    ring, cell): ring is the fraction of rays whose ring is clearly darker
+    than the coin cell (about 1 for a robot, low for board beside a cluster),
+    cell the coin cell's mean brightness."""
+    n = len(uv)
+    if n == 0:
+        return uv, np.zeros(0, bool), np.zeros(0), np.zeros(0)
+    uv = uv.astype(np.float64).copy()
+    fitted = np.zeros(n, bool)
+    scale = 1.0
+    for it in range(iters):
+        e, valid, cos, sin, lo = edge_radii(img, uv, radius, rays)
+        # One apparent-radius factor per frame (blur and threshold move every edge alike).
+        ratio = e / radius[:, None]
+        if valid.sum() >= 8:
+            scale = float(np.median(ratio[valid]))
+        r0 = radius * scale
+        dx, dy, good = _fit_centres(e, valid, cos, sin, r0)
+        # One robust pass: rays far from the fitted circle (an LED's glow, a
+        # neighbour's bright housing) are dropped.
+        res = e - (r0[:, None] + dx[:, None] * cos + dy[:, None] * sin)
+        n_valid = valid.sum(1)
+        valid &= np.abs(res) < np.maximum(0.08 * radius[:, None], 0.75)
+        # A gap between three robots also looks like a bright middle in a dark
+        # ring, but its "edges" (the neighbours' coin cells) lie on no circle.
+        inliers = valid.sum(1) / np.maximum(n_valid, 1)
+        dx, dy, good = _fit_centres(e, valid, cos, sin, r0)
+        good &= valid.sum(1) >= min_rays
+        lim = 0.35 * radius
+        dx = np.clip(dx, -lim, lim)
+        dy = np.clip(dy, -lim, lim)
+        uv[good, 0] += dx[good]
+        uv[good, 1] += dy[good]
+        fitted = good
+    cell = centre_level(img, uv, radius)
+    ring = (lo < 0.55 * cell[:, None]).mean(1)
+    # A robot shows its edge on enough rays, and those lie on one circle.
+    ring = np.where(fitted & (inliers >= 0.7), ring, 0.0)
+    return uv, fitted, ring, cell
+
+
+def led_directions(colour: np.ndarray | None, uv: np.ndarray, radius: np.ndarray, offset: float,
+                   min_level: float, samples: int = 32) -> np.ndarray:
+    """Unit vectors (N, 2) from centre towards the lit LED, NaN where none is lit.
+
+    The LED sits on a known circle; a coloured LED shows as chroma there, a
+    white one as brightness above the ring's median."""
+    n = len(uv)
+    out = np.full((n, 2), np.nan)
+    if colour is None or colour.ndim != 3 or n == 0:
         return out
-    n = int(np.ceil(0.85 * radius))
-    oy, ox = np.mgrid[-n:n + 1, -n:n + 1]
-    inside = (ox * ox + oy * oy) <= (0.85 * radius) ** 2
-    h, w = colour.shape[:2]
-    base = np.round(uv).astype(np.int64)
-    xs = np.clip(base[:, 0, None, None] + ox, 0, w - 1)
-    ys = np.clip(base[:, 1, None, None] + oy, 0, h - 1)
-    patch = colour[ys, xs].astype(np.int16)
-    # Chroma (max - min) picks out a coloured LED; brightness above the body's
-    # median picks out a white one.
-    chroma = patch.max(-1) - patch.min(-1)
-    bright = patch.max(-1)
-    med = np.median(bright.reshape(len(uv), -1), axis=1)
-    level = np.maximum(chroma, bright - med[:, None, None] - 20)
-    wgt = np.clip(level - min_level, 0, None).astype(np.float64) * inside
-    tot = wgt.sum(axis=(1, 2))
-    ok = tot > 4 * min_level
-    cx = (wgt * ox).sum(axis=(1, 2))
-    cy = (wgt * oy).sum(axis=(1, 2))
-    out[ok, 0] = base[ok, 0] + cx[ok] / tot[ok]
-    out[ok, 1] = base[ok, 1] + cy[ok] / tot[ok]
-    # An LED sitting on the centre carries no heading.
-    off = np.hypot(out[:, 0] - uv[:, 0], out[:, 1] - uv[:, 1])
-    out[~(off > 0.15 * radius)] = np.nan
+    ang = np.arange(samples) * (2 * np.pi / samples)
+    ca, sa = np.cos(ang), np.sin(ang)
+    r = offset * radius
+    mx = (uv[:, 0, None] + r[:, None] * ca[None]).astype(np.float32)
+    my = (uv[:, 1, None] + r[:, None] * sa[None]).astype(np.float32)
+    p = cv2.remap(colour, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.int16)
+    chroma = p.max(-1) - p.min(-1)
+    bright = p.max(-1)
+    # The LED covers a few of the samples: the mean is the ring's own level.
+    level = np.maximum(chroma - chroma.mean(axis=1, keepdims=True),
+                       bright - bright.mean(axis=1, keepdims=True) - 20).astype(np.float32)
+    k = level.argmax(axis=1)
+    peak = level[np.arange(n), k]
+    # Circular mean of the samples around the peak (the LED spans a few samples).
+    w = np.clip(level - 0.4 * peak[:, None], 0, None)
+    d = (np.arange(samples)[None, :] - k[:, None] + samples // 2) % samples - samples // 2
+    w = np.where(np.abs(d) <= 3, w, 0.0)
+    vx = (w * ca[None]).sum(1)
+    vy = (w * sa[None]).sum(1)
+    ok = (peak >= min_level) & (np.hypot(vx, vy) > 0)
+    norm = np.hypot(vx, vy)
+    out[ok, 0] = vx[ok] / norm[ok]
+    out[ok, 1] = vy[ok] / norm[ok]
     return out
 
 
-@dataclass(frozen=True)
-class RobotDetectorParams:
-    radius: float            # robot radius in work pixels
-    min_score: float = 0.45
-    lo: float = 0.2          # relative darkness that is still board
-    hi: float = 0.45         # relative darkness of a robot's body
-    max_ring: float = 0.93    # robot-ness on a ring just outside: above this it is no single robot
-    led: bool = True
-    led_min: float = 40.0
+def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorParams,
+                  colour: np.ndarray | None = None, mask: np.ndarray | None = None,
+                  radius_ref: np.ndarray | None = None) -> RobotDetections:
+    """Robots in one frame.
 
-
-def detect_robots(grey: np.ndarray, p: RobotDetectorParams, colour: np.ndarray | None = None,
-                  mask: np.ndarray | None = None, board: BoardModel | None = None):
-    """Robots in a grey work image. ``mask`` (bool, work size) marks where
-    robots may be (False over parts). Returns (RobotDetections, BoardModel, robotness)."""
-    board = board or board_brightness(grey, p.radius)
-    r = robotness(grey, board.board, p.lo, p.hi)
-    if mask is not None:
-        r = np.where(mask, r, 0.0).astype(np.float32)
-    s = tent_score(r, p.radius)
-    u, v = find_peaks(s, p.radius, p.min_score * 0.56)
-    uv = subpixel(s, u, v)
-    uv = refine_centroid(r, uv, p.radius)
-    disc = _disc_mean(r, uv, p.radius)
-    ring = _sample(r, uv[:, None, :] + _ring_offsets(1.12 * p.radius, 24)[None]).mean(axis=1)
-    ok = (disc >= p.min_score) & (ring <= p.max_ring)
-    uv, disc = uv[ok], disc[ok]
-    keep = merge_close(uv, disc, 1.2 * p.radius)
-    uv, disc = uv[keep], disc[keep]
-    led = led_centroids(colour, uv, p.radius, p.led_min) if p.led else np.full((len(uv), 2), np.nan)
-    return RobotDetections(uv, disc, led), board, r
-
-
-def _disc_mean(r: np.ndarray, uv: np.ndarray, radius: float) -> np.ndarray:
-    if len(uv) == 0:
-        return np.zeros(0)
-    n = int(np.ceil(radius))
-    oy, ox = np.mgrid[-n:n + 1, -n:n + 1]
-    inside = ((ox * ox + oy * oy) <= radius * radius).astype(np.float32)
-    return (_sample(r, uv[:, None, None, :] + np.stack([ox, oy], -1)[None]) * inside).sum(axis=(1, 2)) / inside.sum()
+    ``det_img``: float32 detection image (grey, ideally divided by the learned
+    board); ``ref_img``: uint8/float32 grey at ``p.ref_factor`` times the
+    detection resolution, with ``colour`` (BGR) of the same size for the LEDs;
+    ``mask`` (bool, detection size): where robots may be; ``radius_ref``:
+    callable uv -> robot radius (refinement px) when the lens makes it vary.
+    """
+    score = template_score(det_img, p.radius)
+    u, v = find_peaks(score, p.radius, p.min_score, mask)
+    if len(u) == 0:
+        return RobotDetections.empty()
+    uv = subpixel(score, u, v)
+    s = score[v, u].astype(np.float64)
+    keep = merge_close(uv, s, 1.0 * p.radius)
+    uv, s = uv[keep], s[keep]
+    f = p.ref_factor
+    uv = uv * f + (f - 1) / 2.0
+    rad = (np.full(len(uv), p.radius * f) if radius_ref is None else np.asarray(radius_ref(uv), float))
+    uv, fitted, ring, cell = refine_centres(ref_img, uv, rad, p.rays, min_rays=p.min_rays)
+    # Board beside a cluster scores on the template but has no dark ring all round.
+    keep = ring >= p.min_ring
+    uv, s, fitted, rad, cell = uv[keep], s[keep], fitted[keep], rad[keep], cell[keep]
+    # Two peaks that converged on the same robot.
+    keep = merge_close(uv, s + fitted, 1.2 * float(np.median(rad)) if len(rad) else 1.0)
+    uv, s, fitted, rad, cell = uv[keep], s[keep], fitted[keep], rad[keep], cell[keep]
+    if p.led:
+        d = led_directions(colour, uv, rad, p.led_offset, p.led_min)
+        led = uv + d * (p.led_offset * rad)[:, None]
+    else:
+        led = np.full((len(uv), 2), np.nan)
+    return RobotDetections(uv, s, led, fitted, cell)

@@ -47,6 +47,7 @@ def _speed(label, w, h, n, table, frames, seed):
         img, _, _ = feed()
         distinct.append(img)
     pipe = Pipeline(cfg, camera=feed.camera.model)
+    pipe.learn_background(feed.reference(2))
     cv2.setNumThreads(1)
     # First frame outside the clock: the whole-image marker search and grids.
     pipe.process(Frame(distinct[0], 0.0, 0))

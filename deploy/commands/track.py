@@ -28,6 +28,9 @@ def register(subparsers):
     p.add_argument("--overlay", default=None, help="overlay video to write (default: VIDEO stem + _overlay.mp4)")
     p.add_argument("--no-overlay", action="store_true", help="write the CSV only")
     p.add_argument("--overlay-width", type=int, default=960, help="overlay video width in pixels (default 960)")
+    p.add_argument("--background", action="append", default=[], metavar="IMAGE",
+                   help="reference image of the table with the lamp off (repeatable; default: learn the board "
+                        "from the first frame)")
     p.add_argument("--fps", type=float, default=None, help="frame rate to assume when the file carries none")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -68,6 +71,16 @@ def run(args) -> int:
     if (w, h) != (pipe.camera.width, pipe.camera.height):
         raise ConfigError(cfg.file, "camera.width",
                           f"the video is {w}x{h} but the camera model is {pipe.camera.width}x{pipe.camera.height}")
+    refs = []
+    for ref in args.background:
+        img = cv2.imread(str(ref), cv2.IMREAD_COLOR)
+        if img is None:
+            raise ConfigError(str(ref), None, "is not a readable image (--background)")
+        if img.shape[:2] != (h, w):
+            raise ConfigError(str(ref), None, f"is {img.shape[1]}x{img.shape[0]}, the video is {w}x{h} (--background)")
+        refs.append(img)
+    if refs:
+        pipe.learn_background(refs)
     stem = src_path.with_suffix("") if src_path.suffix else src_path
     csv_path = Path(args.csv) if args.csv else Path(f"{stem}_tracks.csv")
     ov_path = None if args.no_overlay else Path(args.overlay) if args.overlay else Path(f"{stem}_overlay.mp4")

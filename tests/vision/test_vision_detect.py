@@ -8,6 +8,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from vision_testkit import draw_frame, hex_cluster
+from vision.light import LightDetector, profile
 from vision.robots import RobotDetectorParams, detect_robots
 
 
@@ -16,18 +17,36 @@ def _match(found, truth, tol):
     return d, d < tol
 
 
+def _detect(img, R, **kw):
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    return detect_robots(grey.astype(np.float32), grey, RobotDetectorParams(R, **kw), img)
+
+
 def test_touching_robots_and_a_packed_cluster_under_the_light_are_separated():
     R = 9.0
     cluster = hex_cluster(37, (420, 260), 2 * R + 0.2)     # touching, hexagonally packed
     pair = np.array([[100.0, 400.0], [100.0 + 2 * R, 400.0]])
     lone = np.array([[120.0, 90.0], [650.0, 80.0], [640.0, 440.0]])
     truth = np.vstack([cluster, pair, lone])
-    img = draw_frame((720, 500), truth, R, light=(420, 260, 130, 0.6), vignetting=0.35, noise=2.0, blur=0.8)
-    det, _, _ = detect_robots(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), RobotDetectorParams(R), img)
+    # A bright spot on the cluster: the board clips, the robots do not.
+    img = draw_frame((720, 500), truth, R, light=(420, 260, 130, 0.8), vignetting=0.35, noise=2.0, blur=0.8)
+    det = _detect(img, R)
     d, ok = _match(det.uv, truth, 3.0)
     assert ok.all(), f"missed {np.count_nonzero(~ok)} of {len(truth)}"
     assert len(det) == len(truth)
-    assert np.sqrt(np.mean(d ** 2)) < 0.5
+    assert np.sqrt(np.mean(d ** 2)) < 0.3
+    assert det.fitted.all()
+
+
+def test_centres_are_sub_pixel_at_random_phases():
+    R = 8.0
+    rng = np.random.default_rng(4)
+    truth = np.array([[40.0 + 45 * i, 40.0 + 45 * j] for i in range(5) for j in range(4)])
+    truth += rng.uniform(-0.5, 0.5, truth.shape)
+    det = _detect(draw_frame((260, 210), truth, R, noise=1.0, blur=0.6), R)
+    d, ok = _match(det.uv, truth, 2.0)
+    assert ok.all() and len(det) == len(truth)
+    assert np.sqrt(np.mean(d ** 2)) < 0.15
 
 
 def test_led_offset_gives_the_heading():
@@ -35,9 +54,9 @@ def test_led_offset_gives_the_heading():
     centres = np.array([[60.0, 60.0], [160.0, 60.0], [60.0, 160.0], [160.0, 160.0]])
     ang = np.array([0.0, math.pi / 2, -2.0, 2.6])
     # Image y is down: a heading up the image is -y in pixels.
-    leds = centres + 0.7 * R * np.c_[np.cos(ang), -np.sin(ang)]
+    leds = centres + 0.76 * R * np.c_[np.cos(ang), -np.sin(ang)]
     img = draw_frame((220, 220), centres, R, leds=leds)
-    det, _, _ = detect_robots(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), RobotDetectorParams(R), img)
+    det = _detect(img, R)
     order = np.argmin(np.linalg.norm(det.uv[:, None] - centres[None], axis=2), axis=0)
     off = det.led_uv[order] - det.uv[order]
     got = np.arctan2(-off[:, 1], off[:, 0])
@@ -46,17 +65,100 @@ def test_led_offset_gives_the_heading():
 
 
 def test_an_unlit_robot_has_no_led_heading():
-    img = draw_frame((120, 120), [[60.0, 60.0]], 10.0)
-    det, _, _ = detect_robots(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), RobotDetectorParams(10.0), img)
+    det = _detect(draw_frame((120, 120), [[60.0, 60.0]], 10.0), 10.0)
     assert len(det) == 1 and np.isnan(det.led_uv).all()
 
 
-def test_a_big_dark_blob_is_no_robot():
-    img = np.full((200, 200, 3), 170, np.uint8)
+def test_a_big_dark_blob_and_a_plain_dark_disc_are_no_robots():
+    img = np.full((200, 260, 3), 170, np.uint8)
     cv2.rectangle(img, (50, 50), (150, 150), (60, 60, 60), -1)
-    det, _, _ = detect_robots(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), RobotDetectorParams(9.0), img)
-    inside = (det.uv[:, 0] > 62) & (det.uv[:, 0] < 138) & (det.uv[:, 1] > 62) & (det.uv[:, 1] < 138)
-    assert not inside.any()
+    cv2.circle(img, (210, 100), 9, (40, 40, 40), -1, cv2.LINE_AA)
+    det = _detect(img, 9.0)
+    assert len(det) == 0
+
+
+def test_gaussian_spot_fit_ignores_a_covered_centre():
+    # The lamp's gain on a grid of table points, its middle hidden (a cluster).
+    xs = np.linspace(-0.6, 0.6, 121)
+    gx, gy = np.meshgrid(xs, xs * 0.75)
+    xy = np.stack([gx, gy], -1)
+    c, r, A = np.array([0.12, -0.05]), 0.15, 0.5
+    d = np.hypot(gx - c[0], gy - c[1])
+    rng = np.random.default_rng(0)
+    gain = 1 + A * profile("gaussian", d, r) + rng.normal(0, 0.005, d.shape)
+    valid = d > 0.6 * r
+    det = LightDetector("gaussian", 0.15, 1.2, 0.9)
+    obs = det.detect(gain, xy, valid)
+    assert obs is not None
+    assert math.hypot(obs.x - c[0], obs.y - c[1]) < 0.003
+    assert abs(obs.radius - r) < 0.01 and abs(obs.intensity - A) < 0.05
+
+
+@pytest.mark.parametrize("kind", ["cone", "flat"])
+def test_cone_and_flat_spots_are_fitted_on_their_half_level(kind):
+    xs = np.linspace(-0.6, 0.6, 121)
+    gx, gy = np.meshgrid(xs, xs * 0.75)
+    c, r = np.array([-0.2, 0.1]), 0.18
+    d = np.hypot(gx - c[0], gy - c[1])
+    gain = 1 + 0.6 * profile(kind, d, r)
+    obs = LightDetector(kind, 0.18, 1.2, 0.9).detect(gain, np.stack([gx, gy], -1), np.ones_like(d, bool))
+    assert obs is not None and math.hypot(obs.x - c[0], obs.y - c[1]) < 0.004
+    assert abs(obs.radius - r) < 0.02
+
+
+def test_outline_fit_recovers_the_pose_of_a_T_with_a_robot_in_the_way():
+    from arena.config import config_from_dict
+    from arena.shapes import outline_on_table
+    from vision.outline import fit_outline
+    part = config_from_dict({"parts": [{"id": 0, "shape": "T", "width": 0.15, "height": 0.12, "thickness": 0.04,
+                                        "x": 0.0, "y": 0.0}]}, "a.toml").parts[0]
+    true = np.array([0.1, -0.05, 0.4])
+    o = outline_on_table(part, true)
+    t = np.linspace(0, 1, 40, endpoint=False)[:, None]
+    pts = np.concatenate([a + (b - a) * t for a, b in zip(o, np.roll(o, -1, axis=0))])
+    rng = np.random.default_rng(0)
+    pts = pts + rng.normal(0, 0.0004, pts.shape)
+    # A robot pressed against one edge bends 10 % of the boundary outward.
+    k = rng.choice(len(pts), len(pts) // 10, replace=False)
+    pts[k] += 0.012
+    pose, frac, rms = fit_outline(part, true + [0.01, -0.008, 0.08], pts)
+    assert np.hypot(*(pose[:2] - true[:2])) < 0.0005
+    assert abs(pose[2] - true[2]) < np.radians(0.3)
+    assert frac > 0.85
+
+
+@pytest.mark.parametrize("shape", ["L", "T"])
+def test_parts_without_markers_are_tracked_by_their_outline(shape):
+    from arena.config import config_from_dict
+    from deploy.vision_scenarios import TwinFeed
+    from vision.pipeline import Pipeline
+    from vision.sources import CallableSource
+    d = {"table": {"width": 0.5, "height": 0.4},
+         "robots": {"count": 6, "spawn_x": -0.1, "spawn_y": 0.0, "spawn_spread": 0.08},
+         "light": {"radius": 0.08, "x": 0.1, "y": 0.05},
+         "parts": [{"id": 0, "shape": shape, "width": 0.15, "height": 0.12, "thickness": 0.04, "x": 0.12,
+                    "y": 0.06, "theta_deg": 25, "marked": False}],
+         "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2}}
+    cfg = config_from_dict(d, "t.toml")
+    feed = TwinFeed(cfg, {}, fps=15.0, seed=2, frames=4)
+    # The part is not where the config says: the fit pulls it in.
+    feed.twin.place_part(0, 0.125, 0.056, math.radians(27))
+    pipe = Pipeline(cfg, camera=feed.camera.model)
+    pipe.learn_background(feed.reference(1))
+    st = [pipe.process(f) for f in CallableSource(feed, fps=15.0)][-1]
+    assert pipe.stats.errors == 0, pipe.stats.last_error
+    tp, sp = feed.truths[-1].part(0), st.part(0)
+    assert math.hypot(sp.x - tp.x, sp.y - tp.y) < 0.002
+    assert abs(math.degrees(sp.theta - tp.theta)) < 1.0
+    assert not pipe.outlines.hidden
+
+
+def test_no_spot_means_no_light():
+    xs = np.linspace(-0.6, 0.6, 61)
+    gx, gy = np.meshgrid(xs, xs)
+    gain = 1 + np.random.default_rng(1).normal(0, 0.01, gx.shape)
+    assert LightDetector("gaussian", 0.15, 1.2, 1.2).detect(gain, np.stack([gx, gy], -1),
+                                                             np.ones_like(gx, bool)) is None
 
 
 # --------------------------------------------------------------------------- rendered frames
@@ -64,39 +166,149 @@ def test_a_big_dark_blob_is_no_robot():
 sim_camera = pytest.importorskip("sim.camera")
 
 
-def _twin_case(count=12, spread=0.2, parts=True, seed=2, light_xy=(0.15, -0.12), **render):
+def _twin_case(count=12, spread=0.2, parts=True, seed=2, light_xy=(0.15, -0.12), light=None, frames=6,
+               **render):
     from arena.config import config_from_dict
     from deploy.vision_scenarios import TwinFeed
+    li = {"radius": 0.08, "x": light_xy[0], "y": light_xy[1]}
+    li.update(light or {})
     d = {"table": {"width": 0.5, "height": 0.4},
          "robots": {"count": count, "spawn_x": -0.05, "spawn_y": 0.0, "spawn_spread": spread},
-         "light": {"radius": 0.08, "x": light_xy[0], "y": light_xy[1]},
+         "light": li,
          "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2}}
     if parts:
         d["parts"] = [{"id": 0, "shape": "square", "size": 0.12, "x": 0.15, "y": 0.08, "theta_deg": 25,
                        "marker": 4}]
     cfg = config_from_dict(d, "test.toml")
-    return cfg, TwinFeed(cfg, render, fps=15.0, seed=seed, frames=6)
+    return cfg, TwinFeed(cfg, render, fps=15.0, seed=seed, frames=frames)
 
 
-def test_pipeline_on_rendered_frames_finds_robots_and_the_part():
+def test_pipeline_on_rendered_frames_finds_robots_the_part_and_the_light():
     from vision.pipeline import Pipeline
     from vision.sources import CallableSource
-    # Robots spread out, the light off to one side (a packed cluster under a
-    # clipped spot is the bench's "dense" scenario).
     cfg, feed = _twin_case()
     pipe = Pipeline(cfg, camera=feed.camera.model)
+    pipe.learn_background(feed.reference(2))
     states = [pipe.process(f) for f in CallableSource(feed, fps=15.0)]
+    assert pipe.stats.errors == 0, pipe.stats.last_error
     truth = feed.truths[-1]
     st = states[-1]
     d, ok = _match(st.robot_xy, truth.robot_xy, 0.005)
-    assert ok.all()
-    # Clutter at the edge of this small board can add one false robot.
-    assert st.n_robots <= truth.n_robots + 1
-    assert np.sqrt(np.mean(d ** 2)) < 0.0015
+    assert ok.all() and st.n_robots == truth.n_robots
+    assert np.sqrt(np.mean(d ** 2)) < 0.0006
     part = st.part(0)
     tp = truth.part(0)
     assert math.hypot(part.x - tp.x, part.y - tp.y) < 0.002
     assert abs(math.degrees(part.theta - tp.theta)) < 1.0
+    assert st.light is not None
+    assert math.hypot(st.light.x - truth.light.x, st.light.y - truth.light.y) < 0.003
+    # Headings from the LEDs.
+    i = np.argmin(np.linalg.norm(truth.robot_xy[:, None] - st.robot_xy[None], axis=2), axis=1)
+    err = np.abs(np.angle(np.exp(1j * (st.robot_heading[i] - truth.robot_heading))))
+    assert np.median(np.degrees(err)) < 5
     # Identities hold over the clip.
     ids = [tuple(s.robot_ids) for s in states[1:]]
     assert len(set(ids)) == 1
+
+
+def test_learned_board_paints_over_the_robots_in_the_reference():
+    from vision.pipeline import Pipeline
+    cfg, feed = _twin_case(parts=False)
+    pipe = Pipeline(cfg, camera=feed.camera.model)
+    pipe.learn_background(feed.reference(1))
+    board = pipe.background.board
+    img, _, truth = feed()
+    # Where the robots stand, the learned board is as bright as the board around.
+    uv = pipe.det_map.camera_to_work(truth.robot_top_px)
+    vals = board[np.round(uv[:, 1]).astype(int), np.round(uv[:, 0]).astype(int)]
+    assert np.all(vals > 0.85 * np.median(board))
+
+
+def test_dense_cluster_under_a_clipping_spot_is_fully_found():
+    from vision.pipeline import Pipeline
+    from vision.sources import CallableSource
+    # 30 robots packed under a spot bright enough to clip the board.
+    cfg, feed = _twin_case(count=30, spread=0.05, parts=False, light_xy=(-0.05, 0.0),
+                           light={"radius": 0.1}, frames=3, light_gain=0.9)
+    feed.twin.advance(6.0)
+    pipe = Pipeline(cfg, camera=feed.camera.model)
+    pipe.learn_background(feed.reference(1))
+    st = [pipe.process(f) for f in CallableSource(feed, fps=15.0)][-1]
+    truth = feed.truths[-1]
+    d, ok = _match(st.robot_xy, truth.robot_xy, 0.005)
+    assert ok.all() and st.n_robots == truth.n_robots
+    assert np.sqrt(np.mean(d ** 2)) < 0.001
+
+
+def test_a_robot_on_the_marker_keeps_the_part_at_its_last_pose():
+    from vision.pipeline import Pipeline
+    from vision.sources import Frame
+    cfg, feed = _twin_case(count=3)
+    pipe = Pipeline(cfg, camera=feed.camera.model)
+    img, t, truth = feed()
+    st = pipe.process(Frame(img, t, 0))
+    before = st.part(0)
+    assert not pipe.parts.hidden
+    # Cover the marker with a dark disc (a robot parked on it).
+    c = truth.marker_corners_px[0].mean(axis=0)
+    cv2.circle(img, (int(c[0]), int(c[1])), 40, (20, 20, 20), -1)
+    st = pipe.process(Frame(img, t + 0.1, 1))
+    assert pipe.parts.hidden == {0} and pipe.hidden_parts == {0}
+    assert st.part(0) == before
+
+
+def test_the_gap_between_three_robots_is_no_robot():
+    R = 10.0
+    # Three robots around a gap as wide as a robot: a bright middle ringed by dark PCB.
+    c = np.array([120.0, 110.0])
+    ang = np.radians([90, 210, 330])
+    truth = c + 2.05 * R * np.c_[np.cos(ang), np.sin(ang)]
+    det = _detect(draw_frame((240, 220), truth, R, noise=1.0, blur=0.6), R)
+    d, ok = _match(det.uv, truth, 2.0)
+    assert ok.all() and len(det) == 3
+
+
+def test_light_under_a_cluster_is_read_off_the_robot_tops():
+    from vision.pipeline import Pipeline
+    from vision.sources import CallableSource
+    # The whole spot falls on a packed cluster: no bare board in it.
+    cfg, feed = _twin_case(count=30, spread=0.05, parts=False, light_xy=(-0.05, 0.0),
+                           light={"radius": 0.07}, frames=4)
+    feed.twin.advance(6.0)
+    pipe = Pipeline(cfg, camera=feed.camera.model)
+    pipe.learn_background(feed.reference(1))
+    st = [pipe.process(f) for f in CallableSource(feed, fps=15.0)][-1]
+    t = feed.truths[-1].light
+    assert st.light is not None
+    assert math.hypot(st.light.x - t.x, st.light.y - t.y) < 0.003
+
+
+def test_bad_and_frozen_frames_give_the_last_state_marked_stale():
+    from vision.pipeline import Pipeline
+    from vision.sources import Frame
+    cfg, feed = _twin_case(count=4, parts=False)
+    pipe = Pipeline(cfg, camera=feed.camera.model)
+    img, t, _ = feed()
+    good = pipe.process(Frame(img, t, 0))
+    assert not good.stale and good.n_robots == 4
+    frozen = pipe.process(Frame(img, t + 0.1, 1, frozen=True))
+    assert frozen.stale and np.array_equal(frozen.robot_xy, good.robot_xy)
+    wrong = pipe.process(Frame(img[:100, :100], t + 0.2, 2))
+    assert wrong.stale and pipe.stats.errors == 1 and "camera model" in pipe.stats.last_error
+    again = pipe.process(Frame(img, t + 0.3, 3))
+    assert not again.stale and again.n_robots == 4
+
+
+def test_running_board_update_follows_a_change_in_room_light():
+    from vision.background import BackgroundModel
+    bg = BackgroundModel((40, 60), 1, rate=0.2)
+    true = np.full((40, 60), 180.0, np.float32)
+    bg.set(true * 0.93, "learned")
+    exclude = np.zeros((40, 60), np.uint8)
+    exclude[10:20, 10:20] = 1              # a robot sits here
+    for _ in range(25):
+        bg.update(true.astype(np.uint8), 1.0, exclude)
+    free = exclude == 0
+    assert np.allclose(bg.board[free], 180.0, atol=1.0)
+    assert np.allclose(bg.board[~free], 180.0 * 0.93, atol=0.5)
+    assert bg.light_board.shape == (20, 30)

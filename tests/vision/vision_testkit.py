@@ -1,5 +1,6 @@
-"""Frames drawn with cv2 for detector tests: dark Kilobot discs on a grey
-board, a light spot and vignetting, all at known positions."""
+"""Frames drawn with cv2 for detector tests: Kilobots (a dark PCB disc
+around a bright coin cell) on a grey board, a light spot and vignetting, all
+at known positions."""
 from __future__ import annotations
 
 import cv2
@@ -23,10 +24,11 @@ def hex_cluster(n: int, centre, spacing: float) -> np.ndarray:
     return np.asarray(pts[:n]) * spacing + np.asarray(centre)
 
 
-def draw_frame(size, centres_px, radius_px, *, board=170, robot=60, light=None, vignetting=0.0,
-               noise=0.0, blur=0.0, leds=None, seed=0, ss=4) -> np.ndarray:
+def draw_frame(size, centres_px, radius_px, *, board=170, robot=25, cell=110, cell_radius=0.6, light=None,
+               vignetting=0.0, noise=0.0, blur=0.0, leds=None, seed=0, ss=4) -> np.ndarray:
     """BGR frame; ``light`` = (cx, cy, r_px, gain) gaussian with r = 2 sigma;
-    ``leds`` = (N, 2) LED centres in pixels (green dots)."""
+    ``leds`` = (N, 2) LED centres in pixels (green dots); ``cell`` is the coin
+    cell's grey level (None: a plain dark disc)."""
     w, h = size
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     illum = np.ones((h, w), np.float32)
@@ -40,6 +42,8 @@ def draw_frame(size, centres_px, radius_px, *, board=170, robot=60, light=None, 
     for c in np.asarray(centres_px).reshape(-1, 2):
         cc = tuple(int(round((v + 0.5) * ss * 16 - 0.5 * 16)) for v in c)
         cv2.circle(big, cc, int(round(radius_px * ss * 16)), float(robot), -1, cv2.LINE_AA, shift=4)
+        if cell is not None:
+            cv2.circle(big, cc, int(round(cell_radius * radius_px * ss * 16)), float(cell), -1, cv2.LINE_AA, shift=4)
     refl = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
     img = np.dstack([refl * illum] * 3)
     if leds is not None:

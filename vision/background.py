@@ -1,0 +1,90 @@
+"""The static board as the camera sees it without robots, parts or the lamp.
+
+Room light, vignetting, glare, board smudges and the clutter at the board's
+edges do not move; once known, ``frame / board`` is 1 on bare board, the
+lamp's gain where the light spot falls, and well below 1 on robots and
+shadows. The model lives at the detection resolution (and a coarser copy for
+the light fit).
+
+Where it comes from:
+- ``learn(images)``: reference frames taken at start-up (best with the lamp
+  off, as a lab does): their per-pixel median, with the robots found in them
+  painted over from the surrounding board (cv2.inpaint), so robots standing
+  still at start-up do not become part of the board.
+- bootstrap: the first processed frame, the same way, when nothing was
+  learned (a lamp that is on then is taken as board until it moves).
+- ``update``: a slow running average over pixels that read as bare board
+  (not near a tracked robot or part, not clipped), after dividing out the
+  fitted lamp gain, so the model follows slow changes in room light.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def halve(img: np.ndarray, times: int = 1) -> np.ndarray:
+    """Downscale by 2**times; each halving averages 2 x 2 blocks exactly
+    (INTER_LINEAR at exactly one half samples the block centre)."""
+    for _ in range(times):
+        h, w = img.shape[:2]
+        img = cv2.resize(img, (w // 2, h // 2), interpolation=cv2.INTER_LINEAR)
+    return img
+
+
+class BackgroundModel:
+    def __init__(self, det_shape: tuple[int, int], light_halvings: int, rate: float = 0.05):
+        self.det_shape = det_shape            # (h, w) of the detection image
+        self.light_halvings = light_halvings  # detection image -> light grid
+        self.rate = rate
+        self.board: np.ndarray | None = None  # float32 (h, w), grey levels
+        self.light_board: np.ndarray | None = None
+        self.source = "none"                  # "learned", "bootstrap" or "none"
+        self.updates = 0
+
+    @property
+    def ready(self) -> bool:
+        return self.board is not None
+
+    def set(self, board: np.ndarray, source: str):
+        board = np.asarray(board, np.float32)
+        if board.shape != self.det_shape:
+            raise ValueError(f"background is {board.shape}, detection image is {self.det_shape}")
+        self.board = np.maximum(board, 1.0)
+        self._derive()
+        self.source = source
+
+    def _derive(self):
+        self.light_board = halve(self.board, self.light_halvings)
+
+    @staticmethod
+    def from_images(greys: list[np.ndarray], object_mask: np.ndarray | None) -> np.ndarray:
+        """Median of detection-scale grey frames with ``object_mask`` (uint8,
+        non-zero over robots and parts) filled in from the board around it."""
+        stack = np.stack([np.asarray(g, np.uint8) for g in greys])
+        med = stack[0] if len(stack) == 1 else np.median(stack, axis=0).astype(np.uint8)
+        if object_mask is not None and object_mask.any():
+            med = cv2.inpaint(med, object_mask.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+        return med.astype(np.float32)
+
+    def normalise(self, grey_det: np.ndarray) -> np.ndarray:
+        """grey / board at the detection resolution (float32)."""
+        return cv2.divide(grey_det, self.board, dtype=cv2.CV_32F)
+
+    def update(self, grey_det: np.ndarray, gain_det: np.ndarray | float, exclude: np.ndarray | None,
+               rows: slice = slice(None)):
+        """Blend bare-board pixels of this frame (or of its ``rows``) into the model.
+
+        ``grey_det``: the detection-scale grey of those rows; ``gain_det``:
+        the fitted lamp gain at each of its pixels (or a scalar); ``exclude``:
+        uint8/bool, non-zero near robots and parts."""
+        g = grey_det.astype(np.float32)
+        est = g / gain_det if np.ndim(gain_det) else g / float(gain_det)
+        b = self.board[rows]
+        ratio = est / b
+        ok = (np.abs(ratio - 1.0) < 0.12) & (g < 245)
+        if exclude is not None:
+            ok &= ~exclude.astype(bool)
+        b[ok] += self.rate * (est[ok] - b[ok])
+        self._derive()
+        self.updates += 1
