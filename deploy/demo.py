@@ -96,6 +96,12 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         from vision.sources import Frame
 
         pipeline = Pipeline(cfg, camera.model)
+        # As at the table: one reference frame of the board with the lamp off
+        # before the run, so the tracker knows the bare board under the light.
+        lx, ly = twin.light.state.x, twin.light.state.y
+        twin.set_light_target(lx, ly, 0.0)
+        twin.step(1)
+        pipeline.learn_background([camera.render(twin.scene())[0]])
     if opts.video:
         h = int(round(camera.model.height * opts.video_width / camera.model.width))
         video_path = opts.out_dir / "demo.mp4"

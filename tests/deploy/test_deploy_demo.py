@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from arena.config import config_from_dict, load_config
 from arena.messages import ArenaState, PartState
@@ -73,3 +74,15 @@ def test_baseline_holds_the_light_when_the_part_is_not_seen():
     stale = ArenaState(12.0, 3, np.arange(15), robots + 0.1, np.full(15, np.nan),
                        (PartState(0, "square", 0.0, 0.0, 0.0),), None, stale=True)
     assert ctrl.decide(stale).x == first.x
+
+
+@pytest.mark.slow
+def test_demo_loop_on_the_tracker_reaches_goal(tmp_path):
+    cfg = load_config(DEFAULT_CONFIG)
+    report = run_demo(cfg, DemoOptions(out_dir=tmp_path, video=False, quiet=True, state="tracker"))
+    assert report["success"], report
+    tr = report["tracking"]
+    assert tr["frames_without_part"] == 0
+    assert tr["median_robot_mm"] < 1.0 and tr["median_part_mm"] < 1.0
+    assert tr["mean_robots_seen"] > 0.99 * cfg.robots.count
+    assert report["light_final_state"] == "safe"
