@@ -7,7 +7,7 @@ parallax sliders, just ``z=0.034``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np

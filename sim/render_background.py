@@ -61,7 +61,6 @@ def _draw_clutter(img: np.ndarray, r: _Raster, opts: RenderOptions, rng: np.rand
     """Cables, tape and small objects at the board edges, the way a lab table looks."""
     w, h = opts.table_width / 2, opts.table_height / 2
     sh = 4
-    sc = 1 << sh
 
     def edge_point(inset):
         side = rng.integers(4)

@@ -15,7 +15,7 @@ import numpy as np
 
 from arena.config import PartConfig
 from arena.messages import PartState
-from arena.shapes import part_outline
+from arena.shapes import marker_layout
 
 from .mapping import PixelMap
 
@@ -23,19 +23,8 @@ DICTIONARY = cv2.aruco.DICT_4X4_50
 
 
 def marker_offset(part: PartConfig) -> np.ndarray:
-    """Where the marker centre sits in the part frame (origin at the centre of
-    mass, as arena.shapes defines it). Squares and rectangles carry it in the
-    middle; L, T and C on the thickest solid spot: the corner of an L, the
-    middle of a T's top bar, the middle of a C's back."""
-    w, h, t = part.width / 2, part.height / 2, part.thickness
-    if part.shape in ("square", "rect"):
-        c = np.zeros(2)
-    else:
-        c = {"L": np.array([-w + t / 2, -h + t / 2]), "T": np.array([0.0, h - t / 2]),
-             "C": np.array([-w + t / 2, 0.0])}[part.shape]
-    o = part_outline(part)
-    bbox_centre = (o.min(axis=0) + o.max(axis=0)) / 2
-    return c + bbox_centre
+    """Where the marker centre sits in the part frame (arena.shapes)."""
+    return marker_layout(part)[0]
 
 
 def _detector():

@@ -315,7 +315,6 @@ class CallableSource(FrameSource):
         else:
             image = out
             stamp = self._clock() if self._clock else self._i / self.fps
-        i = self._i
         self._i += 1
         return image, float(stamp), None, truth
 
