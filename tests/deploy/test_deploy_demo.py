@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from arena.config import config_from_dict, load_config
+from arena.config import load_config
 from arena.messages import ArenaState, PartState
 from controller.baseline import BaselineController, Goal
 from deploy.commands.demo import DEFAULT_CONFIG

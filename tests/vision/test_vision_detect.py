@@ -163,7 +163,6 @@ def test_no_spot_means_no_light():
 
 # --------------------------------------------------------------------------- rendered frames
 
-sim_camera = pytest.importorskip("sim.camera")
 
 
 def _twin_case(count=12, spread=0.2, parts=True, seed=2, light_xy=(0.15, -0.12), light=None, frames=6,

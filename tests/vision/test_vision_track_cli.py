@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-pytest.importorskip("sim.camera")
-
 from deploy.cli import main  # noqa: E402
 from deploy.vision_scenarios import Scenario, write_clip  # noqa: E402
 
