@@ -23,6 +23,7 @@ from controller.reps import reps_weights
 from controller.rollout import EnvFactory, RolloutRunner, Transitions, episode_specs
 from controller.sparse_gp import fit_weighted_sparse_gp
 from controller.train_config import TrainConfig
+from controller.value import ValueFunction
 
 __all__ = ["IterationStats", "TrainResult", "learn_policy", "train", "env_factory_for", "task_kwargs"]
 
@@ -38,6 +39,7 @@ class IterationStats:
     reps_accepted: bool
     rollout_s: float
     learn_s: float
+    light_radius: float = float("nan")  # of the light-circle start states this iteration
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -124,7 +126,8 @@ def learn_policy(pool: Transitions, behaviour: GPPolicy, cfg: TrainConfig, rng: 
     k_xz = np.exp(-0.5 * (ow * other_distances(pool.states.light, z.light, bw.light) + sw * d_z))
     gp = fit_weighted_sparse_gp(k_xz, k_xz[support], pool.actions / gpc.action_scale, reps.weights,
                                 prior_variance=gpc.prior_variance, noise_variance=gpc.noise_variance)
-    policy = GPPolicy(z, gp, bw, spec, gpc.action_scale, gpc.max_action, dict(metadata or {}))
+    value = ValueFunction(c_states, c_actions, theta, reps.theta_v, bw, spec)
+    policy = GPPolicy(z, gp, bw, spec, gpc.action_scale, gpc.max_action, dict(metadata or {}), value=value)
     return policy, reps
 
 
@@ -162,7 +165,7 @@ def train(cfg: TrainConfig, factory: EnvFactory | None = None, *, runner: Rollou
             t2 = time.perf_counter()
             n_eps = len(np.unique(new.episode))
             stats = IterationStats(it + 1, float(new.rewards.mean()), float(new.rewards.sum() / n_eps),
-                                   len(pool), reps.kl, reps.eta, reps.accepted, t1 - t0, t2 - t1)
+                                   len(pool), reps.kl, reps.eta, reps.accepted, t1 - t0, t2 - t1, radius)
             result.history.append(stats)
             result.policy = policy
             if progress:

@@ -12,15 +12,18 @@ With no position error the push frame is aligned with the part itself.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
 from arena.geometry import rot2, wrap_angle
-from controller.policy import GPPolicy
+from arena.messages import ArenaState, LightCommand
+from controller.policy import GPPolicy, load_policy
 
-__all__ = ["desired_w", "PushFrame", "MovementStep", "MovementPolicies"]
+__all__ = ["desired_w", "PushFrame", "MovementStep", "MovementPolicies", "load_movement_policies",
+           "PolicyController"]
 
 ROT_WEIGHT = 0.05
 
@@ -99,3 +102,76 @@ class MovementPolicies:
                                          frame.to_policy(robots - part_pose[:2]), rng)
         action = frame.to_world(a_local)
         return MovementStep(action, light + action, w, float(self.ws[idx]), idx, frame)
+
+
+def load_movement_policies(paths) -> MovementPolicies:
+    """Load policy files (e.g. square_w0.npz, square_w05.npz, square_w1.npz) as one set."""
+    return MovementPolicies([load_policy(p) for p in paths])
+
+
+class PolicyController:
+    """Drives the light with learned movement policies to bring one part to a goal pose.
+
+    ``decide(state)`` reads an ``ArenaState`` and returns a ``LightCommand``, like
+    the hand-coded baseline. The policies were learned with one light
+    displacement per ``decision_period`` seconds of arena time, so a new
+    displacement is taken only that often (by ``state.stamp``); in between the
+    last target is repeated. The displacement is applied to the light as seen in
+    the state, or to the last target when the light is not seen.
+    """
+
+    def __init__(self, policies: MovementPolicies, part: int, goal_xy, goal_theta: float, *,
+                 position_tolerance: float = 0.02, angle_tolerance: float = math.radians(10.0),
+                 decision_period: float = 1.0, intensity: float = 1.0, radius: float = 0.2,
+                 rng: np.random.Generator | None = None):
+        self.policies = policies
+        self.part = int(part)
+        self.goal = np.array([float(goal_xy[0]), float(goal_xy[1]), float(goal_theta)])
+        self.position_tolerance = float(position_tolerance)
+        self.angle_tolerance = float(angle_tolerance)
+        self.decision_period = float(decision_period)
+        self.intensity = float(intensity)
+        self.radius = float(radius)
+        self.rng = rng  # None: mean action
+        self.last_step: MovementStep | None = None
+        self._target: np.ndarray | None = None
+        self._next_decision = -math.inf
+        self.seq = 0
+
+    def reset(self) -> None:
+        self.last_step = None
+        self._target = None
+        self._next_decision = -math.inf
+        self.seq = 0
+
+    def at_goal(self, pose) -> bool:
+        e = self.goal[:2] - np.asarray(pose[:2], dtype=float)
+        return bool(np.linalg.norm(e) <= self.position_tolerance
+                    and abs(float(wrap_angle(self.goal[2] - pose[2]))) <= self.angle_tolerance)
+
+    def _command(self, state: ArenaState, xy, intensity: float) -> LightCommand:
+        self.seq += 1
+        return LightCommand(stamp=state.stamp, seq=self.seq, x=float(xy[0]), y=float(xy[1]),
+                            intensity=intensity, radius=self.radius)
+
+    def decide(self, state: ArenaState) -> LightCommand:
+        seen = next((p for p in state.parts if p.id == self.part), None)
+        light = None if state.light is None else np.array([state.light.x, state.light.y])
+        here = self._target if self._target is not None else light
+        if state.stale or seen is None or state.n_robots == 0:
+            if here is None:
+                return self._command(state, (0.0, 0.0), 0.0)
+            return self._command(state, here, self.intensity if self._target is not None else 0.0)
+        pose = np.array([seen.x, seen.y, seen.theta])
+        if self.at_goal(pose):
+            return self._command(state, here if here is not None else pose[:2], 0.0)
+        if state.stamp + 1e-9 < self._next_decision and self._target is not None:
+            return self._command(state, self._target, self.intensity)
+        base = light if light is not None else here
+        if base is None:
+            base = np.median(state.robot_xy, axis=0)
+        step = self.policies.act(pose, self.goal, base, state.robot_xy, self.rng)
+        self.last_step = step
+        self._target = step.light_target
+        self._next_decision = state.stamp + self.decision_period
+        return self._command(state, self._target, self.intensity)

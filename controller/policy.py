@@ -23,6 +23,7 @@ from arena.errors import ArenaError
 from controller.embedding import SupportEmbedding, SwarmBatch, mmd2_gram_fast
 from controller.kernels import Bandwidths, KernelSpec, StateBatch, other_distances
 from controller.sparse_gp import SparseGP
+from controller.value import ValueFunction
 
 __all__ = ["PolicyFileError", "GPPolicy", "save_policy", "load_policy", "read_metadata",
            "FORMAT", "VERSION"]
@@ -57,6 +58,8 @@ class GPPolicy:
     action_scale: float = 0.015
     max_action: float = 0.015
     metadata: dict = field(default_factory=dict)
+    # The critic and state value of the last training update (for value plots).
+    value: ValueFunction | None = None
 
     def __post_init__(self) -> None:
         self._embedding = None
@@ -128,7 +131,7 @@ class GPPolicy:
         return _clip_norm(mean[None] + std[None, :, None] * noise, self.max_action)
 
     # -- arrays for files and worker processes --------------------------------
-    def to_arrays(self) -> tuple[dict, dict]:
+    def to_arrays(self, *, include_value: bool = True) -> tuple[dict, dict]:
         meta = dict(self.metadata)
         meta.update({
             "format": FORMAT, "version": VERSION,
@@ -144,6 +147,9 @@ class GPPolicy:
             arrays = {"support_light": self.support.light, "support_points": self.support.swarm.points,
                       "support_counts": self.support.swarm.counts, "alpha": self.gp.alpha,
                       "chol_zz": self.gp.chol_zz}
+        if include_value and self.value is not None:
+            arrays.update(self.value.to_arrays())
+        meta["has_value"] = bool(include_value and self.value is not None)
         return arrays, meta
 
     @staticmethod
@@ -287,4 +293,31 @@ def _build(arrays: dict, meta: dict, source) -> GPPolicy:
     support = StateBatch(arrays["support_light"], SwarmBatch(pts, counts))
     gp = SparseGP(arrays["alpha"].astype(np.float64), arrays["chol_zz"].astype(np.float64),
                   float(meta["prior_variance"]), float(meta["noise_variance"]))
-    return GPPolicy(support, gp, bw, **common)
+    value = _build_value(arrays, meta, source, bw, spec)
+    return GPPolicy(support, gp, bw, **common, value=value)
+
+
+def _build_value(arrays: dict, meta: dict, source, bw: Bandwidths, spec: KernelSpec) -> ValueFunction | None:
+    if not meta.get("has_value"):
+        return None
+    for key in ValueFunction.ARRAY_KEYS:
+        if key not in arrays:
+            raise PolicyFileError(source, "missing array (metadata.has_value is true)", key=key)
+        a = arrays[key]
+        if a.dtype.kind not in "fiu" or not np.all(np.isfinite(a)):
+            raise PolicyFileError(source, "must hold finite numbers", key=key)
+    K = arrays["value_theta_v"].shape[0] if arrays["value_theta_v"].ndim == 1 else -1
+    expect = {"value_light": (K, 2), "value_counts": (K,), "value_actions": (K, 2), "value_theta_q": (K,),
+              "value_theta_v": (K,)}
+    for key, shape in expect.items():
+        if K < 1 or arrays[key].shape != shape:
+            raise PolicyFileError(source, f"has shape {arrays[key].shape}, expected {shape}", key=key)
+    pts, counts = arrays["value_points"], arrays["value_counts"]
+    if pts.ndim != 3 or pts.shape[0] != K or pts.shape[2] != 2:
+        raise PolicyFileError(source, f"has shape {pts.shape}, expected ({K}, Nmax, 2)", key="value_points")
+    if counts.min() < 1 or counts.max() > pts.shape[1]:
+        raise PolicyFileError(source, f"robot counts must be within 1..{pts.shape[1]}", key="value_counts")
+    centres = StateBatch(arrays["value_light"].astype(np.float64), SwarmBatch(pts, counts))
+    return ValueFunction(centres, arrays["value_actions"].astype(np.float64),
+                         arrays["value_theta_q"].astype(np.float64), arrays["value_theta_v"].astype(np.float64),
+                         bw, spec)

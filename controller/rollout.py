@@ -163,16 +163,17 @@ def _env_pool(factory: EnvFactory, n: int) -> list:
     return envs[:n]
 
 
-def run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int) -> list[dict]:
+def run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int, mean_action: bool = False) -> list[dict]:
     with threadpool_limits(limits=1, user_api="blas"):  # one worker per core already
-        return _run_chunk(factory, policy_payload, specs, n_steps)
+        return _run_chunk(factory, policy_payload, specs, n_steps, mean_action)
 
 
-def _run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int) -> list[dict]:
+def _run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int, mean_action: bool = False) -> list[dict]:
     """Run ``specs`` episodes in lockstep; one dict of arrays per episode.
 
     ``policy_payload`` is ``GPPolicy.to_arrays()`` (plain arrays and a dict) so
-    that nothing but numbers crosses the process boundary.
+    that nothing but numbers crosses the process boundary.  ``mean_action``
+    takes the policy mean (evaluation) instead of sampling (exploration).
     """
     policy = GPPolicy.from_arrays(*policy_payload, source="policy payload")
     envs = _env_pool(factory, len(specs))
@@ -188,7 +189,7 @@ def _run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int) -> list
             break
         states = StateBatch.from_observations(
             [{"light": lights[i][-1], "robots": robots[i][-1]} for i in active])
-        acts = policy.act_batch(states, [rngs[i] for i in active])
+        acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in active])
         still = []
         for i, a in zip(active, acts):
             obs, rew, term, trunc, _ = envs[i].step(a)
@@ -246,13 +247,16 @@ class RolloutRunner:
     def __exit__(self, *exc):
         self.close()
 
-    def run(self, policy: GPPolicy, specs: list[EpisodeSpec], n_steps: int, desc: str = "episodes") -> Transitions:
+    def run(self, policy: GPPolicy, specs: list[EpisodeSpec], n_steps: int, desc: str = "episodes", *,
+            mean_action: bool = False, factory: EnvFactory | None = None) -> Transitions:
+        """Episodes of ``specs``, in index order; ``factory`` overrides the runner's env."""
         from tqdm import tqdm
 
-        payload = policy.to_arrays()
+        factory = factory or self.factory
+        payload = policy.to_arrays(include_value=False)
+        # The same chunks everywhere: a batched decision over a different set of
+        # episodes rounds differently, and episodes would then depend on workers.
         size = self.episodes_per_chunk
-        if self._pool is None and self._client is None:
-            size = len(specs)
         chunks = [specs[i:i + size] for i in range(0, len(specs), size)]
         episodes = []
         bar = tqdm(total=len(specs), desc=desc, unit="ep", file=sys.stderr, disable=not self.progress,
@@ -260,21 +264,22 @@ class RolloutRunner:
         try:
             if self._client is not None:
                 from distributed import as_completed as dask_completed
-                futures = self._client.map(run_chunk, [self.factory] * len(chunks), [payload] * len(chunks),
-                                           chunks, [n_steps] * len(chunks), pure=False)
+                futures = self._client.map(run_chunk, [factory] * len(chunks), [payload] * len(chunks),
+                                           chunks, [n_steps] * len(chunks), [mean_action] * len(chunks),
+                                           pure=False)
                 for fut in dask_completed(futures):
                     eps = fut.result()
                     episodes.extend(eps)
                     bar.update(len(eps))
             elif self._pool is not None:
-                futures = [self._pool.submit(run_chunk, self.factory, payload, c, n_steps) for c in chunks]
+                futures = [self._pool.submit(run_chunk, factory, payload, c, n_steps, mean_action) for c in chunks]
                 for fut in as_completed(futures):
                     eps = fut.result()
                     episodes.extend(eps)
                     bar.update(len(eps))
             else:
                 for c in chunks:
-                    eps = run_chunk(self.factory, payload, c, n_steps)
+                    eps = run_chunk(factory, payload, c, n_steps, mean_action)
                     episodes.extend(eps)
                     bar.update(len(eps))
         finally:

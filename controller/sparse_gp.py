@@ -35,7 +35,7 @@ class SparseGP:
         k = self.prior_variance * np.atleast_2d(k_sz)
         if self.chol_zz.size == 0:
             return np.full(k.shape[0], np.sqrt(self.prior_variance + self.noise_variance))
-        v = solve_triangular(self.chol_zz, k.T, lower=True)
+        v = solve_triangular(self.chol_zz, k.T, lower=True, check_finite=False)
         var = self.prior_variance - (v ** 2).sum(0) + self.noise_variance
         return np.sqrt(np.maximum(var, self.noise_variance))
 

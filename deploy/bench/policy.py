@@ -1,11 +1,12 @@
 """Policy decision time, fast-MMD error and AC-REPS training wall time.
 
 Prints ``{"decide_ms": {"15": .., "100": .., "1000": ..}, "mmd_rel_err_1000": ..,
-"train_s": .., "train_iterations": .., "env": ..}``.  ``decide_ms`` is the median
+"rollout_profile": {..}, "train_s": .., "train_iterations": .., "env": ..}``.  ``decide_ms`` is the median
 time of one decision (swarm embedding + GP mean) against 300 support states;
 ``mmd_rel_err_1000`` the Frobenius relative error of the fast (grid) squared
 MMD between 1000-robot swarms and the 15-robot support swarms, against the
-exact sum.  Training is paper scale (15 robots, 50 episodes x 250 steps per
+exact sum.  ``rollout_profile`` splits one rollout step of a worker into the
+batched policy decision (5 episodes in lockstep) and the env step.  Training is paper scale (15 robots, 50 episodes x 250 steps per
 iteration, 20 iterations; ``--quick``: 3) on the env factory given by ``--env``.
 """
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.acreps import env_factory_for, train
+from controller.acreps import env_factory_for, task_kwargs, train
 from controller.embedding import RFFEmbedding, SupportEmbedding, SwarmBatch, mmd2_gram, mmd2_gram_fast
 from controller.kernels import Bandwidths, KernelSpec, StateBatch, state_kernel
 from controller.policy import GPPolicy
@@ -93,14 +94,32 @@ def _mmd_errors(policy: GPPolicy, rng) -> dict:
             "mmd_method": "grid (cloud-in-cell, spacing 0.25 sigma, bandwidth-corrected)"}
 
 
+def _rollout_profile(policy: GPPolicy, env_target: str, seed: int, batch: int = 5, steps: int = 100) -> dict:
+    """Per-step cost inside a rollout worker: the batched decision and one env step."""
+    factory = EnvFactory(env_target, task_kwargs(EnvFactory(env_target).resolve(), w=0.0, part="square",
+                                                 n_robots=15))
+    envs = [factory.make() for _ in range(batch)]
+    obs = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
+    rngs = [np.random.default_rng([seed, i]) for i in range(batch)]
+    t_dec = t_env = 0.0
+    for _ in range(steps):
+        t = time.perf_counter()
+        acts = policy.act_batch(StateBatch.from_observations(obs), rngs)
+        t_dec += time.perf_counter() - t
+        t = time.perf_counter()
+        obs = [e.step(a)[0] for e, a in zip(envs, acts)]
+        t_env += time.perf_counter() - t
+    return {"decision_ms_per_step_batch5": round(t_dec / steps * 1e3, 3),
+            "env_ms_per_episode_step": round(t_env / (steps * batch) * 1e3, 3),
+            "decision_share": round(t_dec / (t_dec + t_env), 3)}
+
+
 def run(args) -> dict:
     rng = np.random.default_rng(args.seed)
     print("building a 300-support policy", file=sys.stderr)
     policy = _policy(rng)
     result = {"decide_ms": _decide_ms(policy, rng)}
     result.update(_mmd_errors(policy, rng))
-    if args.no_train:
-        return result
     env = args.env
     label = env
     try:
@@ -108,6 +127,9 @@ def run(args) -> dict:
     except (ValueError, Exception) as e:  # noqa: BLE001 - any import failure means: use the toy env
         label = f"toy pushing env ({TOY_ENV.split(':')[0]}); {env} unavailable: {str(e).splitlines()[0]}"
         env = TOY_ENV
+    result["rollout_profile"] = _rollout_profile(policy, env, args.seed)
+    if args.no_train:
+        return result
     iterations = 3 if args.quick else 20
     cfg = TrainConfig().replace(run={"iterations": iterations, "episodes": 50, "steps": 250,
                                      "workers": args.workers, "seed": args.seed, "scheduler": args.scheduler})

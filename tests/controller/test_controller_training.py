@@ -58,7 +58,7 @@ def test_worker_processes_give_the_same_episodes_as_in_process():
 
 
 def test_dask_runner_matches_in_process():
-    distributed = pytest.importorskip("distributed")
+    import distributed
     factory = env_factory_for(small_config())
     policy = GPPolicy.prior()
     specs = episode_specs(np.random.SeedSequence(6), 3, ring_probability=0.5, light_radius=0.2)

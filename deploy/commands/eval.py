@@ -1,0 +1,132 @@
+"""``kbarena eval``: evaluate learned movement policies in the twin.
+
+``eval swarm-size``: a policy learned with one swarm size run (mean action)
+with others: average reward per step per size (the paper's Fig. 3), PNG + CSV.
+``eval push``: push the square +x by a distance from the same start states
+with the policy (and with ``--baseline`` the hand-coded controller), for each
+robot model: distance per minute and success rate, JSON + CSV.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from arena.errors import ConfigError
+
+
+def register(subparsers):
+    p = subparsers.add_parser("eval", help="evaluate learned policies in the twin", description=__doc__)
+    sub = p.add_subparsers(dest="eval", metavar="EVAL")
+    sub.required = True
+
+    s = sub.add_parser("swarm-size", help="reward per step for other swarm sizes (paper Fig. 3)",
+                       description="Run a policy with several swarm sizes (mean action); PNG and CSV.")
+    s.add_argument("--policy", required=True, help="policy file (.npz) written by `kbarena train`")
+    s.add_argument("--sizes", default="5,10,15,25,50,75,100,150,200",
+                   help="comma-separated swarm sizes (default: the paper's 5..200)")
+    s.add_argument("--episodes", type=int, default=100, help="episodes per size (default 100)")
+    s.add_argument("--steps", type=int, default=50, help="steps per episode (default 50)")
+    s.add_argument("--init", choices=("mixed", "light_circle", "ring"), default="mixed",
+                   help="initial-state heuristic (default mixed: ring or light circle, 50/50)")
+    s.add_argument("--light-radius", type=float, default=0.165,
+                   help="radius of the light circle around the part, m (default 0.165)")
+    s.add_argument("--model", choices=("direct", "phototaxis"), default="direct", help="robot model (direct)")
+    s.add_argument("--sample", action="store_true",
+                   help="sample actions with the policy's exploration noise (default: mean action, as the paper)")
+    s.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    s.add_argument("--scheduler", default="", help="dask.distributed scheduler address for the episodes")
+    s.add_argument("--seed", type=int, default=0, help="seed of the start states (0)")
+    s.add_argument("--out", default="swarm_size.png", help="PNG to write (CSV next to it)")
+    s.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    s.set_defaults(func=run_swarm_size)
+
+    q = sub.add_parser("push", help="push the square +x: policy against the baseline, both robot models",
+                       description="Push the square +x from the same start states; JSON + CSV.")
+    q.add_argument("--policy", action="append", required=True,
+                   help="policy file (.npz); repeat to give several w (the nearest w is used)")
+    q.add_argument("--baseline", action="store_true", help="also run the hand-coded baseline controller")
+    q.add_argument("--sample", action="store_true",
+                   help="also run the policy with its exploration noise (default: mean action only)")
+    q.add_argument("--seeds", type=int, default=20, help="start states (seeds 0..N-1, default 20)")
+    q.add_argument("--models", default="direct,phototaxis", help="robot models, comma-separated")
+    q.add_argument("--distance", type=float, default=0.3, help="push distance along +x, m (0.3)")
+    q.add_argument("--tolerance", type=float, default=0.03, help="success radius around the goal, m (0.03)")
+    q.add_argument("--time-limit", type=float, default=600.0, help="twin seconds per episode (600)")
+    q.add_argument("--robots", type=int, default=15, help="swarm size (15)")
+    q.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    q.add_argument("--out", default="push_eval.json", help="JSON to write (per-episode CSV next to it)")
+    q.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    q.set_defaults(func=run_push)
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise ConfigError(None, "--sizes", f"must be comma-separated whole numbers, got {text!r}") from None
+    if not sizes or min(sizes) < 1:
+        raise ConfigError(None, "--sizes", f"must be whole numbers >= 1, got {text!r}")
+    return sizes
+
+
+def _positive(name: str, value, minimum=1):
+    if value < minimum:
+        raise ConfigError(None, name, f"must be >= {minimum}, got {value}")
+
+
+def run_swarm_size(args) -> int:
+    from controller.policy import load_policy
+    from deploy.evaluation import plot_swarm_size, swarm_size_eval, write_rows_csv
+
+    sizes = _sizes(args.sizes)
+    for name in ("episodes", "steps", "workers"):
+        _positive(f"--{name}", getattr(args, name))
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise ConfigError(None, "--out", f"must be a .png file, got {args.out!r}")
+    policy = load_policy(args.policy)
+    rows = swarm_size_eval(policy, sizes, episodes=args.episodes, steps=args.steps, seed=args.seed,
+                           workers=args.workers, init=args.init, light_radius=args.light_radius,
+                           model=args.model, progress=not args.quiet, scheduler=args.scheduler or None,
+                           sample=args.sample)
+    n_train = policy.metadata.get("n_robots")
+    how = "sampled actions" if args.sample else "mean action"
+    plot_swarm_size(rows, out, f"w = {policy.w:g}, learned with {n_train} robots ({args.model}, {how})")
+    csv_path = write_rows_csv(out.with_suffix(".csv"), rows)
+    print(f"wrote {out} and {csv_path}", file=sys.stderr)
+    return 0
+
+
+def run_push(args) -> int:
+    from controller.policy import load_policy
+    from deploy.evaluation import PushTask, push_eval, summarise_push, write_rows_csv
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    bad = [m for m in models if m not in ("direct", "phototaxis")]
+    if bad or not models:
+        raise ConfigError(None, "--models", f"must be direct and/or phototaxis, got {args.models!r}")
+    _positive("--seeds", args.seeds)
+    _positive("--workers", args.workers)
+    _positive("--robots", args.robots)
+    if not 0.01 <= args.distance <= 1.0:
+        raise ConfigError(None, "--distance", f"must be within 0.01..1 m, got {args.distance}")
+    out = Path(args.out)
+    if out.suffix.lower() != ".json":
+        raise ConfigError(None, "--out", f"must be a .json file, got {args.out!r}")
+    metas = {p: load_policy(p).metadata for p in args.policy}  # reject bad files before any work
+    task = PushTask(distance=args.distance, tolerance=args.tolerance, time_limit=args.time_limit,
+                    robots=args.robots)
+    rows = push_eval(args.policy, baseline=args.baseline, seeds=args.seeds, models=tuple(models), task=task,
+                     workers=args.workers, progress=not args.quiet, sample=args.sample)
+    summary = summarise_push(rows)
+    report = {"task": task.__dict__, "policies": {p: {"w": m.get("w"), "iterations": m.get("iterations"),
+                                                      "robot_model": m.get("robot_model")}
+                                                  for p, m in metas.items()},
+              "summary": summary}
+    out.write_text(json.dumps(report, indent=2))
+    write_rows_csv(out.with_suffix(".csv"), rows)
+    json.dump(summary, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    print(f"wrote {out} and {out.with_suffix('.csv')}", file=sys.stderr)
+    return 0
