@@ -139,10 +139,14 @@ class PolicyController:
         self.seq = 0
 
     def reset(self) -> None:
+        self.restart()
         self.last_step = None
+        self.seq = 0
+
+    def restart(self) -> None:
+        """Start the next push from the light as seen, at once."""
         self._target = None
         self._next_decision = -math.inf
-        self.seq = 0
 
     def at_goal(self, pose) -> bool:
         e = self.goal[:2] - np.asarray(pose[:2], dtype=float)

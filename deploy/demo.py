@@ -22,6 +22,8 @@ from arena.geometry import wrap_angle
 from arena.shapes import part_radius
 from arena.light_config import light_driver_config
 from controller.baseline import BaselineController, BaselineParams, Goal
+from controller.movement import PolicyController, load_movement_policies
+from controller.routed import RoutedPolicyController
 from light_driver import open_light
 from sim.world import Twin
 
@@ -41,6 +43,9 @@ class DemoOptions:
     # "tracker": the controller acts on what the tracker sees in the twin's
     # rendered frames; "truth": on the twin's ground truth.
     state: str = "tracker"
+    # "baseline": the hand-coded gather-and-push controller; "policy": the
+    # shipped AC-REPS movement policies (square, w = 0, 0.5, 1).
+    controller: str = "baseline"
 
 
 def baseline_for(cfg: ArenaConfig) -> BaselineController:
@@ -76,10 +81,25 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+SHIPPED_POLICIES = ("square_w0.npz", "square_w05.npz", "square_w1.npz")
+
+
+def policy_controller_for(cfg: ArenaConfig, policy_dir: Path = POLICY_DIR) -> RoutedPolicyController:
+    """The shipped policies push; the baseline's router gathers the swarm and
+    brings it round to the part between pushes."""
+    movers = load_movement_policies([policy_dir / name for name in SHIPPED_POLICIES])
+    g = cfg.goal
+    mover = PolicyController(movers, g.part, (g.x, g.y), g.theta, position_tolerance=g.position_tolerance,
+                             angle_tolerance=g.angle_tolerance, decision_period=1.0,
+                             radius=cfg.light.radius, intensity=cfg.light.intensity)
+    return RoutedPolicyController(baseline_for(cfg), mover)
+
+
 def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     seed = cfg.sim.seed if opts.seed is None else opts.seed
     twin = Twin(cfg, seed=seed)
-    ctrl = baseline_for(cfg)
+    ctrl = baseline_for(cfg) if opts.controller == "baseline" else policy_controller_for(cfg)
     # The light goes through the same safety filter and dead-man as on the
     # table, on the arena's clock, so the demo obeys the same limits.
     light = open_light(light_driver_config(cfg), "twin", sink=twin, clock=lambda: twin.time,
@@ -134,13 +154,14 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         part = truth.part(cfg.goal.part)
         e_pos = math.hypot(cfg.goal.x - part.x, cfg.goal.y - part.y)
         e_rot = float(wrap_angle(cfg.goal.theta - part.theta))
-        trace.append((twin.time, part.x, part.y, part.theta, cmd.x, cmd.y, ctrl.phase))
+        phase = getattr(ctrl, "phase", "policy")
+        trace.append((twin.time, part.x, part.y, part.theta, cmd.x, cmd.y, phase))
         if writer is not None and twin.time >= next_frame:
             if img is None:
                 img, _ = camera.render(twin.scene())
             small = cv2.resize(img, (opts.video_width, int(round(img.shape[0] * opts.video_width / img.shape[1]))),
                                interpolation=cv2.INTER_AREA)
-            lines = [f"t = {twin.time:6.1f} s   phase: {ctrl.phase}",
+            lines = [f"t = {twin.time:6.1f} s   {opts.controller}: {phase}",
                      f"error {e_pos * 1000:5.0f} mm  {math.degrees(e_rot):+5.1f} deg"]
             writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines))
             frames += 1
@@ -151,7 +172,7 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         if twin.time >= cfg.goal.time_limit:
             break
         progress(twin.time, f"demo: t = {twin.time:5.0f} s  error {e_pos * 1000:4.0f} mm "
-                            f"{math.degrees(e_rot):+5.1f} deg  [{ctrl.phase}]")
+                            f"{math.degrees(e_rot):+5.1f} deg  [{phase}]")
         light.command(cmd)
         for _ in range(steps):
             light.tick()
@@ -179,6 +200,7 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         "video_frames": frames,
         "light_final_state": status.state,
         "state_source": opts.state,
+        "controller": opts.controller,
         "tracking": _summarise_tracking(track_errors) if track_errors else None,
         "wall_time_s": round(time.perf_counter() - wall0, 2),
     }

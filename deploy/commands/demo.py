@@ -22,6 +22,8 @@ def register(sub):
     p.add_argument("--state", choices=("tracker", "truth"), default="tracker",
                    help="what the controller acts on: the tracker on the twin's rendered frames, "
                         "or the twin's ground truth")
+    p.add_argument("--controller", choices=("baseline", "policy"), default="baseline",
+                   help="the hand-coded baseline, or the shipped learned movement policies")
     p.add_argument("--no-video", action="store_true", help="skip rendering the video")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
@@ -33,7 +35,7 @@ def run(args) -> int:
 
     out = args.out or default_out_dir()
     report = run_demo(cfg, DemoOptions(out_dir=out, seed=args.seed, video=not args.no_video, quiet=args.quiet,
-                                          state=args.state))
+                                          state=args.state, controller=args.controller))
     verdict = "reached the goal" if report["success"] else "did NOT reach the goal"
     t = report["time_to_goal_s"] if report["success"] else report["sim_time_s"]
     print(f"demo: {report['robots']} robots ({report['robot_model']}) {verdict} in {t:.0f} s of arena time; "
