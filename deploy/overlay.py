@@ -56,8 +56,12 @@ def draw_overlay(img: np.ndarray, cam: CameraModel, cfg: ArenaConfig, state: Are
     if command is not None:
         c = np.round(cam.project([[command.x, command.y, 0.0]])[0] * scale).astype(int)
         cv2.drawMarker(out, tuple(c), YELLOW, cv2.MARKER_CROSS, 18, 2, cv2.LINE_AA)
-    for i, line in enumerate(text or []):
-        org = (12, 28 + 26 * i)
-        cv2.putText(out, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 4, cv2.LINE_AA)
-        cv2.putText(out, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.7, WHITE, 1, cv2.LINE_AA)
+    if text:
+        # White text on a darkened band stays readable over board and glare alike.
+        font, size = cv2.FONT_HERSHEY_SIMPLEX, 0.6
+        width = max(cv2.getTextSize(line, font, size, 1)[0][0] for line in text)
+        band = out[:12 + 24 * len(text), :width + 24]
+        band[:] = (band * 0.35).astype(out.dtype)
+        for i, line in enumerate(text):
+            cv2.putText(out, line, (12, 24 + 24 * i), font, size, WHITE, 1, cv2.LINE_AA)
     return out
