@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
 
 import can
 import cantools
-import numpy as np
 
 from arena.models import LampModel
+
+from .moving_head import HeadState, MovingHead
 
 HB_OPERATIONAL = 5
 
@@ -39,25 +39,14 @@ def _checksum(arb_id: int, data: bytes) -> int:
     return _crc8(bytes((arb_id & 0xFF, (arb_id >> 8) & 0xFF)) + bytes(data[:7]))
 
 
-@dataclass
-class LampState:
-    pan: float
-    tilt: float
-    dimmer: float
-    shutter_open: bool
-    target_pan: float
-    target_tilt: float
-    faults: set = field(default_factory=set)
-
-    @property
-    def lit(self) -> bool:
-        return self.dimmer > 0.0 and self.shutter_open
+LampState = HeadState
 
 
-class CanLampEmulator:
+class CanLampEmulator(MovingHead):
     def __init__(self, bus: can.BusABC, dbc_path: str, lamp: LampModel, *, node_id: int = 1,
                  pan_rate_deg_s: float = 360.0, tilt_rate_deg_s: float = 270.0, timeout_s: float = 0.5,
                  status_hz: float = 20.0, heartbeat_hz: float = 10.0, beam_half_angle_deg: float = 4.0, sink=None):
+        super().__init__(lamp, pan_rate_deg_s, tilt_rate_deg_s, beam_half_angle_deg, sink)
         self.bus = bus
         self.db = cantools.database.load_file(str(dbc_path))
         self.cmd_msg = self.db.get_message_by_name("LAMP_CMD")
@@ -66,18 +55,9 @@ class CanLampEmulator:
         self.cmd_id = self.cmd_msg.frame_id + node_id
         self.status_id = self.status_msg.frame_id + node_id
         self.hb_id = self.hb_msg.frame_id + node_id
-        self.lamp = lamp
-        self.pan_rate, self.tilt_rate = pan_rate_deg_s, tilt_rate_deg_s
         self.timeout = timeout_s
         self.status_period = 1.0 / status_hz
         self.hb_period = 1.0 / heartbeat_hz
-        self.beam_half_angle = np.radians(beam_half_angle_deg)
-        self.sink = sink
-        mid_pan, mid_tilt = lamp.pan_range_deg / 2, lamp.tilt_offset_deg
-        self._st = LampState(mid_pan, mid_tilt, 0.0, False, mid_pan, mid_tilt)
-        self._lock = threading.Lock()
-        self._changed = threading.Condition(self._lock)
-        self._t = time.monotonic()
         self._last_ok: float | None = None
         self._counter: int | None = None
         self._tx_counter = 0
@@ -85,10 +65,6 @@ class CanLampEmulator:
         self.rejected = {"checksum": 0, "counter": 0}
         self.silent = False  # a test may mute status and heartbeat
         self.last_frame_time: float | None = None
-        self.lit_at: float | None = None
-        self.dark_at: float | None = None
-        self._was_lit = False
-        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="can-lamp-emulator", daemon=True)
         self._thread.start()
 
@@ -119,11 +95,8 @@ class CanLampEmulator:
         self._changed.notify_all()
 
     def _advance(self, now: float) -> None:
-        dt = max(0.0, now - self._t)
-        self._t = now
+        super()._advance(now)
         st = self._st
-        st.pan += float(np.clip(st.target_pan - st.pan, -self.pan_rate * dt, self.pan_rate * dt))
-        st.tilt += float(np.clip(st.target_tilt - st.tilt, -self.tilt_rate * dt, self.tilt_rate * dt))
         if self._last_ok is not None and now - self._last_ok > self.timeout and st.lit:
             st.dimmer, st.shutter_open = 0.0, False
             st.faults.add("fault_timeout")
@@ -182,42 +155,3 @@ class CanLampEmulator:
                 except (can.CanError, OSError):
                     pass
             self._tell_sink()
-
-    def state(self) -> LampState:
-        with self._lock:
-            self._advance(time.monotonic())
-            s = self._st
-            return LampState(s.pan, s.tilt, s.dimmer, s.shutter_open, s.target_pan, s.target_tilt, set(s.faults))
-
-    def spot(self) -> tuple[float, float, float, float]:
-        s = self.state()
-        xy = np.asarray(self.lamp.spot(s.pan, s.tilt), float).reshape(2)
-        dist = float(np.linalg.norm(np.append(xy, 0.0) - self.lamp.position)) if np.all(np.isfinite(xy)) else 0.0
-        return float(xy[0]), float(xy[1]), (s.dimmer if s.lit else 0.0), dist * float(np.tan(self.beam_half_angle))
-
-    def _tell_sink(self) -> None:
-        if self.sink is not None:
-            x, y, i, r = self.spot()
-            if np.isfinite(x) and np.isfinite(y):
-                self.sink.set_light_target(x, y, i, r)
-
-    def wait_for(self, predicate, timeout: float = 2.0) -> bool:
-        end = time.monotonic() + timeout
-        with self._lock:
-            while True:
-                if predicate(self._st):
-                    return True
-                left = end - time.monotonic()
-                if left <= 0:
-                    return False
-                self._changed.wait(left)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()

@@ -21,59 +21,34 @@ import select
 import threading
 import time
 import tty
-from dataclasses import dataclass
 
-import numpy as np
 
 from arena.light_config import FixtureConfig
 from arena.models import LampModel
 
-
-@dataclass
-class FixtureState:
-    pan: float
-    tilt: float
-    dimmer: float
-    shutter_open: bool
-    target_pan: float
-    target_tilt: float
-
-    @property
-    def lit(self) -> bool:
-        return self.dimmer > 0.0 and self.shutter_open
+from .moving_head import HeadState, MovingHead
 
 
-class DmxMovingHeadEmulator:
+FixtureState = HeadState
+
+
+class DmxMovingHeadEmulator(MovingHead):
     def __init__(self, lamp: LampModel, fixture: FixtureConfig | None = None, *, protocol: str = "enttec",
                  slots: int = 512, link_path: str | None = None, pan_rate_deg_s: float = 360.0,
                  tilt_rate_deg_s: float = 270.0, beam_half_angle_deg: float = 4.0, sink=None):
-        self.lamp = lamp
+        super().__init__(lamp, pan_rate_deg_s, tilt_rate_deg_s, beam_half_angle_deg, sink)
         self.fixture = fixture or FixtureConfig()
         self.protocol = protocol
         self.slots = slots
         self.link_path = link_path
-        self.pan_rate = pan_rate_deg_s
-        self.tilt_rate = tilt_rate_deg_s
-        self.beam_half_angle = np.radians(beam_half_angle_deg)
-        self.sink = sink
-        self._lock = threading.Lock()
-        self._changed = threading.Condition(self._lock)
-        mid_pan, mid_tilt = lamp.pan_range_deg / 2, lamp.tilt_offset_deg
-        self._st = FixtureState(mid_pan, mid_tilt, 0.0, False, mid_pan, mid_tilt)
-        self._t = time.monotonic()
         self.frames = 0
         self.params: bytes | None = None  # last label-4 payload
         self.bad_bytes = 0
         self.last_frame_time: float | None = None  # perf_counter of the last whole frame
         self.slots_seen: bytes | None = None
-        # perf_counter of the frame that switched the head on / off (for the bench)
-        self.lit_at: float | None = None
-        self.dark_at: float | None = None
-        self._was_lit = False
         self._master = self._slave = None
         self.slave_path: str | None = None
         self._buf = bytearray()
-        self._stop = threading.Event()
         self._open_pty()
         self._thread = threading.Thread(target=self._run, name="dmx-emulator", daemon=True)
         self._thread.start()
@@ -234,54 +209,6 @@ class DmxMovingHeadEmulator:
 
     # -- the modelled lamp ----------------------------------------------------------
 
-    def _advance(self, now: float) -> None:
-        dt = max(0.0, now - self._t)
-        self._t = now
-        st = self._st
-        st.pan += float(np.clip(st.target_pan - st.pan, -self.pan_rate * dt, self.pan_rate * dt))
-        st.tilt += float(np.clip(st.target_tilt - st.tilt, -self.tilt_rate * dt, self.tilt_rate * dt))
-
-    def state(self) -> FixtureState:
-        with self._lock:
-            self._advance(time.monotonic())
-            s = self._st
-            return FixtureState(s.pan, s.tilt, s.dimmer, s.shutter_open, s.target_pan, s.target_tilt)
-
-    def spot(self) -> tuple[float, float, float, float]:
-        """(x, y, intensity, radius) of the light on the table; intensity 0 when dark."""
-        s = self.state()
-        xy = self.lamp.spot(s.pan, s.tilt)
-        xy = np.asarray(xy, float).reshape(2)
-        dist = float(np.linalg.norm(np.append(xy, 0.0) - self.lamp.position)) if np.all(np.isfinite(xy)) else 0.0
-        return float(xy[0]), float(xy[1]), (s.dimmer if s.lit else 0.0), dist * float(np.tan(self.beam_half_angle))
-
-    def _tell_sink(self) -> None:
-        if self.sink is None:
-            return
-        x, y, i, r = self.spot()
-        if np.isfinite(x) and np.isfinite(y):
-            self.sink.set_light_target(x, y, i, r)
-
-    def wait_for(self, predicate, timeout: float = 2.0) -> bool:
-        """Block until ``predicate(state)`` holds after a decoded frame, or time out."""
-        end = time.monotonic() + timeout
-        with self._lock:
-            while True:
-                s = self._st
-                if predicate(s):
-                    return True
-                left = end - time.monotonic()
-                if left <= 0:
-                    return False
-                self._changed.wait(left)
-
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1.0)
+        super().close()
         self.vanish()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
