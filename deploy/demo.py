@@ -139,45 +139,48 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     success = False
     trace = []
     track_errors = []
-    while True:
-        truth = twin.truth(seq=seq)
-        img = None
-        if pipeline is not None:
-            img, _ = camera.render(twin.scene())
-            state = pipeline.process(Frame(img, twin.time, seq, "twin"))
-            track_errors.append(_tracking_error(state, truth))
-        else:
-            state = truth
-        seq += 1
-        cmd = ctrl.decide(state)
-        # Success and errors are judged on the truth, whatever the controller saw.
-        part = truth.part(cfg.goal.part)
-        e_pos = math.hypot(cfg.goal.x - part.x, cfg.goal.y - part.y)
-        e_rot = float(wrap_angle(cfg.goal.theta - part.theta))
-        phase = getattr(ctrl, "phase", "policy")
-        trace.append((twin.time, part.x, part.y, part.theta, cmd.x, cmd.y, phase))
-        if writer is not None and twin.time >= next_frame:
-            if img is None:
+    try:
+        while True:
+            truth = twin.truth(seq=seq)
+            img = None
+            if pipeline is not None:
                 img, _ = camera.render(twin.scene())
-            small = cv2.resize(img, (opts.video_width, int(round(img.shape[0] * opts.video_width / img.shape[1]))),
-                               interpolation=cv2.INTER_AREA)
-            lines = [f"t = {twin.time:6.1f} s   {opts.controller}: {phase}",
-                     f"error {e_pos * 1000:5.0f} mm  {math.degrees(e_rot):+5.1f} deg"]
-            writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines))
-            frames += 1
-            next_frame += opts.frame_every
-        if e_pos <= cfg.goal.position_tolerance and abs(e_rot) <= cfg.goal.angle_tolerance:
-            success = True
-            break
-        if twin.time >= cfg.goal.time_limit:
-            break
-        progress(twin.time, f"demo: t = {twin.time:5.0f} s  error {e_pos * 1000:4.0f} mm "
-                            f"{math.degrees(e_rot):+5.1f} deg  [{phase}]")
-        light.command(cmd)
-        for _ in range(steps):
-            light.tick()
-            twin.step(1)
-    light.shutdown()
+                state = pipeline.process(Frame(img, twin.time, seq, "twin"))
+                track_errors.append(_tracking_error(state, truth))
+            else:
+                state = truth
+            seq += 1
+            cmd = ctrl.decide(state)
+            # Success and errors are judged on the truth, whatever the controller saw.
+            part = truth.part(cfg.goal.part)
+            e_pos = math.hypot(cfg.goal.x - part.x, cfg.goal.y - part.y)
+            e_rot = float(wrap_angle(cfg.goal.theta - part.theta))
+            phase = getattr(ctrl, "phase", "policy")
+            trace.append((twin.time, part.x, part.y, part.theta, cmd.x, cmd.y, phase))
+            if writer is not None and twin.time >= next_frame:
+                if img is None:
+                    img, _ = camera.render(twin.scene())
+                small = cv2.resize(img, (opts.video_width, int(round(img.shape[0] * opts.video_width / img.shape[1]))),
+                                   interpolation=cv2.INTER_AREA)
+                lines = [f"t = {twin.time:6.1f} s   {opts.controller}: {phase}",
+                         f"error {e_pos * 1000:5.0f} mm  {math.degrees(e_rot):+5.1f} deg"]
+                writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines))
+                frames += 1
+                next_frame += opts.frame_every
+            if e_pos <= cfg.goal.position_tolerance and abs(e_rot) <= cfg.goal.angle_tolerance:
+                success = True
+                break
+            if twin.time >= cfg.goal.time_limit:
+                break
+            progress(twin.time, f"demo: t = {twin.time:5.0f} s  error {e_pos * 1000:4.0f} mm "
+                                f"{math.degrees(e_rot):+5.1f} deg  [{phase}]")
+            light.command(cmd)
+            for _ in range(steps):
+                light.tick()
+                twin.step(1)
+    finally:
+        # Dark first, whatever ended the run.
+        light.shutdown()
     status = light.status()
     if writer is not None:
         # Hold the final pose for a second so a viewer sees the result.
