@@ -15,7 +15,11 @@ Where it comes from:
   learned (a lamp that is on then is taken as board until it moves).
 - ``update``: a slow running average over pixels that read as bare board
   (not near a tracked robot or part, not clipped), after dividing out the
-  fitted lamp gain, so the model follows slow changes in room light.
+  fitted lamp gain, so the model follows slow changes in room light. What
+  was painted in at start-up is only a guess (it misses a glare peak under a
+  robot, or the rim of a robot's shadow that reached past the mask, by a few
+  per cent: as much as the lamp's gain on a spot's far flank); the first
+  clean sight of such a pixel replaces it outright.
 """
 from __future__ import annotations
 
@@ -39,23 +43,32 @@ class BackgroundModel:
         self.rate = rate
         self.board: np.ndarray | None = None  # float32 (h, w), grey levels
         self.light_board: np.ndarray | None = None
+        self.smooth_board: np.ndarray | None = None  # light grid, blurred: the room light's trend
         self.source = "none"                  # "learned", "bootstrap" or "none"
+        # Pixels painted in from the board around them (under robots and
+        # parts at start-up): a guess that misses the room light's curvature
+        # (a glare peak, the rim of a shadow), replaced at first clean sight.
+        self.guess: np.ndarray | None = None
         self.updates = 0
 
     @property
     def ready(self) -> bool:
         return self.board is not None
 
-    def set(self, board: np.ndarray, source: str):
+    def set(self, board: np.ndarray, source: str, guess: np.ndarray | None = None):
         board = np.asarray(board, np.float32)
         if board.shape != self.det_shape:
             raise ValueError(f"background is {board.shape}, detection image is {self.det_shape}")
         self.board = np.maximum(board, 1.0)
+        if guess is not None and np.shape(guess) != self.det_shape:
+            raise ValueError(f"painted-in mask is {np.shape(guess)}, detection image is {self.det_shape}")
+        self.guess = None if guess is None else np.asarray(guess, bool).copy()
         self._derive()
         self.source = source
 
     def _derive(self):
         self.light_board = halve(self.board, self.light_halvings)
+        self.smooth_board = cv2.GaussianBlur(self.light_board, (0, 0), 3.0)
 
     @staticmethod
     def from_images(greys: list[np.ndarray], object_mask: np.ndarray | None) -> np.ndarray:
@@ -85,6 +98,11 @@ class BackgroundModel:
         ok = (np.abs(ratio - 1.0) < 0.12) & (g < 245)
         if exclude is not None:
             ok &= ~exclude.astype(bool)
-        b[ok] += self.rate * (est[ok] - b[ok])
+        rate = self.rate
+        if self.guess is not None:
+            gs = self.guess[rows]
+            rate = np.where(gs[ok], 1.0, self.rate).astype(np.float32)
+            gs[ok] = False
+        b[ok] += rate * (est[ok] - b[ok])
         self._derive()
         self.updates += 1

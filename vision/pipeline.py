@@ -98,8 +98,8 @@ class Pipeline:
         self._light_xy = self._light_xy[:lh, :lw].astype(np.float32)
         self._radius_grid = self._radius_lookup(rc.z)
         self._det_xy = None
-        self._ref_cells = None          # (xy, coin-cell brightness) of robots in the reference frames
-        self._cell_ref = np.zeros(0)    # by track id: coin-cell brightness with the lamp off (NaN: unknown)
+        self._ref_cells = None          # (xy, coin-cell brightness over the board) of robots in the reference frames
+        self._cell_ref = np.zeros(0)    # by track id: coin-cell brightness over the board, lamp off (NaN: unknown)
         self.tracker = Tracker(self.vcfg.track)
         self.parts = PartTracker(cfg.parts, self.full_map, self.vcfg.parts.z, self.vcfg.parts.full_search_every)
         self.outlines = OutlineTracker(cfg.parts, self.full_map, self.vcfg.parts.z) if self.vcfg.parts.contour else None
@@ -204,12 +204,14 @@ class Pipeline:
             cells.append(dets)
         if not greys:
             raise ValueError("learn_background needs at least one frame")
-        # The coin cells as they look with the lamp off: a robot's later
-        # brightness over this is the lamp's gain on it.
-        d = cells[0]
-        self._ref_cells = (self.ref_map.to_table(self.ref_map.work_to_camera(d.uv), self.vcfg.robots.z), d.cell)
         mask = np.bitwise_or.reduce(np.stack(masks)) if len(masks) > 1 else masks[0]
-        self.background.set(BackgroundModel.from_images(greys, mask), "learned")
+        self.background.set(BackgroundModel.from_images(greys, mask), "learned", mask)
+        # The coin cells as they look with the lamp off, relative to the room
+        # light where they stand: a robot's later brightness (relative to the
+        # room light where it is then) over this is the lamp's gain on it.
+        d = cells[0]
+        self._ref_cells = (self.ref_map.to_table(self.ref_map.work_to_camera(d.uv), self.vcfg.robots.z),
+                           d.cell / self._board_at(d.uv))
 
     def _objects_mask(self, image, colour, ref_grey, det) -> np.ndarray:
         pt = PartTracker(self.cfg.parts, self.full_map, self.vcfg.parts.z, 1)
@@ -272,8 +274,8 @@ class Pipeline:
         t = self._tick("levels", t)
         bg = self.background
         if not bg.ready:
-            bg.set(BackgroundModel.from_images([det], self._objects_mask(image, colour, ref_grey, det)[0]),
-                   "bootstrap")
+            mask = self._objects_mask(image, colour, ref_grey, det)[0]
+            bg.set(BackgroundModel.from_images([det], mask), "bootstrap", mask)
         norm = bg.normalise(det)
         t = self._tick("background", t)
         parts = self.parts.detect(image, ref_grey, self.ref_scale)
@@ -339,6 +341,15 @@ class Pipeline:
         t = self._tick("background", t)
         return ArenaState(frame.stamp, frame.seq, out.ids, out.xy, out.heading, parts, light)
 
+    def _board_at(self, uv_ref: np.ndarray) -> np.ndarray:
+        """The room light (vignetting, glare, gradient) under robots at
+        refinement pixels ``uv_ref``: the board model smoothed over a few
+        robot sizes, so that a guess painted in under a robot weighs little."""
+        b = self.background.smooth_board
+        h, w = b.shape
+        p = np.round((uv_ref + 0.5) / 2 ** (self.det_h + self.light_h) - 0.5).astype(np.int64)
+        return b[p[:, 1].clip(0, h - 1), p[:, 0].clip(0, w - 1)].astype(np.float64)
+
     def _robot_gains(self, out, xy, cell, xy0):
         """The lamp's gain on tracked robots: coin-cell brightness over the
         same robot's brightness with the lamp off (from the reference frames,
@@ -351,6 +362,10 @@ class Pipeline:
         d, j = cKDTree(xy).query(out.xy, distance_upper_bound=0.003)
         hit = np.isfinite(d) & out.detected
         ids, txy, c, sxy = out.ids[hit], out.xy[hit], cell[j[hit]].astype(float), xy0[j[hit]]
+        # Room light and vignetting change a coin cell's brightness as much as
+        # the lamp does: brightness is kept relative to the board beneath it.
+        raw = c
+        c = c / self._board_at(self.last_detections.uv[j[hit]])
         # Track ids count up from 0: the lamp-off brightness lives in an array indexed by id.
         if len(ids) and ids.max() >= len(self._cell_ref):
             grow = np.full(int(ids.max()) + 1 - len(self._cell_ref) + 256, np.nan)
@@ -365,12 +380,12 @@ class Pipeline:
         if self.light.last is not None:
             g_now = np.asarray(self.light.gain_at(txy), float).reshape(-1)
         # Outside the spot the robot shows its own lamp-off brightness.
-        dark = (g_now < 1.03) & (c < 245)
+        dark = (g_now < 1.03) & (raw < 245)
         cur = ref[ids[dark]]
         est = c[dark] / g_now[dark]
         ref[ids[dark]] = np.where(np.isnan(cur), est, cur + 0.1 * (est - np.nan_to_num(cur)))
         cref = ref[ids]
-        use = np.isfinite(cref) & (c < 245) & (cref > 5)
+        use = np.isfinite(cref) & (raw < 245) & (cref > 0.02)
         return sxy[use], c[use] / cref[use]
 
     def _light(self, det: np.ndarray, objects: np.ndarray, out=None, xy=None, cell=None):

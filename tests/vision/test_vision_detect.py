@@ -311,3 +311,51 @@ def test_running_board_update_follows_a_change_in_room_light():
     assert np.allclose(bg.board[free], 180.0, atol=1.0)
     assert np.allclose(bg.board[~free], 180.0 * 0.93, atol=0.5)
     assert bg.light_board.shape == (20, 30)
+
+
+def test_spot_seen_only_on_part_of_its_flank_is_centred_despite_the_painted_in_board():
+    from vision.pipeline import Pipeline
+    from vision.sources import CallableSource
+    from vision_testkit import hex_cluster
+    # The board is learned with robots standing in the room's glare around
+    # the spot: painted in there it misses the glare's curvature and the rims
+    # of the robots' shadows, a few per cent of false lamp gain once they
+    # leave. They park aside, the board is seen bare, then they pack the
+    # spot's core and the table edge cuts its flank: the fit rests on a thin
+    # partial ring next to those places.
+    c = (0.1, 0.0)
+    cfg, feed = _twin_case(count=12, spread=0.0, parts=False, light_xy=c, light={"radius": 0.1}, frames=0,
+                           vignetting=0.75, illumination_gradient=0.35, glare=0.45)
+    a = np.linspace(0.55 * np.pi, 1.45 * np.pi, 8)
+    d = np.where(np.arange(8) % 2 == 0, 0.11, 0.16)
+    park = np.c_[np.repeat([-0.21, -0.16], 6), np.tile(np.linspace(-0.15, 0.15, 6), 2)]
+    feed.twin.place_robots(np.r_[np.c_[c[0] + d * np.cos(a), c[1] + d * np.sin(a)], park[:4]])
+    feed.twin.place_light(*c)
+    pipe = Pipeline(cfg, camera=feed.camera.model)
+    pipe.learn_background(feed.reference(1))
+    feed.twin.place_robots(park)
+    feed.frames = 44
+    for f in CallableSource(feed, fps=15.0):
+        pipe.process(f)
+    feed.twin.place_robots(hex_cluster(12, c, 0.0345))
+    feed.frames += 4
+    states = [pipe.process(f) for f in CallableSource(feed, fps=15.0)]
+    assert pipe.stats.errors == 0, pipe.stats.last_error
+    for st, t in zip(states, feed.truths[-4:]):
+        assert st.light is not None
+        assert math.hypot(st.light.x - t.light.x, st.light.y - t.light.y) < 0.003
+
+
+def test_painted_in_board_is_replaced_at_first_clean_sight_and_the_rest_blends_slowly():
+    from vision.background import BackgroundModel
+    bg = BackgroundModel((8, 8), 1, rate=0.05)
+    guess = np.zeros((8, 8), np.uint8)
+    guess[2:4, 2:4] = 1
+    bg.set(np.full((8, 8), 100.0), "learned", guess)
+    seen = np.full((8, 8), 105.0, np.float32)
+    bg.update(seen, 1.0, None)
+    assert np.allclose(bg.board[2:4, 2:4], 105.0)
+    assert np.allclose(bg.board[guess == 0], 100.25)
+    # Replaced once: from then on those pixels blend like the others.
+    bg.update(np.full((8, 8), 110.0, np.float32), 1.0, None)
+    assert np.allclose(bg.board[2:4, 2:4], 105.25)
