@@ -197,6 +197,7 @@ def run_scenario(sc: Scenario, seed: int = 0, progress: bool = False, keep=None)
         pipe.learn_background(feed.reference(3))
     src = CallableSource(feed, fps=sc.fps, name=f"twin:{sc.name}")
     score = Score()
+    tty = sys.stderr.isatty()
     t_proc = 0.0
     for k, frame in enumerate(src):
         t0 = time.perf_counter()
@@ -205,8 +206,9 @@ def run_scenario(sc: Scenario, seed: int = 0, progress: bool = False, keep=None)
         score.add(state, feed.truths[k])
         if keep is not None:
             keep.append((frame, state, feed.truths[k]))
-        if progress:
-            sys.stderr.write(f"\rbench tracker: {sc.name} frame {k + 1}/{sc.frames}   ")
+        if progress and (tty or (k + 1) % 100 == 0):
+            line = f"bench tracker: {sc.name} frame {k + 1}/{sc.frames}"
+            sys.stderr.write("\r" + line + "   " if tty else line + "\n")
             sys.stderr.flush()
     out = score.summary()
     out["frames"] = feed.k
