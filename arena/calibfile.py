@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import atomic_write
 from .errors import CalibrationFileError
 from .models import CameraModel, LampModel, ProjectorMap, TableHomography
 
@@ -48,11 +49,7 @@ def save(path: str | Path, model, residuals: dict | None = None, extra: dict | N
     }
     if extra:
         doc["extra"] = extra
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False))
-    tmp.replace(path)
-    return path
+    return atomic_write(path, json.dumps(doc, indent=2, allow_nan=False))
 
 
 def _check_field(file, key, v, spec):
