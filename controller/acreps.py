@@ -19,13 +19,15 @@ from threadpoolctl import threadpool_limits
 from controller.kernels import KernelSpec, median_bandwidths, other_distances, swarm_distances
 from controller.lstd import lstd
 from controller.policy import GPPolicy
+from controller.prior import PushPrior
 from controller.reps import reps_weights
 from controller.rollout import EnvFactory, RolloutRunner, Transitions, episode_specs
 from controller.sparse_gp import fit_weighted_sparse_gp
 from controller.train_config import TrainConfig
 from controller.value import ValueFunction
 
-__all__ = ["IterationStats", "TrainResult", "learn_policy", "train", "env_factory_for", "task_kwargs"]
+__all__ = ["IterationStats", "TrainResult", "learn_policy", "train", "env_factory_for", "task_kwargs",
+           "prior_mean_for"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,9 @@ class IterationStats:
     rollout_s: float
     learn_s: float
     light_radius: float = float("nan")  # of the light-circle start states this iteration
+    ess: float = float("nan")           # REPS effective sample size 1/sum(p^2), fraction of the pool
+    median_step: float = float("nan")   # median |mean action| of the new policy on the pool, m
+    median_std: float = float("nan")    # median exploration std of the new policy on the pool, m
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -82,8 +87,20 @@ def env_factory_for(cfg: TrainConfig) -> EnvFactory:
     return EnvFactory(cfg.env.factory, kwargs)
 
 
+def prior_mean_for(cfg: TrainConfig) -> PushPrior | None:
+    """The GP's prior mean for this config: None (zero motion) or the push field."""
+    if cfg.gp.prior_mean == "zero":
+        return None
+    from arena.config import config_from_dict
+    from arena.shapes import part_radius
+
+    part = config_from_dict({"parts": [{"shape": cfg.task.part}]}).parts[0]
+    return PushPrior(w=cfg.task.w, part_radius=part_radius(part), gain=cfg.gp.prior_gain,
+                     max_action=cfg.gp.max_action)
+
+
 def _metadata(cfg: TrainConfig, iteration: int) -> dict:
-    return {"w": cfg.task.w, "part": cfg.task.part, "n_robots": cfg.task.n_robots,
+    return {"w": cfg.task.w, "part": cfg.task.part, "n_robots": cfg.task.n_robots, "frame": cfg.task.frame,
             "iterations": iteration, "config": cfg.to_dict(), "env_factory": cfg.env.factory}
 
 
@@ -124,10 +141,13 @@ def learn_policy(pool: Transitions, behaviour: GPPolicy, cfg: TrainConfig, rng: 
     z = pool.states.take(support)
     d_z = swarm_distances(pool.states, z, bw, spec)
     k_xz = np.exp(-0.5 * (ow * other_distances(pool.states.light, z.light, bw.light) + sw * d_z))
-    gp = fit_weighted_sparse_gp(k_xz, k_xz[support], pool.actions / gpc.action_scale, reps.weights,
+    # The GP learns the residual about the prior mean (zero for the paper's GP).
+    residual = pool.actions - behaviour.prior_actions(pool.states)
+    gp = fit_weighted_sparse_gp(k_xz, k_xz[support], residual / gpc.action_scale, reps.weights,
                                 prior_variance=gpc.prior_variance, noise_variance=gpc.noise_variance)
     value = ValueFunction(c_states, c_actions, theta, reps.theta_v, bw, spec)
-    policy = GPPolicy(z, gp, bw, spec, gpc.action_scale, gpc.max_action, dict(metadata or {}), value=value)
+    policy = GPPolicy(z, gp, bw, spec, gpc.action_scale, gpc.max_action, dict(metadata or {}), value=value,
+                      prior_mean=behaviour.prior_mean)
     return policy, reps
 
 
@@ -140,7 +160,8 @@ def train(cfg: TrainConfig, factory: EnvFactory | None = None, *, runner: Rollou
         runner = RolloutRunner(factory, workers=cfg.run.workers, scheduler=cfg.run.scheduler or None,
                                progress=progress, episodes_per_chunk=cfg.run.episodes_per_chunk)
     policy = GPPolicy.prior(cfg.gp.prior_variance, cfg.gp.noise_variance, action_scale=cfg.gp.action_scale,
-                            max_action=cfg.gp.max_action, metadata=_metadata(cfg, 0))
+                            max_action=cfg.gp.max_action, metadata=_metadata(cfg, 0),
+                            prior_mean=prior_mean_for(cfg))
     result = TrainResult(policy)
     pool = None
     t_start = time.perf_counter()
@@ -162,14 +183,20 @@ def train(cfg: TrainConfig, factory: EnvFactory | None = None, *, runner: Rollou
             # thread when rollout workers share the cores.
             with threadpool_limits(limits=1, user_api="blas"):
                 policy, reps = learn_policy(pool, policy, cfg, rng, _metadata(cfg, it + 1))
+                probe = new.states.take(np.arange(0, len(new), max(1, len(new) // 500)))
+                mean, std = policy.mean_and_std(probe)
             t2 = time.perf_counter()
             n_eps = len(np.unique(new.episode))
             stats = IterationStats(it + 1, float(new.rewards.mean()), float(new.rewards.sum() / n_eps),
-                                   len(pool), reps.kl, reps.eta, reps.accepted, t1 - t0, t2 - t1, radius)
+                                   len(pool), reps.kl, reps.eta, reps.accepted, t1 - t0, t2 - t1, radius,
+                                   ess=float(1.0 / np.sum(reps.weights ** 2) / len(pool)),
+                                   median_step=float(np.median(np.linalg.norm(mean, axis=1))),
+                                   median_std=float(np.median(std)))
             result.history.append(stats)
             result.policy = policy
             if progress:
                 print(f"iteration {it + 1}: reward/step {stats.mean_reward:.4f}  kl {stats.kl:.3f}"
+                      f"  ess {stats.ess:.2f}  step {1000 * stats.median_step:.1f} mm"
                       f"{'' if stats.reps_accepted else ' (REPS fell back to uniform)'}"
                       f"  rollout {stats.rollout_s:.1f}s  learn {stats.learn_s:.1f}s", file=sys.stderr)
             if callback is not None:

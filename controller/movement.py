@@ -9,6 +9,9 @@ the same map.  The policy is the one whose ``w`` is nearest to
     w_des = |0.05 e_rot| / (|e_pos| + |0.05 e_rot| + 1e-8).
 
 With no position error the push frame is aligned with the part itself.
+Turning policies (w = 1, learned with the state in the part's frame) get a
+frame on the part's heading, turned by quarter turns so that their push also
+closes the position error.
 """
 from __future__ import annotations
 
@@ -26,6 +29,8 @@ __all__ = ["desired_w", "PushFrame", "MovementStep", "MovementPolicies", "load_m
            "PolicyController"]
 
 ROT_WEIGHT = 0.05
+# Position error (m) above which a turning policy picks the face to push by it.
+FACE_SWITCH = 0.01
 
 
 def desired_w(e_pos, e_rot) -> float:
@@ -82,6 +87,20 @@ class MovementPolicies:
             ws.append(float(p.w))
         self.policies = list(policies)
         self.ws = np.array(ws)
+        # Which face a turning policy pushes (quarter turns of the frame), kept
+        # while the position error is too small to choose by.
+        self._face: int | None = None
+
+    def _turn_frame(self, e_pos, e_rot, part_theta: float) -> PushFrame:
+        """A frame on the part's heading for a turning policy; of the four quarter
+        turns, the one whose push (policy +y) also closes the position error."""
+        mirror = bool(e_rot < 0)
+        pushes = [PushFrame(part_theta + k * math.pi / 2, mirror).to_world(np.array([0.0, 1.0]))
+                  for k in range(4)]
+        along = [float(np.dot(d, e_pos)) for d in pushes]
+        if self._face is None or float(np.linalg.norm(e_pos)) > FACE_SWITCH:
+            self._face = int(np.argmax(along))
+        return PushFrame(part_theta + self._face * math.pi / 2, mirror)
 
     def select(self, e_pos, e_rot) -> tuple[int, float]:
         w = desired_w(e_pos, e_rot)
@@ -95,13 +114,21 @@ class MovementPolicies:
         e_pos = target_pose[:2] - part_pose[:2]
         e_rot = float(wrap_angle(target_pose[2] - part_pose[2]))
         idx, w = self.select(e_pos, e_rot)
-        frame = PushFrame.for_errors(e_pos, e_rot, part_pose[2])
+        if _turns_in_part_frame(self.policies[idx]):
+            frame = self._turn_frame(e_pos, e_rot, float(part_pose[2]))
+        else:
+            frame = PushFrame.for_errors(e_pos, e_rot, part_pose[2])
         light = np.asarray(light_xy, dtype=np.float64).reshape(2)
         robots = np.asarray(robots_xy, dtype=np.float64).reshape(-1, 2)
         a_local = self.policies[idx].act(frame.to_policy(light - part_pose[:2]),
                                          frame.to_policy(robots - part_pose[:2]), rng)
         action = frame.to_world(a_local)
         return MovementStep(action, light + action, w, float(self.ws[idx]), idx, frame)
+
+
+def _turns_in_part_frame(policy: GPPolicy) -> bool:
+    """Policies learned with the state in the part's own frame (the w = 1 turners)."""
+    return policy.metadata.get("frame") == "part"
 
 
 def load_movement_policies(paths) -> MovementPolicies:

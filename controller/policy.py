@@ -19,9 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from arena.atomic import atomic_open
 from arena.errors import ArenaError
 from controller.embedding import SupportEmbedding, SwarmBatch, mmd2_gram_fast
 from controller.kernels import Bandwidths, KernelSpec, StateBatch, other_distances
+from controller.prior import PushPrior, prior_from_dict
 from controller.sparse_gp import SparseGP
 from controller.value import ValueFunction
 
@@ -48,7 +50,9 @@ def _clip_norm(a: np.ndarray, max_norm: float) -> np.ndarray:
 class GPPolicy:
     """Gaussian policy: mean from a weighted sparse GP, state-dependent std.
 
-    With no support states it is the GP prior: zero mean, the largest std.
+    With no support states it is the GP prior: the prior mean (zero motion, or
+    the hand-made push field of :class:`controller.prior.PushPrior`), the
+    largest std.  The GP models the residual of the actions about that mean.
     """
 
     support: StateBatch | None
@@ -60,15 +64,24 @@ class GPPolicy:
     metadata: dict = field(default_factory=dict)
     # The critic and state value of the last training update (for value plots).
     value: ValueFunction | None = None
+    prior_mean: PushPrior | None = None
 
     def __post_init__(self) -> None:
         self._embedding = None
 
     @staticmethod
     def prior(prior_variance: float = 0.1, noise_variance: float = 0.05, *, action_scale: float = 0.015,
-              max_action: float = 0.015, metadata: dict | None = None) -> "GPPolicy":
+              max_action: float = 0.015, metadata: dict | None = None,
+              prior_mean: PushPrior | None = None) -> "GPPolicy":
         gp = SparseGP(np.zeros((0, 2)), np.zeros((0, 0)), prior_variance, noise_variance)
-        return GPPolicy(None, gp, None, KernelSpec(), action_scale, max_action, dict(metadata or {}))
+        return GPPolicy(None, gp, None, KernelSpec(), action_scale, max_action, dict(metadata or {}),
+                        prior_mean=prior_mean)
+
+    def prior_actions(self, states: StateBatch) -> np.ndarray:
+        """The prior mean action (B, 2) in metres (zeros without a prior mean)."""
+        if self.prior_mean is None:
+            return np.zeros((len(states), 2))
+        return self.prior_mean(states)
 
     @property
     def n_support(self) -> int:
@@ -106,7 +119,7 @@ class GPPolicy:
         else:
             k = self.kernel_rows(states)
             mean, std = self.gp.mean(k), self.gp.std(k)
-        return mean * self.action_scale, std * self.action_scale
+        return mean * self.action_scale + self.prior_actions(states), std * self.action_scale
 
     def act_batch(self, states: StateBatch, rngs=None) -> np.ndarray:
         """Actions (B, 2); ``rngs`` one Generator per state to sample, None for the mean."""
@@ -141,6 +154,7 @@ class GPPolicy:
                        "mmd_method": self.kernel.mmd_method, "grid_spacing": self.kernel.grid_spacing},
             "bandwidths": None if self.bandwidths is None else self.bandwidths.to_dict(),
             "n_support": self.n_support,
+            "prior_mean": None if self.prior_mean is None else self.prior_mean.to_dict(),
         })
         arrays = {}
         if self.n_support:
@@ -172,7 +186,8 @@ def save_policy(path, policy: GPPolicy) -> Path:
             raise ValueError(f"policy metadata needs {key!r} before it can be saved")
     path = Path(path)
     text = json.dumps(meta, sort_keys=True, default=_json_default)
-    with open(path, "wb") as fh:
+    # A reader (or a killed training run) never sees half a policy file.
+    with atomic_open(path) as fh:
         np.savez_compressed(fh, metadata=np.array(text), **arrays)
     return path
 
@@ -261,11 +276,18 @@ def _build(arrays: dict, meta: dict, source) -> GPPolicy:
                           str(kern["mmd_method"]), float(kern["grid_spacing"]))
     except (KeyError, TypeError, ValueError) as e:
         raise PolicyFileError(source, f"bad kernel settings: {e}", key="metadata.kernel") from None
+    prior_mean = None
+    if meta.get("prior_mean") is not None:
+        try:
+            prior_mean = prior_from_dict(meta["prior_mean"])
+        except ValueError as e:
+            raise PolicyFileError(source, str(e), key="metadata.prior_mean") from None
     common = dict(kernel=spec, action_scale=float(meta["action_scale"]),
                   max_action=float(meta["max_action"]), metadata=meta)
     if S == 0:
         p = GPPolicy.prior(meta["prior_variance"], meta["noise_variance"],
-                           action_scale=common["action_scale"], max_action=common["max_action"], metadata=meta)
+                           action_scale=common["action_scale"], max_action=common["max_action"], metadata=meta,
+                           prior_mean=prior_mean)
         return p
     if meta["bandwidths"] is None:
         raise PolicyFileError(source, "missing for a policy with support states", key="metadata.bandwidths")
@@ -294,7 +316,7 @@ def _build(arrays: dict, meta: dict, source) -> GPPolicy:
     gp = SparseGP(arrays["alpha"].astype(np.float64), arrays["chol_zz"].astype(np.float64),
                   float(meta["prior_variance"]), float(meta["noise_variance"]))
     value = _build_value(arrays, meta, source, bw, spec)
-    return GPPolicy(support, gp, bw, **common, value=value)
+    return GPPolicy(support, gp, bw, **common, value=value, prior_mean=prior_mean)
 
 
 def _build_value(arrays: dict, meta: dict, source, bw: Bandwidths, spec: KernelSpec) -> ValueFunction | None:

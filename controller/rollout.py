@@ -178,10 +178,17 @@ def _run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int, mean_ac
     policy = GPPolicy.from_arrays(*policy_payload, source="policy payload")
     envs = _env_pool(factory, len(specs))
     rngs = [np.random.default_rng([s.seed, 7]) for s in specs]
+    # A policy learned in the part's own frame sees the state turned by the
+    # part's heading, and its actions are turned back (the env reports the pose).
+    part_frame = policy.metadata.get("frame") == "part"
+    heading = np.zeros(len(specs))
     lights, robots, actions, rewards, terminal = [], [], [], [], []
-    for env, spec in zip(envs, specs):
-        obs, _ = env.reset(seed=spec.seed, options=dict(spec.options))
+    for k, (env, spec) in enumerate(zip(envs, specs)):
+        obs, info = env.reset(seed=spec.seed, options=dict(spec.options))
         l, r = parse_observation(obs)
+        if part_frame:
+            heading[k] = _heading(info)
+            l, r = _turn(l, -heading[k]), _turn(r, -heading[k])
         lights.append([l]); robots.append([r]); actions.append([]); rewards.append([]); terminal.append([])
     active = list(range(len(specs)))
     for _ in range(n_steps):
@@ -192,8 +199,11 @@ def _run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int, mean_ac
         acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in active])
         still = []
         for i, a in zip(active, acts):
-            obs, rew, term, trunc, _ = envs[i].step(a)
+            obs, rew, term, trunc, info = envs[i].step(_turn(a, heading[i]) if part_frame else a)
             l, r = parse_observation(obs)
+            if part_frame:
+                heading[i] = _heading(info)
+                l, r = _turn(l, -heading[i]), _turn(r, -heading[i])
             lights[i].append(l); robots[i].append(r); actions[i].append(a)
             rewards[i].append(float(rew)); terminal[i].append(bool(term))
             if not (term or trunc):
@@ -205,6 +215,20 @@ def _run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int, mean_ac
                     "actions": np.array(actions[i]).reshape(-1, 2), "rewards": np.array(rewards[i]),
                     "terminal": np.array(terminal[i], dtype=bool)})
     return out
+
+
+def _heading(info) -> float:
+    pose = info.get("part_pose") if isinstance(info, dict) else None
+    if pose is None or len(pose) < 3:
+        raise ValueError("a policy in the part frame needs the env to report info['part_pose'] (x, y, theta)")
+    return float(pose[2])
+
+
+def _turn(v, angle: float) -> np.ndarray:
+    """Row vectors ``v`` (..., 2) turned counter-clockwise by ``angle`` rad."""
+    c, s = np.cos(angle), np.sin(angle)
+    v = np.asarray(v, dtype=np.float64)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)
 
 
 class RolloutRunner:

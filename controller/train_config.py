@@ -5,12 +5,12 @@
           scheduler = "" (dask address), episodes_per_chunk = 5, output = "policy.npz"
 [env]     factory = "deploy.envs:make_twin_env"   # called as factory(w=, part=, n_robots=, **kwargs)
 [env.kwargs]  ...                                 # passed through to the factory
-[task]    w = 0.0, part = "square", n_robots = 15
+[task]    w = 0.0, part = "square", n_robots = 15, frame = "world" | "part"
 [init]    ring_probability = 0.5, light_radius_start = 0.165, light_radius_end = 0.31
 [acreps]  gamma = 0.975, n_features = 300, next_actions = 5, lstd_ridge = 1e-6,
           lstd_projection_ridge = 1e-8, epsilon = 0.5, kl_tolerance = 0.05, max_samples = 5000
 [gp]      n_support = 300, prior_variance = 0.1, noise_variance = 0.05,
-          action_scale = 0.015, max_action = 0.015
+          action_scale = 0.015, max_action = 0.015, prior_mean = "zero" | "push", prior_gain = 1.0
 [kernel]  swarm_weight = 0.5, other_weight = 0.5, bandwidth_factor = 1.0,
           robot_bandwidth_points = 500, mmd_method = "auto", grid_spacing = 0.25
 ```
@@ -53,6 +53,9 @@ class TaskConfig:
     w: float = 0.0
     part: str = "square"
     n_robots: int = 15
+    # "world": the state in world axes about the part (the paper); "part": turned
+    # into the part's own frame (for turning in place, w = 1).
+    frame: str = "world"
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,10 @@ class GPConfig:
     noise_variance: float = 0.05
     action_scale: float = 0.015
     max_action: float = 0.015
+    # "zero": the paper's GP (zero-motion prior mean); "push": the GP learns a
+    # residual on the hand-made push field of controller.prior.PushPrior.
+    prior_mean: str = "zero"
+    prior_gain: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -149,7 +156,8 @@ def train_config_from_dict(data: dict, file: str | None = None) -> TrainConfig:
     def task(s, x):
         return TaskConfig(w=s.float("w", x.w, min=0.0, max=1.0),
                           part=s.choice("part", PART_SHAPES, x.part),
-                          n_robots=s.int("n_robots", x.n_robots, min=1))
+                          n_robots=s.int("n_robots", x.n_robots, min=1),
+                          frame=s.choice("frame", ("world", "part"), x.frame))
 
     def init(s, x):
         return InitConfig(ring_probability=s.float("ring_probability", x.ring_probability, min=0.0, max=1.0),
@@ -173,7 +181,9 @@ def train_config_from_dict(data: dict, file: str | None = None) -> TrainConfig:
             prior_variance=s.float("prior_variance", x.prior_variance, min=0.0, min_exclusive=True),
             noise_variance=s.float("noise_variance", x.noise_variance, min=0.0, min_exclusive=True),
             action_scale=s.float("action_scale", x.action_scale, min=0.0, min_exclusive=True),
-            max_action=s.float("max_action", x.max_action, min=0.0, min_exclusive=True))
+            max_action=s.float("max_action", x.max_action, min=0.0, min_exclusive=True),
+            prior_mean=s.choice("prior_mean", ("zero", "push"), x.prior_mean),
+            prior_gain=s.float("prior_gain", x.prior_gain, min=0.0, max=2.0))
 
     def kernel(s, x):
         return KernelConfig(

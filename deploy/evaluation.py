@@ -206,6 +206,10 @@ class PushTask:
     robots: int = 15
     init: str = "light_circle"
     light_radius: float = 0.2
+    # Goal heading and its tolerance (degrees); the default accepts any heading.
+    theta_deg: float = 0.0
+    angle_tolerance_deg: float = 180.0
+    shape: str = "square"
 
 
 def push_episode(controller: str, policy_paths: tuple[str, ...], model: str, seed: int, task: PushTask,
@@ -224,22 +228,27 @@ def push_episode(controller: str, policy_paths: tuple[str, ...], model: str, see
     from deploy.envs import make_twin_env
     from dataclasses import replace
 
-    env = make_twin_env(robots=task.robots, shape="square", model=model, w=0.0, seed=seed)
+    env = make_twin_env(robots=task.robots, shape=task.shape, model=model, w=0.0, seed=seed)
     env.reset(seed=seed, options={"init": task.init, "light_radius": task.light_radius})
     twin, cfg = env.twin, env.cfg
     goal_xy = np.array([task.distance, 0.0])
+    goal_th, ang_tol = math.radians(task.theta_deg), min(math.pi, math.radians(task.angle_tolerance_deg))
+
+    def arrived(pose) -> bool:
+        return bool(np.linalg.norm(goal_xy - pose[:2]) <= task.tolerance
+                    and abs(float(wrap_angle(goal_th - pose[2]))) <= ang_tol)
+
     if controller == "policy":
-        ctrl = PolicyController(load_movement_policies(policy_paths), env.part.id, goal_xy, 0.0,
-                                position_tolerance=task.tolerance, angle_tolerance=math.pi,
+        ctrl = PolicyController(load_movement_policies(policy_paths), env.part.id, goal_xy, goal_th,
+                                position_tolerance=task.tolerance, angle_tolerance=ang_tol,
                                 decision_period=cfg.sim.action_period,
                                 rng=np.random.default_rng([seed, 11]) if sample else None)
         decide = ctrl.decide
     elif controller == "baseline":
-        cfg_b = replace(cfg, goal=replace(cfg.goal, part=env.part.id, x=task.distance, y=0.0, theta=0.0,
-                                          position_tolerance=task.tolerance, angle_tolerance=math.pi))
+        cfg_b = replace(cfg, goal=replace(cfg.goal, part=env.part.id, x=task.distance, y=0.0, theta=goal_th,
+                                          position_tolerance=task.tolerance, angle_tolerance=ang_tol))
         base = baseline_for(cfg_b)
-        # Only the position counts in this task: any heading is accepted.
-        base.goal = Goal(env.part.id, task.distance, 0.0, 0.0, task.tolerance, math.pi)
+        base.goal = Goal(env.part.id, task.distance, 0.0, goal_th, task.tolerance, ang_tol)
         decide = base.decide
     else:
         raise ValueError(f"controller must be 'policy' or 'baseline', got {controller!r}")
@@ -250,7 +259,7 @@ def push_episode(controller: str, policy_paths: tuple[str, ...], model: str, see
     seq = 0
     for _ in range(steps):
         pose = twin.part_poses()[0]
-        if np.linalg.norm(goal_xy - pose[:2]) <= task.tolerance:
+        if arrived(pose):
             success_t = twin.time
             break
         cmd = decide(twin.truth(seq=seq))

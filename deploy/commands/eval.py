@@ -50,7 +50,12 @@ def register(subparsers):
                    help="also run the policy with its exploration noise (default: mean action only)")
     q.add_argument("--seeds", type=int, default=20, help="start states (seeds 0..N-1, default 20)")
     q.add_argument("--models", default="direct,phototaxis", help="robot models, comma-separated")
-    q.add_argument("--distance", type=float, default=0.3, help="push distance along +x, m (0.3)")
+    q.add_argument("--distance", type=float, default=0.3, help="push distance along +x, m (0.3; 0 with --rotate)")
+    q.add_argument("--rotate", type=float, default=0.0,
+                   help="goal heading, degrees counter-clockwise (default 0: any heading is accepted)")
+    q.add_argument("--angle-tolerance", type=float, default=10.0,
+                   help="heading tolerance with --rotate, degrees (10)")
+    q.add_argument("--shape", choices=("square", "rect", "L", "T", "C"), default="square", help="part to push (square)")
     q.add_argument("--tolerance", type=float, default=0.03, help="success radius around the goal, m (0.03)")
     q.add_argument("--time-limit", type=float, default=600.0, help="twin seconds per episode (600)")
     q.add_argument("--robots", type=int, default=15, help="swarm size (15)")
@@ -109,14 +114,19 @@ def run_push(args) -> int:
     _positive("--seeds", args.seeds)
     _positive("--workers", args.workers)
     _positive("--robots", args.robots)
-    if not 0.01 <= args.distance <= 1.0:
-        raise ConfigError(None, "--distance", f"must be within 0.01..1 m, got {args.distance}")
+    if not (0.0 if args.rotate else 0.01) <= args.distance <= 1.0:
+        raise ConfigError(None, "--distance", f"must be within 0.01..1 m (0..1 with --rotate), got {args.distance}")
+    if not -180.0 <= args.rotate <= 180.0:
+        raise ConfigError(None, "--rotate", f"must be within -180..180 degrees, got {args.rotate}")
+    if not 0.0 < args.angle_tolerance <= 180.0:
+        raise ConfigError(None, "--angle-tolerance", f"must be within 0..180 degrees, got {args.angle_tolerance}")
     out = Path(args.out)
     if out.suffix.lower() != ".json":
         raise ConfigError(None, "--out", f"must be a .json file, got {args.out!r}")
     metas = {p: load_policy(p).metadata for p in args.policy}  # reject bad files before any work
     task = PushTask(distance=args.distance, tolerance=args.tolerance, time_limit=args.time_limit,
-                    robots=args.robots)
+                    robots=args.robots, theta_deg=args.rotate, shape=args.shape,
+                    angle_tolerance_deg=args.angle_tolerance if args.rotate else 180.0)
     rows = push_eval(args.policy, baseline=args.baseline, seeds=args.seeds, models=tuple(models), task=task,
                      workers=args.workers, progress=not args.quiet, sample=args.sample)
     summary = summarise_push(rows)

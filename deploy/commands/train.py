@@ -9,10 +9,12 @@ give the same policy. Progress goes to stderr.
 from __future__ import annotations
 
 import csv
+import io
 import sys
 import time
 from pathlib import Path
 
+from arena.atomic import atomic_open, atomic_write
 from arena.errors import ConfigError
 
 
@@ -28,6 +30,8 @@ def register(subparsers):
     p.add_argument("--iterations", type=int, default=None, help="AC-REPS iterations (default: run.iterations)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per iteration (default: run.episodes)")
     p.add_argument("--steps", type=int, default=None, help="steps per episode (default: run.steps)")
+    p.add_argument("--force", action="store_true",
+                   help="allow writing over a shipped policy in deploy/policies/")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
@@ -39,12 +43,13 @@ def curve_paths(policy_path: Path) -> tuple[Path, Path]:
 
 def write_curve_csv(path: Path, history: list[dict]) -> None:
     fields = ["iteration", "mean_reward", "mean_return", "pool_size", "kl", "eta", "reps_accepted",
-              "rollout_s", "learn_s", "light_radius"]
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
-        w.writeheader()
-        for h in history:
-            w.writerow(h)
+              "rollout_s", "learn_s", "light_radius", "ess", "median_step", "median_std"]
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    w.writeheader()
+    for h in history:
+        w.writerow(h)
+    atomic_write(path, buf.getvalue())
 
 
 def write_curve_png(path: Path, history: list[dict], title: str) -> None:
@@ -61,8 +66,19 @@ def write_curve_png(path: Path, history: list[dict], title: str) -> None:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic_open(path) as fh:
+        fig.savefig(fh, format="png")
     plt.close(fig)
+
+
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "policies"
+
+
+def _is_shipped(path: Path) -> bool:
+    try:
+        return path.resolve().parent == SHIPPED_DIR.resolve()
+    except OSError:
+        return False
 
 
 def _overrides(args) -> dict:
@@ -92,8 +108,13 @@ def run(args) -> int:
     out = Path(cfg.run.output)
     if out.suffix != ".npz":
         raise ConfigError(cfg.file, "run.output", f"policy file must end in .npz, got {str(out)!r}")
+    if out.parent.name == "runs" or out.parent == Path("runs"):
+        out.parent.mkdir(parents=True, exist_ok=True)
     if not out.parent.exists():
         raise ConfigError(cfg.file, "run.output", f"folder {out.parent} does not exist")
+    if out.exists() and _is_shipped(out) and not args.force:
+        raise ConfigError(cfg.file, "run.output",
+                          f"{out} is a shipped policy; write into runs/ or pass --force to replace it")
     try:
         factory = env_factory_for(cfg)
         factory.make()  # fail now, with a clear message, rather than in a worker

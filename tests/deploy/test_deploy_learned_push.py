@@ -1,0 +1,51 @@
+"""The shipped movement policies really push, and their training configs reproduce them.
+
+A regression in learning, in the prior mean or in the policy files shows up
+here as a part that no longer reaches its goal.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.acreps import train
+from controller.policy import save_policy
+from controller.train_config import load_train_config
+from deploy.evaluation import PushTask, push_episode
+
+ROOT = Path(__file__).resolve().parents[2]
+POLICIES = ROOT / "deploy" / "policies"
+CONFIGS = ROOT / "deploy" / "configs"
+
+
+@pytest.mark.parametrize("name,model", [("square_w0.npz", "direct"), ("square_w0_phototaxis.npz", "phototaxis")])
+def test_shipped_w0_policy_pushes_the_square_03m_on_seed_0(name, model):
+    task = PushTask(distance=0.3, tolerance=0.03, time_limit=240.0)
+    row = push_episode("policy", (str(POLICIES / name),), model, 0, task)
+    assert row["success"], row
+    assert row["time_s"] <= 200.0, row
+    assert row["dx_m"] > 0.25 and abs(row["dy_m"]) < 0.05, row
+
+
+def test_shipped_w1_policy_turns_the_square_on_seed_0():
+    task = PushTask(distance=0.0, tolerance=0.03, time_limit=240.0, theta_deg=90.0)
+    row = push_episode("policy", (str(POLICIES / "square_w1.npz"),), "direct", 0, task)
+    # Counter-clockwise, most of a quarter turn, and the part stays near where it was.
+    assert row["dtheta_deg"] > 30.0, row
+    assert np.hypot(row["dx_m"], row["dy_m"]) < 0.06, row
+
+
+def test_training_config_reproduces_the_shipped_policy_on_a_short_run(tmp_path):
+    """The shipped w = 0 config, cut to a tiny schedule, gives a policy that pushes like the shipped one."""
+    cfg = load_train_config(CONFIGS / "train_w0.toml")
+    cfg = cfg.replace(run={"iterations": 1, "episodes": 2, "steps": 25, "workers": 1,
+                           "output": str(tmp_path / "tiny.npz")},
+                      acreps={"n_features": 20, "max_samples": 50}, gp={"n_support": 20})
+    res = train(cfg, progress=False)
+    path = save_policy(tmp_path / "tiny.npz", res.policy)
+    task = PushTask(distance=0.3, tolerance=0.03, time_limit=90.0)
+    for seed in (1, 2):
+        tiny = push_episode("policy", (str(path),), "direct", seed, task)
+        shipped = push_episode("policy", (str(POLICIES / "square_w0.npz"),), "direct", seed, task)
+        assert tiny["dx_m"] > 0.1 and shipped["dx_m"] > 0.1, (tiny, shipped)
+        assert abs(tiny["dx_m"] - shipped["dx_m"]) < 0.1, (tiny, shipped)
