@@ -22,7 +22,15 @@ $(STAMP): requirements.lock pyproject.toml $(wildcard */__init__.py)
 demo: $(STAMP)
 	$(VENV)/bin/kbarena demo
 
-test: $(STAMP)
+# The console's browser tests drive Debian's Chromium through chromedriver.
+CHROMEDRIVER := /usr/bin/chromedriver
+$(CHROMEDRIVER):
+	@if command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+	  echo "make: installing chromium and chromium-driver for the console's browser tests"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null; \
+	else echo "make: the console tests need Debian's chromium and chromium-driver: sudo apt-get install chromium chromium-driver"; exit 2; fi
+
+test: $(STAMP) $(CHROMEDRIVER)
 	$(VENV)/bin/pytest -q
 
 bench: $(STAMP)

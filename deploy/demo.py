@@ -46,6 +46,8 @@ class DemoOptions:
     # "baseline": the hand-coded gather-and-push controller; "policy": the
     # shipped AC-REPS movement policies (square, w = 0, 0.5, 1).
     controller: str = "baseline"
+    # A live operator console (deploy.console.ConsoleSession), or None.
+    console: object | None = None
 
 
 def baseline_for(cfg: ArenaConfig) -> BaselineController:
@@ -99,15 +101,21 @@ def policy_controller_for(cfg: ArenaConfig, policy_dir: Path = POLICY_DIR) -> Ro
 def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     seed = cfg.sim.seed if opts.seed is None else opts.seed
     twin = Twin(cfg, seed=seed)
-    ctrl = baseline_for(cfg) if opts.controller == "baseline" else policy_controller_for(cfg)
     # The light goes through the same safety filter and dead-man as on the
     # table, on the arena's clock, so the demo obeys the same limits.
     light = open_light(light_driver_config(cfg), "twin", sink=twin, clock=lambda: twin.time,
                        stamp_clock=lambda: twin.time)
+    console = opts.console
+    if console is not None:
+        console.attach_light(light)
+        ctrl = console.steer({"baseline": lambda: baseline_for(cfg), "policy": lambda: policy_controller_for(cfg)},
+                             opts.controller, radius=cfg.light.radius, intensity=cfg.light.intensity)
+    else:
+        ctrl = baseline_for(cfg) if opts.controller == "baseline" else policy_controller_for(cfg)
     steps = max(1, int(round(cfg.sim.action_period / cfg.sim.dt)))
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     camera = writer = pipeline = None
-    if opts.video or opts.state == "tracker":
+    if opts.video or opts.state == "tracker" or opts.console is not None:
         from sim.camera import SyntheticCamera
 
         camera = SyntheticCamera.from_config(cfg, seed=seed)
@@ -143,8 +151,10 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         while True:
             truth = twin.truth(seq=seq)
             img = None
-            if pipeline is not None:
+            capture_wall = time.time()
+            if pipeline is not None or console is not None:
                 img, _ = camera.render(twin.scene())
+            if pipeline is not None:
                 state = pipeline.process(Frame(img, twin.time, seq, "twin"))
                 track_errors.append(_tracking_error(state, truth))
             else:
@@ -157,6 +167,12 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
             e_rot = float(wrap_angle(cfg.goal.theta - part.theta))
             phase = getattr(ctrl, "phase", "policy")
             trace.append((twin.time, part.x, part.y, part.theta, cmd.x, cmd.y, phase))
+            if console is not None:
+                console.publish(img, capture_wall, twin.time, seq, state, cmd, light.status(), {
+                    "goals": [{"part": cfg.goal.part, "x": cfg.goal.x, "y": cfg.goal.y, "theta": cfg.goal.theta}],
+                    "errors": {cfg.goal.part: {"mm": round(e_pos * 1000, 1), "deg": round(math.degrees(e_rot), 1)}}})
+                if console.stopped:
+                    break
             if writer is not None and twin.time >= next_frame:
                 if img is None:
                     img, _ = camera.render(twin.scene())
@@ -178,6 +194,8 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
             for _ in range(steps):
                 light.tick()
                 twin.step(1)
+            if console is not None:
+                console.pace(twin.time)
     finally:
         # Dark first, whatever ended the run.
         light.shutdown()

@@ -6,6 +6,8 @@ from pathlib import Path
 
 from arena.config import load_config
 
+from ._console import add_console_arguments, open_console
+
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "demo.toml"
 
 
@@ -26,6 +28,7 @@ def register(sub):
                    help="the hand-coded baseline, or the shipped learned movement policies")
     p.add_argument("--no-video", action="store_true", help="skip rendering the video")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_console_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -34,8 +37,9 @@ def run(args) -> int:
     from deploy.demo import DemoOptions, default_out_dir, run_demo
 
     out = args.out or default_out_dir()
-    report = run_demo(cfg, DemoOptions(out_dir=out, seed=args.seed, video=not args.no_video, quiet=args.quiet,
-                                          state=args.state, controller=args.controller))
+    with open_console(args, cfg) as console:
+        report = run_demo(cfg, DemoOptions(out_dir=out, seed=args.seed, video=not args.no_video, quiet=args.quiet,
+                                           state=args.state, controller=args.controller, console=console))
     verdict = "reached the goal" if report["success"] else "did NOT reach the goal"
     t = report["time_to_goal_s"] if report["success"] else report["sim_time_s"]
     print(f"demo: {report['robots']} robots ({report['robot_model']}) {verdict} in {t:.0f} s of arena time; "

@@ -1,0 +1,409 @@
+"""The console's web server: one page, a WebSocket per viewer, on its own thread.
+
+Frames go to a viewer only when it has drawn the previous one (it answers each
+frame with an ``ack``), and always the newest: a slow phone on Wi-Fi sees fewer
+frames, never older ones, and never holds the loop up. Each frame is encoded
+once, however many viewers there are.
+
+Access: loopback only unless configured. Listening on any other address needs a
+token (``[console] token`` or ``token_file``) or TLS with client certificates;
+a request without the token is refused with 401. Every control action is
+logged with the operator's name and address.
+"""
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import hmac
+import ipaddress
+import json
+import logging
+import math
+import ssl
+import threading
+import time
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from aiohttp import WSMsgType, web
+
+from arena.config import ArenaConfig
+from arena.errors import ConfigError
+from arena.models import CameraModel
+
+from .calibration import calibration_files
+from .hub import ACTIONS, ConsoleHub
+from .views import encode_frame, pixel_to_table, snapshot_view
+
+log = logging.getLogger("kbarena.console")
+
+COOKIE = "kbarena_console"
+
+
+class ConsoleError(ConfigError):
+    """The console cannot serve as configured."""
+MAX_MESSAGE = 16 * 1024
+
+
+@dataclass(frozen=True)
+class ConsoleConfig:
+    """The ``[console]`` section.
+
+    host : address to listen on (``127.0.0.1``; anything else needs ``token`` or TLS client certs)
+    port : TCP port (0 picks a free one)
+    token : a shared secret every request must carry; ``token_file`` reads it from a file
+    fps : most frames per second sent to a viewer
+    image_width : width in pixels of the image sent (the camera frame is scaled down to it)
+    jpeg_quality : 1-100
+    tls_cert, tls_key : serve HTTPS; with ``tls_client_ca`` a client certificate signed by it is required
+    """
+    host: str = "127.0.0.1"
+    port: int = 8470
+    token: str | None = None
+    fps: float = 15.0
+    image_width: int = 960
+    jpeg_quality: int = 80
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    tls_client_ca: str | None = None
+
+    @classmethod
+    def from_config(cls, cfg: ArenaConfig, **overrides) -> "ConsoleConfig":
+        s = cfg.section("console")
+        base = Path(cfg.file).parent if cfg.file else Path(".")
+
+        def path(key):
+            v = s.str(key, None)
+            return None if v is None else str((base / v) if not Path(v).is_absolute() else Path(v))
+
+        token = s.str("token", None)
+        token_file = path("token_file")
+        if token_file:
+            try:
+                token = Path(token_file).read_text(encoding="utf-8").strip()
+            except (OSError, UnicodeDecodeError) as e:
+                raise ConfigError(cfg.file, "console.token_file", f"cannot read {token_file}: {e}") from None
+            if not token:
+                raise ConfigError(cfg.file, "console.token_file", f"{token_file} is empty")
+        c = cls(host=s.str("host", cls.host), port=s.int("port", cls.port, min=0, max=65535), token=token,
+                fps=s.float("fps", cls.fps, min=0.5, max=120.0),
+                image_width=s.int("image_width", cls.image_width, min=160, max=4096),
+                jpeg_quality=s.int("jpeg_quality", cls.jpeg_quality, min=1, max=100),
+                tls_cert=path("tls_cert"), tls_key=path("tls_key"), tls_client_ca=path("tls_client_ca"))
+        s.finish()
+        kw = {k: v for k, v in overrides.items() if v is not None}
+        return cls(**{**c.__dict__, **kw})
+
+
+def _is_loopback(host: str) -> bool:
+    if host in ("localhost",):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _static(name: str) -> bytes:
+    return resources.files("deploy.console").joinpath("static", name).read_bytes()
+
+
+_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
+_STATIC = ("index.html", "calibration.html", "console.js", "calibration.js", "console.css")
+
+
+class _Viewer:
+    def __init__(self, ws: web.WebSocketResponse, who: str):
+        self.ws = ws
+        self.who = who
+        self.ready = asyncio.Event()
+        self.ready.set()
+
+
+class ConsoleServer:
+    """Serve the console for a running loop; :meth:`start` returns once it listens."""
+
+    def __init__(self, hub: ConsoleHub, cfg: ArenaConfig, camera: CameraModel, conf: ConsoleConfig):
+        if not _is_loopback(conf.host) and not conf.token and not conf.tls_client_ca:
+            raise ConfigError(cfg.file, "console.host",
+                              f"listening on {conf.host} (not loopback) needs console.token, console.token_file "
+                              "or console.tls_client_ca, so that strangers on the network cannot steer the light")
+        if bool(conf.tls_cert) != bool(conf.tls_key):
+            raise ConfigError(cfg.file, "console.tls_cert", "tls_cert and tls_key go together")
+        if conf.tls_client_ca and not conf.tls_cert:
+            raise ConfigError(cfg.file, "console.tls_client_ca", "client certificates need tls_cert and tls_key")
+        self.hub, self.cfg, self.cam, self.conf = hub, cfg, camera, conf
+        self.port: int | None = None
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._stop: asyncio.Event | None = None
+        self._wake: asyncio.Event | None = None
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode")
+        self._cache: tuple[int, bytes, dict] | None = None
+        self._encode_lock: asyncio.Lock | None = None
+        self.viewers: set[_Viewer] = set()
+        self.refused = 0
+
+    # -- life ------------------------------------------------------------------
+
+    @property
+    def url(self) -> str:
+        scheme = "https" if self.conf.tls_cert else "http"
+        host = self.conf.host if ":" not in self.conf.host else f"[{self.conf.host}]"
+        return f"{scheme}://{host}:{self.port}/"
+
+    def start(self, timeout: float = 10.0) -> str:
+        self._thread = threading.Thread(target=self._run, name="console", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout):
+            raise RuntimeError("the console did not start listening in time")
+        if self._error is not None:
+            raise self._error
+        log.info("console: serving %s", self.url)
+        return self.url
+
+    def stop(self) -> None:
+        if self._loop is not None and self._stop is not None and self._thread and self._thread.is_alive():
+            self._loop.call_soon_threadsafe(self._stop.set)
+            self._thread.join(5.0)
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def _run(self) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._serve())
+        except BaseException as e:  # the arena's loop keeps running without its console
+            if self._ready.is_set():
+                log.error("console stopped: %s", e)
+            self._error = e
+            self._ready.set()
+        finally:
+            loop.close()
+
+    def _ssl(self) -> ssl.SSLContext | None:
+        if not self.conf.tls_cert:
+            return None
+        ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+        key = "console.tls_cert"
+        try:
+            ctx.load_cert_chain(self.conf.tls_cert, self.conf.tls_key)
+            if self.conf.tls_client_ca:
+                key = "console.tls_client_ca"
+                ctx.load_verify_locations(self.conf.tls_client_ca)
+                ctx.verify_mode = ssl.CERT_REQUIRED
+        except (OSError, ssl.SSLError) as e:
+            raise ConsoleError(self.cfg.file, key, f"cannot load: {e}") from None
+        return ctx
+
+    async def _serve(self) -> None:
+        self._stop = asyncio.Event()
+        self._wake = asyncio.Event()
+        self._encode_lock = asyncio.Lock()
+        loop = asyncio.get_running_loop()
+        wake = lambda: loop.call_soon_threadsafe(self._wake.set)  # noqa: E731
+        self.hub.add_listener(wake)
+        app = web.Application(middlewares=[self._auth], client_max_size=MAX_MESSAGE)
+        app.router.add_get("/", self._page("index.html"))
+        app.router.add_get("/calibration", self._page("calibration.html"))
+        app.router.add_get("/static/{name}", self._static)
+        app.router.add_get("/api/calibration", self._calibration)
+        app.router.add_get("/api/calibration/{index}/report.png", self._calibration_report)
+        app.router.add_get("/ws", self._ws)
+        runner = web.AppRunner(app, access_log=None)
+        await runner.setup()
+        site = web.TCPSite(runner, self.conf.host, self.conf.port, ssl_context=self._ssl())
+        try:
+            await site.start()
+        except OSError as e:
+            await runner.cleanup()
+            raise ConsoleError(self.cfg.file, "console.port",
+                               f"cannot listen on {self.conf.host}:{self.conf.port}: {e.strerror or e}; "
+                               "choose another with --console-port (0 = any free port)") from None
+        self.port = int(site._server.sockets[0].getsockname()[1])
+        self._ready.set()
+        broadcaster = asyncio.create_task(self._broadcast())
+        try:
+            await self._stop.wait()
+        finally:
+            broadcaster.cancel()
+            self.hub.remove_listener(wake)
+            for v in list(self.viewers):
+                await v.ws.close()
+            await runner.cleanup()
+
+    # -- access ------------------------------------------------------------------
+
+    @web.middleware
+    async def _auth(self, request: web.Request, handler):
+        token = self.conf.token
+        if token:
+            given = request.query.get("token") or request.cookies.get(COOKIE) or ""
+            auth = request.headers.get("Authorization", "")
+            if auth.startswith("Bearer "):
+                given = auth[7:]
+            if not hmac.compare_digest(given.encode(), token.encode()):
+                self.refused += 1
+                log.warning("console: refused %s %s from %s (no valid token)", request.method, request.path,
+                            request.remote)
+                return web.Response(status=401, text="kbarena console: this console needs its token "
+                                                     "(open the URL with ?token=...)\n")
+        resp = await handler(request)
+        if token and request.query.get("token") and isinstance(resp, web.Response):
+            resp.set_cookie(COOKIE, token, httponly=True, samesite="Strict", secure=bool(self.conf.tls_cert))
+        return resp
+
+    # -- pages -------------------------------------------------------------------
+
+    def _page(self, name: str):
+        async def handler(request):
+            return web.Response(body=_static(name), content_type="text/html")
+        return handler
+
+    async def _static(self, request):
+        name = request.match_info["name"]
+        if name not in _STATIC:
+            raise web.HTTPNotFound()
+        return web.Response(body=_static(name), content_type=_TYPES[Path(name).suffix])
+
+    async def _calibration(self, request):
+        files = [{k: v for k, v in f.items() if k != "report_path"} for f in calibration_files(self.cfg)]
+        return web.json_response({"config": self.cfg.file, "files": files})
+
+    async def _calibration_report(self, request):
+        files = calibration_files(self.cfg)
+        try:
+            f = files[int(request.match_info["index"])]
+        except (ValueError, IndexError):
+            raise web.HTTPNotFound() from None
+        if not f.get("report_path"):
+            raise web.HTTPNotFound()
+        return web.FileResponse(f["report_path"])
+
+    # -- viewers -------------------------------------------------------------------
+
+    async def _ws(self, request: web.Request):
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_MESSAGE)
+        await ws.prepare(request)
+        viewer = _Viewer(ws, f"viewer@{request.remote}")
+        self.viewers.add(viewer)
+        await ws.send_str(json.dumps({"type": "hello", "server_wall": time.time(), "arena": self.cfg.name,
+                                      "config": self.cfg.file, "fps": self.conf.fps, "actions": list(ACTIONS),
+                                      "events": list(self.hub.events)[-50:]}))
+        self._wake.set()
+        try:
+            async for msg in ws:
+                if msg.type != WSMsgType.TEXT:
+                    continue
+                await self._on_message(viewer, request, msg.data)
+        finally:
+            self.viewers.discard(viewer)
+        return ws
+
+    async def _on_message(self, viewer: _Viewer, request: web.Request, text: str) -> None:
+        try:
+            m = json.loads(text)
+            if not isinstance(m, dict):
+                raise ValueError("a message is a JSON object")
+        except ValueError as e:
+            await viewer.ws.send_str(json.dumps({"type": "answer", "ok": False, "text": f"bad message: {e}"}))
+            return
+        kind = m.get("type")
+        if kind == "ack":
+            viewer.ready.set()
+            self._wake.set()
+            return
+        if kind == "ping":
+            await viewer.ws.send_str(json.dumps({"type": "pong", "id": m.get("id"), "server_wall": time.time()}))
+            return
+        if kind != "control":
+            await viewer.ws.send_str(json.dumps({"type": "answer", "ok": False, "text": f"unknown type {kind!r}"}))
+            return
+        name = str(m.get("operator") or "anonymous")[:40]
+        who = f"{name}@{request.remote}"
+        action = m.get("action")
+        try:
+            args = self._control_args(action, m)
+            text = self.hub.control(action, who, **args)
+            ok = True
+        except (ValueError, TypeError) as e:
+            text, ok = str(e), False
+        await viewer.ws.send_str(json.dumps({"type": "answer", "ok": ok, "action": action, "text": text,
+                                             "wall": time.time()}))
+
+    def _control_args(self, action, m: dict) -> dict:
+        if action == "jog":
+            u, v, scale = (float(m[k]) for k in ("u", "v", "scale"))
+            if not all(map(math.isfinite, (u, v, scale))) or scale <= 0:
+                raise ValueError("jog needs finite u, v and a positive scale")
+            x, y = pixel_to_table(self.cam, u, v, scale)
+            return {"x": round(x, 4), "y": round(y, 4)}
+        if action == "select":
+            choice = str(m.get("choice", ""))[:80]
+            if not choice:
+                raise ValueError("select needs a choice")
+            return {"choice": choice}
+        if action == "reset":
+            return {"confirm": m.get("confirm")}
+        return {}
+
+    async def _broadcast(self) -> None:
+        """Send the newest snapshot to every viewer that has drawn the last one, at most ``fps`` a second."""
+        period = 1.0 / self.conf.fps
+        last_sent: dict[_Viewer, int] = {}
+        next_t = 0.0
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            now = time.monotonic()
+            if now < next_t:
+                await asyncio.sleep(next_t - now)
+            version, snap = self.hub.latest()
+            if snap is None:
+                continue
+            due = [v for v in self.viewers if v.ready.is_set() and last_sent.get(v) != version]
+            if not due:
+                continue
+            next_t = time.monotonic() + period
+            try:
+                jpeg, view = await self._encoded(version, snap)
+            except Exception as e:  # a bad frame is skipped, the console goes on
+                log.error("console: cannot show frame %s: %s", snap.seq, e)
+                continue
+            view = {**view, "viewers": len(self.viewers), "events": list(self.hub.events)[-8:],
+                    "server_wall": time.time()}
+            text = json.dumps(view)
+            for v in due:
+                v.ready.clear()
+                last_sent[v] = version
+                try:
+                    await v.ws.send_str(text)
+                    if jpeg is not None:
+                        await v.ws.send_bytes(jpeg)
+                except (ConnectionError, RuntimeError):
+                    self.viewers.discard(v)
+            for v in list(last_sent):
+                if v not in self.viewers:
+                    del last_sent[v]
+
+    async def _encoded(self, version: int, snap):
+        async with self._encode_lock:
+            if self._cache is not None and self._cache[0] == version:
+                return self._cache[1], self._cache[2]
+            loop = asyncio.get_running_loop()
+            jpeg, view = await loop.run_in_executor(self._pool, self._encode, snap)
+            self._cache = (version, jpeg, view)
+            return jpeg, view
+
+    def _encode(self, snap):
+        if snap.frame is not None:
+            jpeg, scale = encode_frame(snap.frame, self.conf.image_width, self.conf.jpeg_quality)
+        else:
+            jpeg, scale = None, min(1.0, self.conf.image_width / self.cam.width)
+        view = snapshot_view(snap, self.cfg, self.cam, scale)
+        view["scale"] = scale
+        view["has_image"] = jpeg is not None
+        return jpeg, view

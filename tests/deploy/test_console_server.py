@@ -1,0 +1,216 @@
+"""The console without a browser: hub, steering, access, flow control, over real sockets."""
+import asyncio
+import json
+import time
+import urllib.error
+import urllib.request
+
+import numpy as np
+import pytest
+
+aiohttp = pytest.importorskip("aiohttp")
+
+import tomllib  # noqa: E402
+
+from arena.config import config_from_dict  # noqa: E402
+from arena.errors import ConfigError  # noqa: E402
+from arena.messages import ArenaState, LightCommand, PartState  # noqa: E402
+from deploy.console import ConsoleConfig, ConsoleHub, ConsoleServer, Snapshot  # noqa: E402
+from deploy.console.steer import SteeredController  # noqa: E402
+from vision.config import camera_model  # noqa: E402
+
+CFG = """
+[table]
+width = 1.2
+height = 0.9
+[robots]
+count = 3
+[[parts]]
+id = 0
+shape = "square"
+size = 0.15
+"""
+
+
+@pytest.fixture
+def cfg():
+    return config_from_dict(tomllib.loads(CFG))
+
+
+def _state(t=0.0, stale=False):
+    return ArenaState(stamp=t, seq=int(t * 10), robot_ids=[0, 1, 2], robot_xy=[[0, 0], [0.1, 0], [0, 0.1]],
+                      robot_heading=[0, 0, 0], parts=(PartState(0, "square", 0.2, 0.0, 0.0),), stale=stale)
+
+
+def _snap(i, frame=True):
+    img = np.full((1080, 1920, 3), 90, np.uint8) if frame else None
+    return Snapshot(img, time.time(), i * 0.1, i, _state(i * 0.1), LightCommand(0.0, i, 0.1, 0.1), None,
+                    {"phase": "push", "goals": [{"part": 0, "x": 0.3, "y": 0.0, "theta": 0.0}]})
+
+
+@pytest.fixture
+def server(cfg):
+    hub = ConsoleHub()
+    srv = ConsoleServer(hub, cfg, camera_model(cfg), ConsoleConfig(port=0, fps=60))
+    srv.start()
+    yield hub, srv
+    srv.stop()
+
+
+class _Light:
+    def __init__(self):
+        self.calls = []
+
+    def estop(self, engaged, source):
+        self.calls.append((engaged, source))
+
+
+def test_estop_acts_at_once_and_reset_needs_confirmation():
+    light = _Light()
+    hub = ConsoleHub(estop_handler=light.estop)
+    assert hub.control("estop", "ana@127.0.0.1") == "e-stop engaged"
+    assert light.calls == [(True, "console:ana@127.0.0.1")]
+    assert "confirmation" in hub.control("reset", "ana@127.0.0.1")
+    assert len(light.calls) == 1
+    hub.control("reset", "ana@127.0.0.1", confirm="reset")
+    assert light.calls[-1] == (False, "console:ana@127.0.0.1")
+    assert hub.take_controls() == []  # e-stops never wait in the loop's queue
+    assert [e["who"] for e in hub.events] == ["ana@127.0.0.1"] * 3
+    with pytest.raises(ValueError, match="unknown control action"):
+        hub.control("launch", "x")
+
+
+def test_steering_modes():
+    hub = ConsoleHub()
+
+    class Inner:
+        phase = "push"
+
+        def decide(self, state):
+            return LightCommand(state.stamp, 1, 0.3, 0.2, 1.0, 0.2)
+
+    made = []
+    ctrl = SteeredController(hub, {"a": lambda: made.append("a") or Inner(), "b": lambda: made.append("b") or Inner()},
+                             "a", wait_for_start=True)
+    c = ctrl.decide(_state())
+    assert c.intensity == 0.0 and ctrl.mode == "waiting"
+    hub.control("start", "op")
+    c = ctrl.decide(_state(0.1))
+    assert (c.x, c.y, c.intensity) == (0.3, 0.2, 1.0) and ctrl.phase == "push"
+    hub.control("pause", "op")
+    c2 = ctrl.decide(_state(0.2))
+    assert (c2.x, c2.y, c2.intensity) == (0.3, 0.2, 1.0) and ctrl.phase == "paused"
+    assert c2.seq > c.seq  # a hold is a fresh command, so the dead-man stays content
+    hub.control("jog", "op", x=-0.1, y=0.05)
+    c3 = ctrl.decide(_state(0.3))
+    assert (c3.x, c3.y) == (-0.1, 0.05) and ctrl.mode == "jog"
+    hub.control("select", "op", choice="b")
+    hub.control("start", "op")
+    ctrl.decide(_state(0.4))
+    assert made == ["a", "b"] and ctrl.name == "b"
+    hub.control("stop", "op")
+    c4 = ctrl.decide(_state(0.5))
+    assert ctrl.stopped and c4.intensity == 0.0
+
+
+def test_non_loopback_needs_a_token(cfg):
+    with pytest.raises(ConfigError, match="console.host.*needs console.token"):
+        ConsoleServer(ConsoleHub(), cfg, camera_model(cfg), ConsoleConfig(host="0.0.0.0", port=0))
+    ConsoleServer(ConsoleHub(), cfg, camera_model(cfg), ConsoleConfig(host="0.0.0.0", port=0, token="s3cret"))
+
+
+def test_port_in_use_is_a_clear_error(cfg, server):
+    _, srv = server
+    other = ConsoleServer(ConsoleHub(), cfg, camera_model(cfg), ConsoleConfig(port=srv.port))
+    with pytest.raises(ConfigError, match="console.port.*cannot listen"):
+        other.start()
+
+
+def test_token_is_required_when_configured(cfg):
+    hub = ConsoleHub()
+    srv = ConsoleServer(hub, cfg, camera_model(cfg), ConsoleConfig(port=0, token="s3cret"))
+    srv.start()
+    try:
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(srv.url, timeout=5)
+        assert e.value.code == 401
+        with pytest.raises(urllib.error.HTTPError):
+            urllib.request.urlopen(srv.url + "?token=wrong", timeout=5)
+        with urllib.request.urlopen(srv.url + "?token=s3cret", timeout=5) as r:
+            assert r.status == 200 and "kbarena_console=" in r.headers["Set-Cookie"]
+        req = urllib.request.Request(srv.url + "api/calibration", headers={"Authorization": "Bearer s3cret"})
+        with urllib.request.urlopen(req, timeout=5) as r:
+            assert json.load(r)["files"] == []
+
+        async def ws_without_token():
+            async with aiohttp.ClientSession() as s:
+                with pytest.raises(aiohttp.WSServerHandshakeError) as err:
+                    await s.ws_connect(srv.url + "ws")
+                return err.value.status
+        assert asyncio.run(ws_without_token()) == 401
+        assert srv.refused >= 3
+    finally:
+        srv.stop()
+
+
+def test_a_viewer_that_does_not_ack_gets_no_queue(server):
+    """Frames go only to viewers that drew the last one: a stalled viewer holds one frame, not a backlog."""
+    hub, srv = server
+
+    async def run():
+        async with aiohttp.ClientSession() as s:
+            async with s.ws_connect(srv.url + "ws") as slow, s.ws_connect(srv.url + "ws") as fast:
+                assert json.loads((await slow.receive()).data)["type"] == "hello"
+                assert json.loads((await fast.receive()).data)["type"] == "hello"
+                got_fast = []
+                for i in range(30):
+                    hub.publish(_snap(i))
+                    await asyncio.sleep(0.02)
+                    while True:
+                        try:
+                            msg = await fast.receive(timeout=0.05)
+                        except asyncio.TimeoutError:
+                            break
+                        if msg.type == aiohttp.WSMsgType.TEXT:
+                            got_fast.append(json.loads(msg.data))
+                        else:
+                            await fast.send_str('{"type":"ack"}')
+                slow_msgs = []
+                while True:
+                    try:
+                        slow_msgs.append(await slow.receive(timeout=0.3))
+                    except asyncio.TimeoutError:
+                        break
+                return got_fast, slow_msgs
+
+    got_fast, slow_msgs = asyncio.run(run())
+    assert len(slow_msgs) == 2  # one frame's JSON and its JPEG, nothing more
+    frames = [m for m in got_fast if m["type"] == "frame"]
+    assert len(frames) >= 5
+    assert frames[-1]["seq"] >= 25  # the fast viewer keeps up with the newest
+    f = frames[-1]
+    assert f["robots_seen"] == 3 and f["image"] == {"width": 960, "height": 540}
+    assert len(f["parts"]) == 1 and len(f["goals"]) == 1 and f["target"] is not None
+
+
+def test_bad_messages_are_answered_not_fatal(server):
+    hub, srv = server
+
+    async def run():
+        async with aiohttp.ClientSession() as s:
+            async with s.ws_connect(srv.url + "ws") as ws:
+                await ws.receive()
+                answers = []
+                for text in ("not json", "[1,2]", '{"type":"control","action":"jog","u":"x"}',
+                             '{"type":"control","action":"jog","u":1,"v":2,"scale":0}',
+                             '{"type":"control","action":"explode"}', '{"type":"what"}'):
+                    await ws.send_str(text)
+                    answers.append(json.loads((await ws.receive(timeout=5)).data))
+                await ws.send_str('{"type":"control","action":"jog","u":480,"v":270,"scale":0.5,"operator":"bo"}')
+                answers.append(json.loads((await ws.receive(timeout=5)).data))
+                return answers
+
+    answers = asyncio.run(run())
+    assert [a["ok"] for a in answers] == [False] * 6 + [True]
+    (jog,) = hub.take_controls()
+    assert jog.action == "jog" and jog.who.startswith("bo@") and abs(jog.args["x"]) < 0.01 and abs(jog.args["y"]) < 0.01
