@@ -214,3 +214,39 @@ def test_bad_messages_are_answered_not_fatal(server):
     assert [a["ok"] for a in answers] == [False] * 6 + [True]
     (jog,) = hub.take_controls()
     assert jog.action == "jog" and jog.who.startswith("bo@") and abs(jog.args["x"]) < 0.01 and abs(jog.args["y"]) < 0.01
+
+
+def _openssl(*args, cwd):
+    import subprocess
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
+
+
+@pytest.mark.skipif(not __import__("shutil").which("openssl"), reason="needs the openssl command to make certificates")
+def test_tls_with_client_certificates(cfg, tmp_path):
+    import ssl
+
+    d = str(tmp_path)
+    _openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.crt", "-days", "2",
+             "-subj", "/CN=arena-ca", cwd=d)
+    for name, cn in (("server", "localhost"), ("client", "operator")):
+        _openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{name}.key", "-out", f"{name}.csr",
+                 "-subj", f"/CN={cn}", "-addext", "subjectAltName=IP:127.0.0.1,DNS:localhost", cwd=d)
+        _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.crt", "-CAkey", "ca.key", "-CAcreateserial",
+                 "-out", f"{name}.crt", "-days", "2", "-copy_extensions", "copy", cwd=d)
+    conf = ConsoleConfig(port=0, tls_cert=f"{d}/server.crt", tls_key=f"{d}/server.key", tls_client_ca=f"{d}/ca.crt")
+    srv = ConsoleServer(ConsoleHub(), cfg, camera_model(cfg), conf)
+    srv.start()
+    try:
+        assert srv.url.startswith("https://")
+        good = ssl.create_default_context(cafile=f"{d}/ca.crt")
+        good.load_cert_chain(f"{d}/client.crt", f"{d}/client.key")
+        with urllib.request.urlopen(srv.url, context=good, timeout=5) as r:
+            assert r.status == 200
+        anonymous = ssl.create_default_context(cafile=f"{d}/ca.crt")
+        with pytest.raises((ssl.SSLError, urllib.error.URLError, ConnectionError)):
+            urllib.request.urlopen(srv.url, context=anonymous, timeout=5).read()
+    finally:
+        srv.stop()
+    with pytest.raises(ConfigError, match="console.tls_cert.*cannot load"):
+        ConsoleServer(ConsoleHub(), cfg, camera_model(cfg),
+                      ConsoleConfig(port=0, tls_cert=f"{d}/nope.crt", tls_key=f"{d}/nope.key")).start()
