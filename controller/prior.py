@@ -72,7 +72,7 @@ class PushPrior:
         centre = np.einsum("bn,bnd->bd", wts, pts)
         r_part = self.part_radius
         # Pushing with the swarm right of the line of action turns the part counter-clockwise.
-        lateral = -min(1.0, 2.0 * self.w) * self.turn_fraction * r_part
+        lateral = -self.w * self.turn_fraction * r_part
         face = r_part * (math.sqrt(0.5) if rot else 1.0)
         n = states.swarm.counts.astype(np.float64)
         packed = self.robot_radius * np.sqrt(n / 0.85)

@@ -23,7 +23,6 @@ from arena.shapes import part_radius
 from arena.light_config import light_driver_config
 from controller.baseline import BaselineController, BaselineParams, Goal
 from controller.movement import PolicyController, load_movement_policies
-from controller.routed import RoutedPolicyController
 from light_driver import open_light
 from sim.world import Twin
 
@@ -87,15 +86,16 @@ POLICY_DIR = Path(__file__).resolve().parent / "policies"
 SHIPPED_POLICIES = ("square_w0.npz", "square_w05.npz", "square_w1.npz")
 
 
-def policy_controller_for(cfg: ArenaConfig, policy_dir: Path = POLICY_DIR) -> RoutedPolicyController:
-    """The shipped policies push; the baseline's router gathers the swarm and
-    brings it round to the part between pushes."""
-    movers = load_movement_policies([policy_dir / name for name in SHIPPED_POLICIES])
+def policy_controller_for(cfg: ArenaConfig, policy_dir: Path = POLICY_DIR) -> PolicyController:
+    """The shipped policies (for the config's robot model) move the part on their own:
+    their prior mean brings the swarm round the part, so no router is needed."""
+    suffix = "_phototaxis" if cfg.robots.model == "phototaxis" else ""
+    names = [n.replace(".npz", f"{suffix}.npz") for n in SHIPPED_POLICIES]
+    movers = load_movement_policies([policy_dir / n for n in names])
     g = cfg.goal
-    mover = PolicyController(movers, g.part, (g.x, g.y), g.theta, position_tolerance=g.position_tolerance,
-                             angle_tolerance=g.angle_tolerance, decision_period=1.0,
-                             radius=cfg.light.radius, intensity=cfg.light.intensity)
-    return RoutedPolicyController(baseline_for(cfg), mover)
+    return PolicyController(movers, g.part, (g.x, g.y), g.theta, position_tolerance=g.position_tolerance,
+                            angle_tolerance=g.angle_tolerance, decision_period=1.0,
+                            radius=cfg.light.radius, intensity=cfg.light.intensity)
 
 
 def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:

@@ -36,6 +36,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--workers", type=int, default=2, help="rollout worker processes (default 2)")
     parser.add_argument("--scheduler", default="", help="dask.distributed scheduler address for rollouts")
     parser.add_argument("--no-train", action="store_true", help="skip the training run")
+    parser.add_argument("--config", default="",
+                        help="time this training config (e.g. deploy/configs/train_w0.toml, output into a "
+                             "temporary folder) instead of the paper's 20 x 50 x 250 zero-prior schedule")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
 
 
@@ -130,10 +133,18 @@ def run(args) -> dict:
     result["rollout_profile"] = _rollout_profile(policy, env, args.seed)
     if args.no_train:
         return result
-    iterations = 3 if args.quick else 20
-    cfg = TrainConfig().replace(run={"iterations": iterations, "episodes": 50, "steps": 250,
-                                     "workers": args.workers, "seed": args.seed, "scheduler": args.scheduler})
-    factory = env_factory_for(cfg.replace(env={"factory": env}))
+    if args.config:
+        from controller.train_config import load_train_config
+
+        cfg = load_train_config(args.config)
+        iterations = 3 if args.quick else cfg.run.iterations
+        cfg = cfg.replace(run={"iterations": iterations, "workers": args.workers, "scheduler": args.scheduler})
+        result["train_config"] = args.config
+    else:
+        iterations = 3 if args.quick else 20
+        cfg = TrainConfig().replace(run={"iterations": iterations, "episodes": 50, "steps": 250,
+                                         "workers": args.workers, "seed": args.seed, "scheduler": args.scheduler})
+    factory = env_factory_for(cfg.replace(env={"factory": env}) if env != cfg.env.factory else cfg)
     t = time.perf_counter()
     res = train(cfg, factory, progress=True)
     result.update({"train_s": round(time.perf_counter() - t, 2), "train_iterations": iterations, "env": label,

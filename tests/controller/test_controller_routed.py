@@ -3,7 +3,9 @@ import numpy as np
 from arena.config import load_config
 from arena.messages import ArenaState, LightObs, PartState
 from deploy.commands.demo import DEFAULT_CONFIG
-from deploy.demo import policy_controller_for
+from controller.movement import PolicyController
+from controller.routed import RoutedPolicyController
+from deploy.demo import baseline_for, policy_controller_for
 
 
 def _state(robots, stamp, light=(-0.2, 0.0)):
@@ -12,9 +14,21 @@ def _state(robots, stamp, light=(-0.2, 0.0)):
                       (PartState(0, "square", 0.0, 0.0, 0.0),), LightObs(*light, 0.2, 1.0))
 
 
-def test_router_gathers_then_the_learned_policy_pushes():
+def test_demo_policies_move_the_light_on_their_own():
     cfg = load_config(DEFAULT_CONFIG)
     ctrl = policy_controller_for(cfg)
+    assert isinstance(ctrl, PolicyController) and len(ctrl.policies.policies) >= 3
+    scattered = np.random.default_rng(0).normal([-0.3, 0.2], 0.05, size=(15, 2))
+    cmd = ctrl.decide(_state(scattered, 0.0, light=tuple(np.mean(scattered, 0))))
+    step = ctrl.last_step
+    # Far from the goal: the translation policy, and a real move (not a random walk of 2 mm).
+    assert step.w_used == 0.0 and np.linalg.norm(step.action) > 0.01
+    assert np.allclose([cmd.x, cmd.y], step.light_target)
+
+
+def test_router_gathers_then_the_learned_policy_pushes():
+    cfg = load_config(DEFAULT_CONFIG)
+    ctrl = RoutedPolicyController(baseline_for(cfg), policy_controller_for(cfg))
     rng = np.random.default_rng(0)
     scattered = rng.normal([-0.3, 0.2], 0.12, size=(15, 2))
     first = ctrl.decide(_state(scattered, 0.0))

@@ -6,20 +6,33 @@ import pytest
 
 from controller.movement import MovementPolicies
 from controller.policy import load_policy
+from controller.train_config import load_train_config
 
 POLICIES = Path(__file__).resolve().parents[2] / "deploy" / "policies"
-SHIPPED = {"square_w0.npz": 0.0, "square_w05.npz": 0.5, "square_w1.npz": 1.0}
-MODELS = {**{n: "direct" for n in SHIPPED}, "square_w0_phototaxis.npz": "phototaxis"}
+CONFIGS = POLICIES.parent / "configs"
+TAGS = {"w0": 0.0, "w1": 1.0}
+SHIPPED = {f"square_{t}.npz": w for t, w in TAGS.items()}
+SHIPPED.update({f"square_{t}_phototaxis.npz": w for t, w in TAGS.items() if t != "w1"})
+MODELS = {n: "phototaxis" if "phototaxis" in n else "direct" for n in SHIPPED}
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_shipped_policy_loads_and_acts(name):
     p = load_policy(POLICIES / name)
-    assert p.w == SHIPPED.get(name, 0.0) and p.metadata["part"] == "square" and p.metadata["n_robots"] == 15
+    assert p.w == SHIPPED[name] and p.metadata["part"] == "square" and p.metadata["n_robots"] == 15
     assert p.metadata["robot_model"] == MODELS[name] and p.metadata["config"]["env"]["kwargs"]["model"] == MODELS[name]
     assert p.metadata["trained_by"] == "kbarena train" and p.value is not None
-    assert p.metadata["complete"] and p.metadata["iterations"] == 20
-    assert p.metadata["config"]["run"]["episodes"] == 50 and p.metadata["config"]["run"]["steps"] == 250
+    assert p.metadata["complete"] and p.metadata["iterations"] == p.metadata["config"]["run"]["iterations"]
+    # The shipped file is what its config in deploy/configs/ trains (all but the output path).
+    tag = name.removeprefix("square_").removesuffix(".npz")
+    cfg = load_train_config(CONFIGS / f"train_{tag}.toml").to_dict()
+    stored = p.metadata["config"]
+    for section in ("task", "init", "acreps", "gp", "kernel", "env"):
+        assert stored[section] == cfg[section], section
+    assert {k: v for k, v in stored["run"].items() if k != "output"} == \
+        {k: v for k, v in cfg["run"].items() if k != "output"}
+    assert p.prior_mean is not None and p.prior_mean.w == p.w
+    assert p.metadata["frame"] == ("part" if p.w == 1.0 else "world")
     rng = np.random.default_rng(0)
     light = np.array([-0.15, 0.02])
     for n in (5, 15, 60):
@@ -33,7 +46,7 @@ def test_shipped_policy_loads_and_acts(name):
 
 
 def test_shipped_set_picks_by_w():
-    mp = MovementPolicies([load_policy(POLICIES / n) for n in sorted(SHIPPED)])
+    mp = MovementPolicies([load_policy(POLICIES / n) for n in ("square_w0.npz", "square_w05.npz", "square_w1.npz")])
     assert sorted(mp.ws.tolist()) == [0.0, 0.5, 1.0]
     step = mp.act((0.0, 0.0, 0.0), (0.3, 0.0, 0.0), (-0.15, 0.0), np.random.default_rng(2).normal(0, 0.03, (15, 2))
                   + [-0.15, 0.0])
