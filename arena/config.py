@@ -19,7 +19,7 @@ from .light_profile import PROFILES
 _MISSING = object()
 
 PART_SHAPES = ("square", "rect", "L", "T", "C")
-ROBOT_MODELS = ("direct", "phototaxis")
+ROBOT_MODELS = ("direct", "phototaxis", "firmware")
 LIGHT_PROFILES = PROFILES
 LIGHT_MOTIONS = ("step", "target")
 
@@ -291,7 +291,7 @@ class ArenaConfig:
 
 
 # Sections owned by parts other than arena/: read by them through section().
-FOREIGN_SECTIONS = ("light_driver", "render", "vision", "controller", "calibration", "zenoh", "tracker")
+FOREIGN_SECTIONS = ("light_driver", "render", "vision", "controller", "calibration", "zenoh", "tracker", "ohc")
 
 
 def _table(s: Section) -> TableConfig:

@@ -187,4 +187,8 @@ MODELS = {"direct": DirectModel, "phototaxis": PhototaxisModel}
 
 
 def make_model(cfg: RobotsConfig, n: int, rng: np.random.Generator):
+    if cfg.model == "firmware":
+        # the Kilobot program in firmware/, built for the host (sim/firmware_model.py)
+        from .firmware_model import FirmwareModel
+        return FirmwareModel(cfg, n, rng)
     return MODELS[cfg.model](cfg, n, rng)
