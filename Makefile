@@ -6,9 +6,9 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test setup bench clean lock
+.PHONY: demo test setup bench clean lock firmware avr-toolchain
 
-setup: $(STAMP)
+setup: $(STAMP) firmware
 
 # A new top-level package needs the editable install redone, hence the __init__ files.
 $(STAMP): requirements.lock pyproject.toml $(wildcard */__init__.py)
@@ -19,10 +19,25 @@ $(STAMP): requirements.lock pyproject.toml $(wildcard */__init__.py)
 	$(PY) -m pip install --quiet --no-deps -e .
 	@touch $(STAMP)
 
-demo: $(STAMP)
+# The Kilobot program in firmware/: the host library the twin's firmware robots
+# run, and (with avr-gcc) an AVR object file against kilolib's API as a check.
+firmware: $(STAMP) avr-toolchain
+	@$(PY) -m sim.firmware_build
+
+# gcc-avr for the firmware's AVR check: installed when missing and make runs as
+# root with apt-get (about half a minute); otherwise the check is skipped.
+avr-toolchain:
+	@command -v avr-gcc >/dev/null || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "make: installing gcc-avr and avr-libc for the firmware's AVR check"; \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	      gcc-avr avr-libc binutils-avr >/dev/null) || echo "make: gcc-avr not installed; the AVR check is skipped"; \
+	  else echo "make: avr-gcc not found (apt-get install gcc-avr avr-libc); the firmware's AVR check is skipped"; fi; }
+
+demo: setup
 	$(VENV)/bin/kbarena demo
 
-test: $(STAMP)
+test: setup
 	$(VENV)/bin/pytest -q
 
 bench: $(STAMP)
@@ -33,4 +48,4 @@ lock:
 	$(PY) -m pip freeze --exclude-editable | grep -v '^kilobot-arena' > requirements.lock
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache sim/firmware_host/build

@@ -1,7 +1,7 @@
 """Arena config files (TOML) and the validation toolkit every section uses.
 
 Errors name the file, the dotted key and the allowed values, e.g.
-``arena.toml, key 'robots.model': must be one of direct, phototaxis; got 'fast'``.
+``arena.toml, key 'robots.model': must be one of direct, phototaxis, firmware; got 'fast'``.
 A part that owns a section of its own (``[light_driver]``, ``[render]`` …) reads
 it from ``ArenaConfig.raw`` through :class:`Section`, so its errors look the same.
 """

@@ -111,6 +111,19 @@ def measure(n: int, model: str, seconds: float, dt: float | None = None, scenari
             "contacts_per_robot": round(robot_contacts(twin) / n, 2)}
 
 
+def firmware_rtf(args, counts, out: dict, cpu: dict, contacts: dict) -> None:
+    """``rtf_firmware``: robots running the Kilobot program in firmware/
+    (``robots.model = "firmware"``), in the spread scenario, beside
+    ``rtf_realistic`` (the Python model of the same robot)."""
+    k = "rtf_firmware"
+    out[k], cpu[k], contacts[k] = {}, {}, {}
+    for n in counts:
+        r = measure(n, "firmware", args.seconds, args.dt, "spread", args.warmup, args.iterations)
+        print(f"twin bench: spread firmware {n} robots: {r['rtf']}x real time ({r['cpu_rtf']}x on CPU time)",
+              file=sys.stderr)
+        out[k][str(n)], cpu[k][str(n)], contacts[k][str(n)] = r["rtf"], r["cpu_rtf"], r["contacts_per_robot"]
+
+
 def robot_contacts(twin: Twin, gap: float = 0.001) -> int:
     """Robot-robot touches (each counted for both robots): centres closer
     than a diameter plus ``gap``."""
@@ -156,6 +169,7 @@ def run(args) -> dict:
                 print(f"twin bench: {scenario} {model} {n} robots: {r['rtf']}x real time "
                       f"({r['cpu_rtf']}x on CPU time, {r['contacts_per_robot']} contacts per robot)", file=sys.stderr)
                 out[k][str(n)], cpu[k][str(n)], contacts[k][str(n)] = r["rtf"], r["cpu_rtf"], r["contacts_per_robot"]
+    firmware_rtf(args, counts, out, cpu, contacts)
     d = ArenaConfig().sim
     out["cpu_rtf"] = cpu
     out["contacts_per_robot"] = contacts
