@@ -181,3 +181,18 @@ def test_firmware_robots_start_running_by_default():
     tw.advance(1.0)
     assert (tw.model.mode == RUNNING).all()
     assert tw.model.params.sensing_hz == PARAMS.sensing_hz
+
+
+def test_firmware_reverses_strictly_below_95_percent_of_the_best():
+    cfg = PARAMS.robot_config(RobotsConfig(count=1, sensor_noise=0.0))
+    fw = FirmwareModel(cfg, 1, np.random.default_rng(0))
+    period = PARAMS.sense_ticks / PARAMS.ticks_per_sec
+    t = float(fw.next_sense[0])
+    turns = []
+    for reading in (600, 590, 570, 570, 569, 700):
+        fw.sense = lambda xy, light, r=reading: np.array([r / 1023])
+        fw.command(t, np.zeros((1, 2)), _Readings, period)
+        turns.append(fw.turn[0])
+        t += period
+    # 570 is exactly 95 % of 600: no reversal; 569 is below: reversal (best then 569)
+    assert turns[:4] == [turns[0]] * 4 and turns[4] == -turns[0] and turns[5] == turns[4]
