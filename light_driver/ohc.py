@@ -20,6 +20,7 @@ and opens it again on the next command, so a running arena carries on.
 """
 from __future__ import annotations
 
+import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -114,7 +115,7 @@ class OverheadController:
                 return
             try:
                 self._port = self.opener(self.port_name, self.cfg.baudrate, self.cfg.write_timeout_s)
-            except (serial.SerialException, OSError, ValueError) as e:
+            except (serial.SerialException, OSError, termios.error, ValueError) as e:
                 self._fail(f"cannot open ({_why(e)})")
 
     def close(self) -> None:
@@ -141,7 +142,7 @@ class OverheadController:
                 self._port.flush()
             except serial.SerialTimeoutException:
                 self._fail("write stalled (is the OHC powered and plugged in?)")
-            except (serial.SerialException, OSError, ValueError, AttributeError, TypeError) as e:
+            except (serial.SerialException, OSError, termios.error, ValueError, AttributeError, TypeError) as e:
                 self._fail(f"link lost ({_why(e)})")
             if n is not None and n != len(raw):
                 self._fail(f"wrote {n} of {len(raw)} bytes")
@@ -233,4 +234,7 @@ class OverheadController:
 
 
 def _why(e: BaseException) -> str:
-    return getattr(e, "strerror", None) or str(e) or type(e).__name__
+    why = getattr(e, "strerror", None)
+    if not why and len(e.args) == 2 and isinstance(e.args[1], str):     # termios.error: (errno, text)
+        why = e.args[1]
+    return why or str(e) or type(e).__name__

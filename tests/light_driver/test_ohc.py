@@ -142,6 +142,7 @@ def test_hex_errors_name_the_file_and_line(tmp_path):
 def test_pulled_port_gives_a_clear_error_and_the_driver_recovers(emu):
     ohc = _ohc(emu.path)
     ohc.run()
+    assert emu.wait_for(2)
     emu.vanish()
     with pytest.raises(OhcError, match=f"OHC on {emu.path}: "):
         ohc.pause()
