@@ -46,6 +46,7 @@ class ConsoleSession:
         self._wall0: float | None = None
         self._t0 = 0.0
         self._paused_at: float | None = None
+        self.robots = _ohc_agent(cfg, self.hub)
 
     def attach_light(self, light) -> None:
         """The running ``SafeLight``: the e-stop button calls its ``estop`` directly."""
@@ -61,7 +62,8 @@ class ConsoleSession:
               radius: float = 0.2, intensity: float = 1.0) -> SteeredController:
         wait = self.wait_for_start if wait_for_start is None else wait_for_start
         self.controller = SteeredController(self.hub, choices, initial, wait_for_start=wait,
-                                            radius=radius, intensity=intensity)
+                                            radius=radius, intensity=intensity,
+                                            robots=self.robots.submit if self.robots else None)
         return self.controller
 
     @property
@@ -94,3 +96,17 @@ class ConsoleSession:
 
     def close(self) -> None:
         self.server.stop()
+        if self.robots is not None:
+            self.robots.close()
+
+
+def _ohc_agent(cfg: ArenaConfig, hub: ConsoleHub):
+    """With an ``[ohc]`` section, start and pause also reach the robots
+    through the overhead controller; its failures show as console events."""
+    from light_driver.ohc import OverheadController, ohc_config
+    from light_driver.ohc_agent import OhcAgent
+
+    conf = ohc_config(cfg)
+    if conf is None:
+        return None
+    return OhcAgent(OverheadController.from_config(conf), report=lambda line: hub.event(line, "arena"))

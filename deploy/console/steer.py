@@ -44,10 +44,14 @@ class SteeredController:
         Start in ``waiting`` (light dark) until the operator presses start.
     radius, intensity : float
         The light's radius (m) and intensity (0-1) for hold and jog commands.
+    robots : callable(command: str) or None
+        Told ``"run"`` on start and ``"pause"`` on pause and stop: the robots'
+        overhead controller (``light_driver.ohc_agent.OhcAgent.submit``).
     """
 
     def __init__(self, hub: ConsoleHub, choices: dict[str, Callable[[], object]], initial: str, *,
-                 wait_for_start: bool = False, radius: float = 0.2, intensity: float = 1.0):
+                 wait_for_start: bool = False, radius: float = 0.2, intensity: float = 1.0,
+                 robots: Callable[[str], object] | None = None):
         if initial not in choices:
             raise ValueError(f"unknown controller {initial!r}; choices: {', '.join(choices)}")
         self.hub = hub
@@ -60,6 +64,7 @@ class SteeredController:
         self.seq = 0
         self._last: LightCommand | None = None
         self._jog: tuple[float, float] | None = None
+        self.robots = robots
 
     @property
     def phase(self) -> str:
@@ -73,6 +78,8 @@ class SteeredController:
 
     def _apply(self) -> None:
         for c in self.hub.take_controls():
+            if self.robots is not None and c.action in ("start", "pause", "stop"):
+                self.robots("run" if c.action == "start" else "pause")
             if c.action == "start":
                 self.mode = "running"
             elif c.action == "pause" and self.mode in ("running", "jog"):
