@@ -15,7 +15,7 @@ import numpy as np
 
 from .atomic import atomic_write
 from .errors import CalibrationFileError
-from .models import CameraModel, LampModel, ProjectorMap, TableHomography
+from .models import LENS_COEFFS, LENSES, CameraModel, LampModel, ProjectorMap, TableHomography, lens_of
 
 CALIB_VERSION = 1
 
@@ -39,7 +39,11 @@ def _kind_of(model) -> str:
 
 def save(path: str | Path, model, residuals: dict | None = None, extra: dict | None = None) -> Path:
     """Write one model; a table calibration may carry several heights in ``extra``."""
-    path = Path(path)
+    return atomic_write(Path(path), dumps(model, residuals, extra))
+
+
+def dumps(model, residuals: dict | None = None, extra: dict | None = None) -> str:
+    """The document :func:`save` writes, as text (for writing several files as one)."""
     doc = {
         "kind": _kind_of(model),
         "version": CALIB_VERSION,
@@ -49,7 +53,7 @@ def save(path: str | Path, model, residuals: dict | None = None, extra: dict | N
     }
     if extra:
         doc["extra"] = extra
-    return atomic_write(path, json.dumps(doc, indent=2, allow_nan=False))
+    return json.dumps(doc, indent=2, allow_nan=False)
 
 
 def _check_field(file, key, v, spec):
@@ -68,6 +72,18 @@ def _check_field(file, key, v, spec):
         raise CalibrationFileError(file, f"must have shape {want}, got {'x'.join(map(str, a.shape))}", key)
     if not np.all(np.isfinite(a)):
         raise CalibrationFileError(file, "holds a non-finite number", key)
+
+
+def _check_lens(file, model: dict) -> None:
+    """``model.lens`` (optional: older files are pinhole or, with 8 coefficients, rational) and its coefficient count."""
+    lens = model.get("lens")
+    if lens is not None and lens not in LENSES:
+        raise CalibrationFileError(file, f"must be one of {', '.join(LENSES)}; got {lens!r}", "model.lens")
+    lens = lens_of(lens, len(model["dist"]))
+    n = len(model["dist"])
+    if n not in LENS_COEFFS[lens] and not (lens == "rational" and n in (12, 14)):
+        raise CalibrationFileError(file, f"a {lens} lens takes {' or '.join(map(str, LENS_COEFFS[lens]))} "
+                                         f"coefficients, got {n}", "model.dist")
 
 
 def load_document(path: str | Path, kind: str | None = None) -> dict:
@@ -97,6 +113,8 @@ def load_document(path: str | Path, kind: str | None = None) -> dict:
         if fname not in model:
             raise CalibrationFileError(file, "missing", f"model.{fname}")
         _check_field(file, f"model.{fname}", model[fname], spec)
+    if k == "camera":
+        _check_lens(file, model)
     if not isinstance(doc.get("residuals", {}), dict):
         raise CalibrationFileError(file, "must be an object", "residuals")
     return doc

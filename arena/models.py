@@ -1,9 +1,15 @@
 """Calibration models: camera, table homography, projector map, pan-tilt lamp.
 
 All map between the table frame (metres) and a device's own coordinates. The
-camera model is a full pinhole + OpenCV distortion model with a pose, so the
-pixel of a point at any height is exact: robot tops (~34 mm up) need no
-parallax sliders, just ``z=0.034``.
+camera model is a full lens model with a pose, so the pixel of a point at any
+height is exact: robot tops (~34 mm up) need no parallax sliders, just
+``z=0.034``. Three lenses, as OpenCV models them:
+
+- ``pinhole``: k1 k2 p1 p2 [k3] (``cv2.projectPoints``), for ordinary lenses;
+- ``rational``: k1 k2 p1 p2 k3 k4 k5 k6, the same projection with a rational
+  radial term, for wide-angle lenses that are still rectilinear;
+- ``fisheye``: k1 k2 k3 k4 of the equidistant model (``cv2.fisheye``), for
+  lenses whose field of view approaches or passes 120 degrees.
 """
 from __future__ import annotations
 
@@ -18,21 +24,54 @@ def _as_pts(a, dim):
     return a.reshape(-1, dim)
 
 
+LENSES = ("pinhole", "rational", "fisheye")
+# Coefficient counts each lens takes (OpenCV's own order).
+LENS_COEFFS = {"pinhole": (4, 5), "rational": (8,), "fisheye": (4,)}
+_UNDISTORT_CRIT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
+
+
+def lens_of(lens: str | None, ncoeffs: int) -> str:
+    """The lens a coefficient vector implies when none is named: 8 or more is rational."""
+    if lens is not None:
+        return lens
+    return "rational" if ncoeffs >= 8 else "pinhole"
+
+
 @dataclass(frozen=True, eq=False)
 class CameraModel:
+    """A camera: intrinsics ``K`` (px), distortion ``dist`` of lens ``lens``, and
+    its pose (``rvec``, ``tvec``: table frame -> camera frame, metres)."""
     K: np.ndarray
     dist: np.ndarray
     width: int
     height: int
     rvec: np.ndarray  # table frame -> camera frame (Rodrigues)
     tvec: np.ndarray
+    lens: str | None = None  # pinhole | rational | fisheye; None: from the coefficient count
 
     def __post_init__(self):
         object.__setattr__(self, "K", np.asarray(self.K, float).reshape(3, 3))
         d = np.zeros(5) if self.dist is None else np.asarray(self.dist, float).reshape(-1)
+        lens = lens_of(self.lens, len(d))
+        if lens not in LENSES:
+            raise ValueError(f"lens must be one of {', '.join(LENSES)}, got {lens!r}")
+        if lens == "rational" and len(d) < 8:
+            d = np.concatenate([d, np.zeros(8 - len(d))])
+        if len(d) not in LENS_COEFFS[lens] and not (lens == "rational" and len(d) in (12, 14)):
+            raise ValueError(f"a {lens} lens takes {' or '.join(map(str, LENS_COEFFS[lens]))} distortion "
+                             f"coefficients, got {len(d)}")
+        object.__setattr__(self, "lens", lens)
         object.__setattr__(self, "dist", d)
         object.__setattr__(self, "rvec", np.asarray(self.rvec, float).reshape(3))
         object.__setattr__(self, "tvec", np.asarray(self.tvec, float).reshape(3))
+
+    def with_pose(self, rvec, tvec) -> "CameraModel":
+        """The same lens at another pose."""
+        return CameraModel(self.K, self.dist, self.width, self.height, rvec, tvec, self.lens)
+
+    def ideal(self) -> "CameraModel":
+        """The same camera without lens distortion (a plain pinhole)."""
+        return CameraModel(self.K, np.zeros(5), self.width, self.height, self.rvec, self.tvec, "pinhole")
 
     @property
     def R(self) -> np.ndarray:
@@ -63,15 +102,32 @@ class CameraModel:
         t = -R @ np.array([0.0, 0.0, height_m])
         return cls(K, np.asarray(dist, float), width, height, cv2.Rodrigues(R)[0].ravel(), t)
 
+    def _project(self, p: np.ndarray, rvec, tvec) -> np.ndarray:
+        if len(p) == 0:
+            return np.zeros((0, 2))
+        if self.lens == "fisheye":
+            px, _ = cv2.fisheye.projectPoints(p.reshape(-1, 1, 3), rvec, tvec, self.K, self.dist)
+        else:
+            px, _ = cv2.projectPoints(p.reshape(-1, 1, 3), rvec, tvec, self.K, self.dist)
+        return px.reshape(-1, 2)
+
     def project(self, xyz) -> np.ndarray:
-        """Table points (N, 3) or (N, 2) at z=0 -> distorted pixels (N, 2)."""
+        """Table points (N, 3) or (N, 2) at z=0, metres -> distorted pixels (N, 2)."""
         p = np.asarray(xyz, dtype=float)
         if p.ndim == 1:
             p = p[None]
         if p.shape[-1] == 2:
             p = np.concatenate([p, np.zeros(p.shape[:-1] + (1,))], -1)
-        px, _ = cv2.projectPoints(p.reshape(-1, 1, 3), self.rvec, self.tvec, self.K, self.dist)
-        return px.reshape(-1, 2)
+        return self._project(p.reshape(-1, 3), self.rvec, self.tvec)
+
+    def project_camera(self, xyz) -> np.ndarray:
+        """Points in the camera frame (N, 3), metres -> distorted pixels (N, 2)."""
+        return self._project(_as_pts(xyz, 3), np.zeros(3), np.zeros(3))
+
+    def distort(self, normalised) -> np.ndarray:
+        """Normalised image coordinates (N, 2) -> distorted pixels (N, 2): the inverse of :meth:`undistort`."""
+        n = _as_pts(normalised, 2)
+        return self.project_camera(np.column_stack([n, np.ones(len(n))]))
 
     def undistort(self, px) -> np.ndarray:
         """Distorted pixels -> normalised image coordinates (N, 2)."""
@@ -80,8 +136,11 @@ class CameraModel:
             return px.copy()
         # The default criteria run 5 iterations only: too few near the corners
         # of a strongly distorted lens.
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
-        return cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.dist, None, None, None, crit).reshape(-1, 2)
+        if self.lens == "fisheye":
+            return cv2.fisheye.undistortPoints(px.reshape(-1, 1, 2), self.K, self.dist,
+                                               criteria=_UNDISTORT_CRIT).reshape(-1, 2)
+        return cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.dist, None, None, None,
+                                   _UNDISTORT_CRIT).reshape(-1, 2)
 
     def pixel_to_table(self, px, z: float = 0.0) -> np.ndarray:
         """Distorted pixels -> table xy (N, 2) on the plane at height z."""
@@ -107,12 +166,13 @@ class CameraModel:
 
     def to_dict(self) -> dict:
         return {"K": self.K.tolist(), "dist": self.dist.tolist(), "width": int(self.width),
-                "height": int(self.height), "rvec": self.rvec.tolist(), "tvec": self.tvec.tolist()}
+                "height": int(self.height), "rvec": self.rvec.tolist(), "tvec": self.tvec.tolist(),
+                "lens": self.lens}
 
     @classmethod
     def from_dict(cls, d: dict) -> "CameraModel":
         return cls(np.array(d["K"]), np.array(d["dist"]), int(d["width"]), int(d["height"]),
-                   np.array(d["rvec"]), np.array(d["tvec"]))
+                   np.array(d["rvec"]), np.array(d["tvec"]), d.get("lens"))
 
 
 def _apply_h(H, pts):

@@ -4,16 +4,19 @@
     output_dir = "calibration"        # relative to the config file's folder
     robot_height = 0.034              # m, the plane of the robot tops
 
-    [calibration.board]               # the printed target for intrinsics
+    [calibration.board]               # the printed target for intrinsics (or --board SPEC)
     type = "chessboard"               # chessboard | charuco
     cols = 9                          # inner corners (chessboard) / squares (charuco)
     rows = 6
     square = 0.025                    # m
     marker = 0.018                    # m, charuco only
     dictionary = "DICT_4X4_50"        # charuco only
+    legacy = false                    # charuco only: OpenCV's layout before 4.6 (even rows differ)
 
     [calibration.intrinsics]
-    min_views = 6
+    lens = "auto"                     # pinhole | rational | fisheye | auto (held-out error decides)
+    min_views = 0                     # 0: as many as min_corners needs (at least 4)
+    min_corners = 200                 # corners over all views kept
     max_view_rms_px = 1.0             # a view worse than this is dropped
     reject_factor = 3.0               # ... and so is one worse than factor x median
     coverage_grid = [4, 3]            # cells across, down
@@ -64,11 +67,17 @@ class BoardConfig:
     square: float = 0.025
     marker: float = 0.018
     dictionary: str = "DICT_4X4_50"
+    legacy: bool = False
+
+
+LENS_CHOICES = ("pinhole", "rational", "fisheye", "auto")
 
 
 @dataclass(frozen=True)
 class IntrinsicsConfig:
-    min_views: int = 6
+    lens: str = "auto"
+    min_views: int = 0            # 0: follow min_corners
+    min_corners: int = 200
     max_view_rms_px: float = 1.0
     reject_factor: float = 3.0
     coverage_grid: tuple[int, int] = (4, 3)
@@ -135,6 +144,7 @@ def _board(s: Section) -> BoardConfig:
         square=s.float("square", d.square, min=0.001, max=1.0),
         marker=s.float("marker", d.marker, min=0.001, max=1.0),
         dictionary=s.choice("dictionary", ARUCO_DICTIONARIES, d.dictionary),
+        legacy=s.bool("legacy", d.legacy),
     )
     if b.type == "charuco" and b.marker >= b.square:
         raise s.error("marker", f"must be smaller than square ({b.square}), got {b.marker}")
@@ -151,12 +161,16 @@ def _intrinsics(s: Section) -> IntrinsicsConfig:
     if any(g < 1 or g > 20 or not float(g).is_integer() for g in grid):
         raise s.error("coverage_grid", f"must be two whole numbers from 1 to 20, got {list(grid)}")
     r = IntrinsicsConfig(
-        min_views=s.int("min_views", d.min_views, min=3, max=1000),
+        lens=s.choice("lens", LENS_CHOICES, d.lens),
+        min_views=s.int("min_views", d.min_views, min=0, max=1000),
+        min_corners=s.int("min_corners", d.min_corners, min=10, max=1000000),
         max_view_rms_px=s.float("max_view_rms_px", d.max_view_rms_px, min=0.01, max=100.0),
         reject_factor=s.float("reject_factor", d.reject_factor, min=1.0, max=100.0),
         coverage_grid=(int(grid[0]), int(grid[1])),
         min_points_per_cell=s.int("min_points_per_cell", d.min_points_per_cell, min=1),
     )
+    if 0 < r.min_views < 3:
+        raise s.error("min_views", f"must be 0 (automatic) or at least 3 (a planar board needs 3 views), got {r.min_views}")
     s.finish()
     return r
 

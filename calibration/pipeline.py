@@ -39,24 +39,33 @@ def _report_path(out_dir: Path, name: str) -> Path:
 
 
 def camera_step(images: Iterable[tuple[str, np.ndarray]], ccfg: CalibrationConfig, out_dir: Path,
-                progress: Progress = lambda s: None) -> StepOutput:
+                progress: Progress = lambda s: None, warn: Progress | None = None,
+                folder: str | Path | None = None) -> StepOutput:
+    from .boardspec import format_board
+
     board = Board(ccfg.board)
-    r: IntrinsicsResult = calibrate_from_images(images, board, ccfg.intrinsics, progress)
+    r: IntrinsicsResult = calibrate_from_images(images, board, ccfg.intrinsics, progress, warn)
     used = sum(v.used for v in r.views)
     dropped = [v.name for v in r.views if not v.used]
-    f = calibfile.save(out_dir / files.INTRINSICS, r.camera, residuals=r.residuals(),
-                       extra={"pose": False, "board": asdict(ccfg.board)})
+    f = files.save(out_dir / files.INTRINSICS, r.camera, residuals=r.residuals(),
+                   extra={"pose": False, "board": asdict(ccfg.board), "board_spec": format_board(ccfg.board),
+                          "source": files.source([v.name for v in r.views], folder)})
     c = r.camera
-    summary = (f"camera: rms {r.rms_px:.3f} px over {used} views ({len(dropped)} dropped), "
+    lens = f"lens {c.lens}" + (" (chosen by held-out error)" if r.lens_scores else "")
+    st = r.straightness
+    summary = (f"camera: {lens}, rms {r.rms_px:.3f} px over {used} views ({len(dropped)} dropped), "
                f"f = {c.K[0, 0]:.1f}/{c.K[1, 1]:.1f} px, c = ({c.K[0, 2]:.1f}, {c.K[1, 2]:.1f}); "
-               f"{r.coverage.message}")
+               + (f"straight lines within {st['undistorted_max_px']:.2f} px after undistortion "
+                  f"({st['raw_max_px']:.1f} px before); " if st else "")
+               + r.coverage.message
+               + (f"; {len(r.warnings)} warning(s) about the board" if r.warnings else ""))
     rep = report.intrinsics_report(_report_path(out_dir, "camera"), r, summary)
     return StepOutput(r, f, rep, summary)
 
 
 def table_step(intrinsics: CameraModel, frames: Sequence[np.ndarray], markers: Sequence[MarkerPosition],
                ccfg: CalibrationConfig, out_dir: Path, table_w: float, table_h: float,
-               progress: Progress = lambda s: None) -> StepOutput:
+               progress: Progress = lambda s: None, images: Sequence[str] | None = None) -> StepOutput:
     dets = []
     for i, fr in enumerate(frames):
         d = detect_markers(fr, ccfg.table.dictionary)
@@ -71,10 +80,14 @@ def table_step(intrinsics: CameraModel, frames: Sequence[np.ndarray], markers: S
             _table_report(rep_path, e.result, table_w, table_h, f"REFUSED: {e}")
         raise
     heights = r.heights
-    f = files.save_posed_camera(out_dir / files.CAMERA, r.camera, heights, r.residuals(),
-                                {str(k): list(v) for k, v in r.marker_xy.items()})
-    calibfile.save(out_dir / files.TABLE, heights["table"], residuals=r.residuals(),
-                   extra={"robot": heights["robot"].to_dict()})
+    src = files.source(images)
+    # The posed camera and its table map belong together: both or neither.
+    f, _ = files.write({
+        out_dir / files.CAMERA: files.posed_camera_document(r.camera, heights, r.residuals(),
+                                                            {str(k): list(v) for k, v in r.marker_xy.items()}, src),
+        out_dir / files.TABLE: calibfile.dumps(heights["table"], residuals=r.residuals(),
+                                               extra={"robot": heights["robot"].to_dict(), "source": src}),
+    })
     c = r.camera.center
     summary = (f"table: {len(r.seen)} markers, residual rms {r.rms_mm:.2f} mm, max {r.max_mm:.2f} mm; "
                f"camera at ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:.3f}) m"
@@ -93,16 +106,19 @@ def _table_report(path, r: TableResult, table_w, table_h, summary):
 
 def projector_step(camera: CameraModel, show, grab, ccfg: CalibrationConfig, out_dir: Path, table_w: float,
                    table_h: float, wait: Callable[[], None] = lambda: None,
-                   progress: Progress = lambda s: None) -> StepOutput:
+                   progress: Progress = lambda s: None, images: Sequence[str] | None = None,
+                   frames: int = 2) -> StepOutput:
     rep_path = _report_path(out_dir, "projector")
     try:
-        r: ProjectorResult = calibrate_projector(camera, show, grab, ccfg.projector, wait=wait, progress=progress)
+        r: ProjectorResult = calibrate_projector(camera, show, grab, ccfg.projector, wait=wait, progress=progress,
+                                                 frames=frames)
     except CalibrationRefused as e:
         if e.result is not None:
             report.table_residuals(rep_path, "projector", table_w, table_h, e.result.table_xy, e.result.residual_xy,
                                    f"REFUSED: {e}")
         raise
-    f = calibfile.save(out_dir / files.PROJECTOR, r.projector, residuals=r.residuals())
+    f = files.save(out_dir / files.PROJECTOR, r.projector, residuals=r.residuals(),
+                   extra={"source": files.source(images)})
     summary = (f"projector: {r.markers_seen}/{r.markers_shown} markers, residual rms {r.rms_mm:.2f} mm, "
                f"max {r.max_mm:.2f} mm, {r.projector.pixels_per_metre() / 1000:.2f} px/mm at the centre")
     rep = report.table_residuals(rep_path, "projector -> table", table_w, table_h, r.table_xy, r.residual_xy, summary)
@@ -111,8 +127,11 @@ def projector_step(camera: CameraModel, show, grab, ccfg: CalibrationConfig, out
 
 def lamp_step(camera: CameraModel, set_pan_tilt, grab, ccfg: CalibrationConfig, out_dir: Path, table_w: float,
               table_h: float, nominal: LampModel | None = None, wait: Callable[[], None] = lambda: None,
-              progress: Progress = lambda s: None) -> StepOutput:
-    obs = sweep(set_pan_tilt, grab, camera, ccfg.lamp.pan, ccfg.lamp.tilt, wait=wait, progress=progress)
+              progress: Progress = lambda s: None, observations=None,
+              images: Sequence[str] | None = None) -> StepOutput:
+    """A lamp sweep (or, with ``observations``, spots found in saved photos) -> lamp.json + report."""
+    obs = observations if observations is not None else sweep(set_pan_tilt, grab, camera, ccfg.lamp.pan,
+                                                              ccfg.lamp.tilt, wait=wait, progress=progress)
     rep_path = _report_path(out_dir, "lamp")
     try:
         r: LampResult = fit_lamp(obs, ccfg.lamp, nominal)
@@ -122,7 +141,7 @@ def lamp_step(camera: CameraModel, set_pan_tilt, grab, ccfg: CalibrationConfig, 
             report.table_residuals(rep_path, "pan-tilt lamp", table_w, table_h, np.array([o.xy for o in seen]),
                                    e.result.residual_xy, f"REFUSED: {e}")
         raise
-    f = calibfile.save(out_dir / files.LAMP, r.lamp, residuals=r.residuals())
+    f = files.save(out_dir / files.LAMP, r.lamp, residuals=r.residuals(), extra={"source": files.source(images)})
     L = r.lamp
     seen = [o for o in r.observations if o.xy is not None]
     summary = (f"lamp: {len(seen)}/{len(r.observations)} spots, residual rms {r.rms_mm:.2f} mm, max {r.max_mm:.2f} mm; "

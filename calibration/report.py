@@ -1,13 +1,31 @@
 """PNG reports: residuals drawn where they occur, so a bad corner of the table shows."""
 from __future__ import annotations
 
+import io
+import textwrap
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
+import cv2  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from arena.atomic import atomic_write  # noqa: E402
+
+
+def _title(fig, title: str, summary: str, width_chars: int) -> None:
+    """A suptitle wrapped to the figure, so a long summary is never cut at the edges."""
+    lines = [title] + textwrap.wrap(summary, width_chars)
+    fig.suptitle("\n".join(lines), fontsize=9)
+
+
+def _save(fig, path) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return atomic_write(Path(path), buf.getvalue())
 
 
 def _table_outline(ax, table_w, table_h):
@@ -39,17 +57,64 @@ def table_residuals(path: str | Path, title: str, table_w: float, table_h: float
     sc = a2.scatter(xy[:, 0], xy[:, 1], c=mm, s=40, cmap="magma_r", vmin=0)
     fig.colorbar(sc, ax=a2, label="error (mm)")
     a2.set_title("error by position")
-    fig.suptitle(f"{title}\n{summary}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    _title(fig, title, summary, 150)
+    return _save(fig, path)
+
+
+def undistorted_view(cam, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The image as an ideal pinhole would have taken it; returns it and the pinhole's K.
+
+    The focal length shrinks where needed so that a wide lens still fits
+    (edge midpoints stay in the frame).
+    """
+    h, w = image.shape[:2]
+    K = cam.K.copy()
+    mids = np.array([[0, (h - 1) / 2], [w - 1, (h - 1) / 2], [(w - 1) / 2, 0], [(w - 1) / 2, h - 1]], float)
+    n = np.abs(cam.undistort(mids))
+    c = K[:2, 2]
+    s = min(1.0, (w - 1 - c[0]) / max(n[:2, 0].max() * K[0, 0], 1e-9),
+            (h - 1 - c[1]) / max(n[2:, 1].max() * K[1, 1], 1e-9))
+    K[0, 0] *= s
+    K[1, 1] *= s
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    nrm = np.stack([(xs - c[0]) / K[0, 0], (ys - c[1]) / K[1, 1]], -1).reshape(-1, 2)
+    src = cam.distort(nrm).reshape(h, w, 2).astype(np.float32)
+    out = cv2.remap(image, src[..., 0], src[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out, K
+
+
+def _straight_lines_panel(ax, result) -> None:
+    """The view that reaches furthest out, undistorted, with a line through each board row and column."""
+    from .intrinsics import board_lines
+
+    name, image, det = result.sample
+    cam = result.camera
+    und, K = undistorted_view(cam, image)
+    ax.imshow(und, cmap="gray", vmin=0, vmax=255)
+    u = cam.undistort(det.image_points) @ K[:2, :2].T + K[:2, 2]
+    worst = 0.0
+    for idx in board_lines(det.object_points):
+        p = u[idx]
+        c = p.mean(0)
+        _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+        t = (p - c) @ vt[0]
+        ends = c + np.outer([t.min() - 10, t.max() + 10], vt[0])
+        worst = max(worst, float(np.abs((p - c) @ vt[1]).max()))
+        ax.plot(ends[:, 0], ends[:, 1], "-", color="tab:cyan", lw=0.6)
+    ax.scatter(u[:, 0], u[:, 1], s=2, c="tab:red")
+    ax.set_xlim(0, und.shape[1])
+    ax.set_ylim(und.shape[0], 0)
+    ax.set_title(f"{name} undistorted: rows/columns straight within {worst:.2f} px", fontsize=8)
+    ax.set_xticks([])
+    ax.set_yticks([])
 
 
 def intrinsics_report(path: str | Path, result, summary: str) -> Path:
-    """Left: error per view (kept / dropped); right: corner residuals over the image and empty cells."""
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
+    """Error per view (kept / dropped); corner residuals over the image and empty cells; and,
+    when a view is at hand, that view undistorted with lines through the board's rows and columns."""
+    panels = 3 if getattr(result, "sample", None) is not None else 2
+    fig, axes = plt.subplots(1, panels, figsize=(6 * panels, 5), constrained_layout=True)
+    a1, a2 = axes[0], axes[1]
     names = [v.name for v in result.views]
     vals = [v.rms_px if v.rms_px is not None else 0.0 for v in result.views]
     colours = ["tab:green" if v.used else ("tab:red" if v.rms_px is not None else "0.7") for v in result.views]
@@ -73,9 +138,7 @@ def intrinsics_report(path: str | Path, result, summary: str) -> Path:
     a2.set_ylim(h, 0)
     a2.set_aspect("equal")
     a2.set_title(f"corner residuals (arrows x{scale:.0f}); red cells need views")
-    fig.suptitle(f"camera intrinsics\n{summary}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    if panels == 3:
+        _straight_lines_panel(axes[2], result)
+    _title(fig, "camera intrinsics", summary, 60 * panels + 30)
+    return _save(fig, path)

@@ -53,10 +53,7 @@ def centre_normalised(camera: CameraModel, corners: np.ndarray) -> np.ndarray:
 
 
 def normalised_to_pixels(camera: CameraModel, n: np.ndarray) -> np.ndarray:
-    n = np.asarray(n, float).reshape(-1, 2)
-    px, _ = cv2.projectPoints(np.column_stack([n, np.ones(len(n))]).reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                              camera.K, camera.dist)
-    return px.reshape(-1, 2)
+    return camera.distort(n)
 
 
 @dataclass
@@ -114,7 +111,7 @@ def calibrate_table(intrinsics: CameraModel, detections: dict[int, np.ndarray], 
         raise CalibrationRefused("table", "solvePnP found no camera pose for the markers seen")
     rvec, tvec = cv2.solvePnPRefineLM(obj, nrm.reshape(-1, 1, 2), I3, None, rvec, tvec,
                                       (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-12))
-    cam = CameraModel(intrinsics.K, intrinsics.dist, intrinsics.width, intrinsics.height, rvec.ravel(), tvec.ravel())
+    cam = intrinsics.with_pose(rvec.ravel(), tvec.ravel())
     if cam.center[2] <= 0:
         raise CalibrationRefused("table", "the pose puts the camera below the table: are the marker x/y "
                                           "positions in the table frame (x right, y up)?")

@@ -43,6 +43,7 @@ class Board:
         if cfg.type == "charuco":
             d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, cfg.dictionary))
             self._charuco = cv2.aruco.CharucoBoard((cfg.cols, cfg.rows), cfg.square, cfg.marker, d)
+            self._charuco.setLegacyPattern(bool(cfg.legacy))
             params = cv2.aruco.CharucoParameters()
             det = cv2.aruco.DetectorParameters()
             det.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
@@ -57,6 +58,19 @@ class Board:
     @property
     def min_points(self) -> int:
         return 6 if self.cfg.type == "charuco" else self.cfg.cols * self.cfg.rows
+
+    @property
+    def corners(self) -> int:
+        """Corners on the whole board."""
+        if self.cfg.type == "charuco":
+            return (self.cfg.cols - 1) * (self.cfg.rows - 1)
+        return self.cfg.cols * self.cfg.rows
+
+    @property
+    def description(self) -> str:
+        from .boardspec import describe_board
+
+        return describe_board(self.cfg)
 
     def detect(self, image: np.ndarray) -> BoardDetection | None:
         gray = to_gray(image)
@@ -100,7 +114,7 @@ class Board:
 
         if self.cfg.type == "charuco":
             tex, origin = charuco_texture(self.cfg.cols, self.cfg.rows, square_px, self.cfg.marker / self.cfg.square,
-                                          self.cfg.dictionary, margin_px=square_px // 2)
+                                          self.cfg.dictionary, margin_px=square_px // 2, legacy=self.cfg.legacy)
         else:
             tex, origin = chessboard_texture(self.cfg.cols, self.cfg.rows, square_px)
         return tex, origin, self.cfg.square / square_px

@@ -20,6 +20,9 @@ from .config import CalibrationConfig, MarkerPosition
 
 # A lens a real 1/2" sensor with a 6-8 mm lens would have: barrel, slight decentring.
 DEFAULT_DISTORTION = (-0.22, 0.07, 0.0009, -0.0006, -0.012)
+# A wide-angle fisheye (equidistant-like, about 110 degrees across the diagonal) close over the table.
+DEFAULT_FISHEYE = (0.03, -0.01, 0.004, -0.001)
+FISHEYE_HEIGHT_M = 0.7
 
 
 @dataclass(frozen=True)
@@ -30,20 +33,33 @@ class TwinTruth:
 
 
 def twin_truth(cfg: ArenaConfig, ccfg: CalibrationConfig, *, width: int | None = None,
-               height: int | None = None, seed: int = 0) -> TwinTruth:
+               height: int | None = None, seed: int = 0, lens: str = "pinhole") -> TwinTruth:
+    """The twin's camera, projector and lamp.
+
+    ``lens="fisheye"`` gives a wide-angle fisheye camera 0.7 m over the table
+    (about 110 degrees across the image diagonal) instead of the ordinary
+    lens at ``[camera] height_m``.
+    """
     rng = np.random.default_rng(seed)
     tw, th = cfg.table.width, cfg.table.height
     w = width or cfg.camera.width
     h = height or cfg.camera.height
-    dist = cfg.camera.distortion if any(cfg.camera.distortion) else DEFAULT_DISTORTION
-    dist = tuple(dist) + (0.0,) * (5 - len(dist)) if len(dist) < 5 else tuple(dist[:5])
-    base = CameraModel.overhead(tw, th, w, h, height_m=cfg.camera.height_m,
-                                px_per_m=0.9 * min(w / tw, h / th), dist=dist)
+    if lens == "fisheye":
+        hm = FISHEYE_HEIGHT_M
+        # The table's long edge near the image edge: r = f * theta at the edge midpoint.
+        f = 0.9 * min((w / 2) / np.arctan(tw / 2 / hm), (h / 2) / np.arctan(th / 2 / hm))
+        base = CameraModel.overhead(tw, th, w, h, height_m=hm, px_per_m=f / hm)
+        base = CameraModel(base.K, DEFAULT_FISHEYE, w, h, base.rvec, base.tvec, "fisheye")
+    else:
+        dist = cfg.camera.distortion if any(cfg.camera.distortion) else DEFAULT_DISTORTION
+        dist = tuple(dist) + (0.0,) * (5 - len(dist)) if len(dist) < 5 else tuple(dist)
+        base = CameraModel.overhead(tw, th, w, h, height_m=cfg.camera.height_m,
+                                    px_per_m=0.9 * min(w / tw, h / th), dist=dist)
     # Tilt the camera a little about its own centre and move it off the table centre.
     tilt = np.radians(rng.uniform(-2.0, 2.0, 3))
     R = cv2.Rodrigues(tilt)[0] @ base.R
     centre = base.center + np.array([rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.0])
-    camera = CameraModel(base.K, base.dist, w, h, cv2.Rodrigues(R)[0].ravel(), -R @ centre)
+    camera = base.with_pose(cv2.Rodrigues(R)[0].ravel(), -R @ centre)
 
     pw, ph = ccfg.projector.width, ccfg.projector.height
     src = np.array([[-tw / 2, -th / 2], [tw / 2, -th / 2], [tw / 2, th / 2], [-tw / 2, th / 2]]) * 1.05

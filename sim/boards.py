@@ -40,10 +40,13 @@ def chessboard_texture(cols: int, rows: int, square_px: int = 24, margin_squares
 
 
 def charuco_texture(squares_x: int, squares_y: int, square_px: int, marker_ratio: float,
-                    dictionary: str = "DICT_4X4_50", margin_px: int = 16) -> tuple[np.ndarray, float]:
-    """A ChArUco board image as OpenCV draws it; returns image and board-origin offset in texels."""
+                    dictionary: str = "DICT_4X4_50", margin_px: int = 16,
+                    legacy: bool = False) -> tuple[np.ndarray, float]:
+    """A ChArUco board image as OpenCV draws it (``legacy``: the pre-4.6 layout);
+    returns image and board-origin offset in texels."""
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
     board = cv2.aruco.CharucoBoard((squares_x, squares_y), 1.0, marker_ratio, d)
+    board.setLegacyPattern(bool(legacy))
     size = (squares_x * square_px + 2 * margin_px, squares_y * square_px + 2 * margin_px)
     img = board.generateImage(size, marginSize=margin_px, borderBits=1)
     return img.astype(np.float32) / 255.0, float(margin_px)
@@ -105,8 +108,7 @@ class PlaneRenderer:
         c = np.column_stack([corners_uv, np.ones(len(corners_uv))]) @ A.T
         if np.any(c[:, 2] <= 1e-6):
             return (0, self.shape[0], 0, self.shape[1])
-        px, _ = cv2.projectPoints(c.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.camera.K, self.camera.dist)
-        px = px.reshape(-1, 2)
+        px = self.camera.project_camera(c)
         # The lens bends straight edges: widen the box generously.
         pad = 0.08 * max(self.camera.width, self.camera.height)
         x0, y0 = (px.min(0) - pad + 0.5) * self.ss
@@ -200,7 +202,6 @@ def board_pose_grid(camera: CameraModel, board_w: float, board_h: float, n: int,
     be in view, so corners come close to the image rim.
     """
     height = float(np.linalg.norm(camera.center[2])) or 1.0
-    K, dist = camera.K, camera.dist
     corners = np.array([[0, 0, 0], [board_w, 0, 0], [board_w, board_h, 0], [0, board_h, 0]], float)
     corners -= [board_w / 2, board_h / 2, 0]
     must_see = corners * [(board_w - 2 * inset) / board_w, (board_h - 2 * inset) / board_h, 0]
@@ -217,7 +218,7 @@ def board_pose_grid(camera: CameraModel, board_w: float, board_h: float, n: int,
         rim = max(abs(cx + 0.5 - gx / 2) / (gx / 2), abs(cy + 0.5 - gy / 2) / (gy / 2))
         lo, hi = depth_range
         z = rng.uniform(lo + (hi - lo) * 0.5 * rim, hi) * height
-        nrm = cv2.undistortPoints(target.reshape(1, 1, 2), K, dist).reshape(2)
+        nrm = camera.undistort(target).reshape(2)
         t = np.array([nrm[0] * z, nrm[1] * z, z])
         tilt = np.radians(rng.uniform(10.0, max_tilt_deg))
         axis_ang = rng.uniform(0, 2 * np.pi)
@@ -228,8 +229,7 @@ def board_pose_grid(camera: CameraModel, board_w: float, board_h: float, n: int,
         pts = must_see @ R.T + t
         if np.any((corners @ R.T + t)[:, 2] < 0.05 * height):
             continue
-        px, _ = cv2.projectPoints(pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
-        px = px.reshape(-1, 2)
+        px = camera.project_camera(pts)
         if (px.min() < margin_px or np.any(px[:, 0] > camera.width - 1 - margin_px)
                 or np.any(px[:, 1] > camera.height - 1 - margin_px)):
             continue

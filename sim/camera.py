@@ -103,7 +103,7 @@ class SyntheticCamera:
     def __init__(self, model: CameraModel, options: RenderOptions | None = None, seed: int = 0):
         self.options = opts = options or RenderOptions()
         if not opts.distortion:
-            model = CameraModel(model.K, np.zeros_like(model.dist), model.width, model.height, model.rvec, model.tvec)
+            model = model.ideal()
         self.model = model
         self.seed = int(seed)
         self.width, self.height = int(model.width), int(model.height)

@@ -33,7 +33,7 @@ def test_bad_view_is_dropped_and_named(ccfg, board_views):
     pts = d.image_points.copy().reshape(ccfg.board.rows, ccfg.board.cols, 2)
     pts[[1, 3]] = pts[[3, 1]]
     dets[2] = BoardDetection(d.object_points, pts.reshape(-1, 2))
-    r = calibrate_intrinsics(dets, W, H, IntrinsicsConfig(min_views=5), names=[f"img{i}" for i in range(9)])
+    r = calibrate_intrinsics(dets, W, H, IntrinsicsConfig(min_views=5, lens="pinhole"), names=[f"img{i}" for i in range(9)])
     bad = r.views[2]
     assert not bad.used and "rms" in bad.reason
     assert all(v.used for i, v in enumerate(r.views) if i != 2)
@@ -43,7 +43,7 @@ def test_bad_view_is_dropped_and_named(ccfg, board_views):
 def test_too_few_views_refused(ccfg, board_views):
     board = Board(ccfg.board)
     dets = [board.detect(im) for im in board_views[:3]] + [None] * 4
-    with pytest.raises(CalibrationRefused, match=r"found in 3 of 7 views; need at least 6"):
+    with pytest.raises(CalibrationRefused, match=r"the board was found in 3 of 7 views; 6 are needed"):
         calibrate_intrinsics(dets, W, H, IntrinsicsConfig(min_views=6))
 
 
