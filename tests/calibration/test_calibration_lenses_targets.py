@@ -280,3 +280,60 @@ def test_missing_camera_file_says_what_to_run(tmp_path, capsys):
     assert main(["calibrate", "projector", "--out", str(tmp_path), "--twin"]) == 2
     err = capsys.readouterr().err
     assert "camera.json: no such file; run `kbarena calibrate camera` first" in err and err.count("\n") == 1
+
+
+def test_the_twin_camera_renders_through_a_fisheye_lens():
+    from sim.camera import SyntheticCamera
+
+    fish = _camera("fisheye")
+    cam = SyntheticCamera(fish)
+    assert cam.model.lens == "fisheye"
+    tex = np.zeros((41, 41), np.float32)
+    tex[15:26, 15:26] = 1.0
+    for x, y in [(0.0, 0.0), (0.45, 0.3), (-0.5, -0.35)]:
+        s = 0.001  # 1 mm a texel: an 11 mm white square centred on (x, y)
+        T = np.array([[s, 0, x - 20 * s], [0, -s, y + 20 * s], [0, 0, 1.0]])
+        img, cov = cam.render_plane(tex, T)
+        v, u = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+        w = img * cov
+        c = np.array([(u * w).sum(), (v * w).sum()]) / w.sum()
+        assert np.linalg.norm(c - fish.project([[x, y, 0.0]])[0]) < 0.1
+        # ... and nowhere near where the same camera without the lens puts it.
+        if x:
+            assert np.linalg.norm(c - fish.ideal().project([[x, y, 0.0]])[0]) > 5
+
+
+@pytest.mark.slow
+def test_lamp_from_photos_named_by_pan_and_tilt_matches_the_live_sweep(tmp_path, truth, table_pts):
+    from arena.config import load_config
+    from arena.models import LampModel
+    from calibration.config import calibration_config
+    from calibration.pipeline import lamp_step
+
+    cfg_path = tmp_path / "arena.toml"
+    cfg_path.write_text('[calibration]\noutput_dir = "cal"\n[calibration.lamp]\npan = [150.0, 240.0, 330.0, 400.0]\n'
+                        'tilt = [139.0, 145.0, 151.0]\nmin_spots = 6\n[light_driver]\nbackend = "can"\n')
+    cfg = load_config(cfg_path)
+    ccfg = calibration_config(cfg)
+    cam = truth.camera
+    files.save_posed_camera(tmp_path / "cal" / "camera.json", cam, {"table": cam.homography(0.0)}, {}, {})
+    nominal = LampModel(position=[0.0, 0.0, ccfg.lamp.height_guess])
+    live_twin = make_twin(truth, cfg, seed=31)
+    live = lamp_step(cam, live_twin.set_lamp, live_twin.grab, ccfg, tmp_path / "live", 1.2, 0.9,
+                     nominal=nominal).result
+    assert main(["calibrate", "lamp", "--config", str(cfg_path), "--write-sweep", "--quiet"]) == 0
+    rows = (tmp_path / "cal" / "lamp_sweep.csv").read_text().splitlines()[1:]
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    twin = make_twin(truth, cfg, seed=31)
+    for row in rows:
+        pan, tilt, name = row.split(",")
+        on = not name.startswith("dark")
+        twin.set_lamp(float(pan), float(tilt), on)
+        cv2.imwrite(str(photos / (name.split()[0].replace(".jpg", ".png"))), twin.grab())
+    assert main(["calibrate", "lamp", "--config", str(cfg_path), "--images", str(photos),
+                 "--update-config", str(cfg_path), "--quiet"]) == 0
+    still = calibfile.load(tmp_path / "cal" / "lamp.json", "lamp")
+    assert metrics.lamp_error_mm(live.lamp, still, table_pts) < 0.05
+    assert metrics.lamp_error_mm(truth.lamp, still, table_pts) < 5.0
+    assert "[light_driver.can]" in cfg_path.read_text() and 'lamp = "cal/lamp.json"' in cfg_path.read_text()
