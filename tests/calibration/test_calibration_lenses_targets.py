@@ -311,7 +311,7 @@ def test_lamp_from_photos_named_by_pan_and_tilt_matches_the_live_sweep(tmp_path,
     from calibration.pipeline import lamp_step
 
     cfg_path = tmp_path / "arena.toml"
-    cfg_path.write_text('[calibration]\noutput_dir = "cal"\n[calibration.lamp]\npan = [150.0, 240.0, 330.0, 400.0]\n'
+    cfg_path.write_text('[calibration]\noutput_dir = "cal"\n[calibration.lamp]\npan = [150.0, 270.0, 390.0]\n'
                         'tilt = [139.0, 145.0, 151.0]\nmin_spots = 6\n[light_driver]\nbackend = "can"\n')
     cfg = load_config(cfg_path)
     ccfg = calibration_config(cfg)
