@@ -10,9 +10,9 @@ from controller.train_config import load_train_config
 
 POLICIES = Path(__file__).resolve().parents[2] / "deploy" / "policies"
 CONFIGS = POLICIES.parent / "configs"
-TAGS = {"w0": 0.0, "w1": 1.0}
+TAGS = {"w0": 0.0, "w05": 0.5, "w1": 1.0}
 SHIPPED = {f"square_{t}.npz": w for t, w in TAGS.items()}
-SHIPPED.update({f"square_{t}_phototaxis.npz": w for t, w in TAGS.items() if t != "w1"})
+SHIPPED.update({f"square_{t}_phototaxis.npz": w for t, w in TAGS.items() if t != "w05"})
 MODELS = {n: "phototaxis" if "phototaxis" in n else "direct" for n in SHIPPED}
 
 

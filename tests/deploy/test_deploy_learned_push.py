@@ -28,11 +28,11 @@ def test_shipped_w0_policy_pushes_the_square_03m_on_seed_0(name, model):
 
 
 def test_shipped_w1_policy_turns_the_square_on_seed_0():
-    task = PushTask(distance=0.0, tolerance=0.03, time_limit=240.0, theta_deg=90.0)
+    task = PushTask(distance=0.0, tolerance=0.03, time_limit=480.0, theta_deg=90.0, angle_tolerance_deg=10.0)
     row = push_episode("policy", (str(POLICIES / "square_w1.npz"),), "direct", 0, task)
-    # Counter-clockwise, most of a quarter turn, and the part stays near where it was.
-    assert row["dtheta_deg"] > 30.0, row
-    assert np.hypot(row["dx_m"], row["dy_m"]) < 0.06, row
+    # A counter-clockwise quarter turn in place.
+    assert row["success"] and row["time_s"] <= 460.0, row
+    assert row["dtheta_deg"] > 80.0 and np.hypot(row["dx_m"], row["dy_m"]) < 0.03, row
 
 
 def test_training_config_reproduces_the_shipped_policy_on_a_short_run(tmp_path):
