@@ -51,14 +51,14 @@ _P = ctypes.c_void_p
 class _Swarm(ctypes.Structure):
     _fields_ = [("n", ctypes.c_int32)] + [(k, _P) for k in (
         "state", "ticks", "tick_no", "phase", "uid", "calib", "mode", "fresh", "duty", "motors_on", "out",
-        "color", "light", "voltage", "spinups", "loops")]
+        "color", "light", "voltage", "spinups", "loops", "turn")]
 
 
 # name, dtype, width (per robot)
 _ARRAYS = (("ticks", np.uint32, 1), ("tick_no", np.int64, 1), ("phase", np.float64, 1), ("uid", np.uint16, 1),
            ("calib", np.uint8, 4), ("mode", np.uint8, 1), ("fresh", np.uint8, 1), ("duty", np.uint8, 2),
            ("motors_on", np.uint8, 1), ("out", np.uint8, 2), ("color", np.uint8, 1), ("light", np.int16, 1),
-           ("voltage", np.int16, 1), ("spinups", np.uint32, 1), ("loops", np.uint32, 1))
+           ("voltage", np.int16, 1), ("spinups", np.uint32, 1), ("loops", np.uint32, 1), ("turn", np.float64, 1))
 
 
 @lru_cache(maxsize=None)
@@ -69,9 +69,10 @@ def _library(program: str = "phototaxis") -> ctypes.CDLL:
     for name, args in (("kb_boot", [ctypes.c_void_p, ctypes.c_int32, ctypes.c_int32]),
                        ("kb_restart", [ctypes.c_void_p]),
                        ("kb_message", [ctypes.c_void_p, ctypes.c_uint8]),
+                       ("kb_due", [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]),
                        ("kb_step", [ctypes.c_void_p, ctypes.c_double, ctypes.c_double])):
         f = getattr(lib, name)
-        f.restype = None
+        f.restype = ctypes.c_int32 if name in ("kb_due", "kb_step") else None
         f.argtypes = args
     return lib
 
@@ -183,21 +184,18 @@ class FirmwareModel(PhototaxisModel):
         if self._inbox:
             self._deliver()
         a = self._arr
-        due = a["phase"] + a["tick_no"] * self._tick <= t + 1e-9
-        if due.any() or a["fresh"].any():
+        if self._lib.kb_due(self._ref, t, self._tick):
             r = self.sense(xy, light)
             a["light"][:] = np.rint(r * ADC_LEVELS)
-        self._lib.kb_step(self._ref, t, self._tick)
-        out = a["out"]
-        left = out[:, 0] > 0
-        right = out[:, 1] > 0
-        self.turn = np.where(left, 1.0, -1.0)
+        still = self._lib.kb_step(self._ref, t, self._tick)
+        self.turn = a["turn"]
         mean, half = self._pivot_table(dt)
         p = half * self.turn[:, None]
         p += mean
-        pivoting = left != right
-        if not pivoting.all():
-            p[~pivoting] = (0.0, 1.0)
+        if still:
+            out = a["out"]
+            left, right = out[:, 0] > 0, out[:, 1] > 0
+            p[left == right] = (0.0, 1.0)
             p[left & right, 0] = self.cfg.max_speed
         v = self.u * p[:, 0]
         self.u = self.u * p[:, 1]

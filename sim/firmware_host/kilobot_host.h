@@ -43,6 +43,7 @@ typedef struct {
     int16_t *voltage;    /* get_voltage(), 0..1023 */
     uint32_t *spinups;   /* spinup_motors() calls so far */
     uint32_t *loops;     /* loop() calls so far */
+    double *turn;        /* out: +1 the robot pivots left (left motor only), else -1 */
 } kb_swarm_t;
 
 /* Provided by the program's glue file. */
@@ -58,8 +59,12 @@ KB_EXPORT void kb_boot(kb_swarm_t *s, int32_t i0, int32_t i1);
 KB_EXPORT void kb_restart(kb_swarm_t *s);
 /* A message from the overhead controller heard by every robot. */
 KB_EXPORT void kb_message(kb_swarm_t *s, uint8_t type);
+/* How many robots have a clock tick due by time t (s), or a loop() pending. */
+KB_EXPORT int32_t kb_due(const kb_swarm_t *s, double t, double tick_s);
 /* Run every robot's clock ticks up to time t (s), loop() on each tick while
- * the program runs; then fill `out` with what each robot's motors get. */
-KB_EXPORT void kb_step(kb_swarm_t *s, double t, double tick_s);
+ * the program runs; then fill `out` with what each robot's motors get and
+ * `turn` with its pivot. Returns how many robots do not pivot (both motors
+ * or neither). */
+KB_EXPORT int32_t kb_step(kb_swarm_t *s, double t, double tick_s);
 
 #endif /* KILOBOT_HOST_H */

@@ -186,9 +186,18 @@ void kb_message(kb_swarm_t *s, uint8_t type)
     }
 }
 
-void kb_step(kb_swarm_t *s, double t, double tick_s)
+int32_t kb_due(const kb_swarm_t *s, double t, double tick_s)
 {
-    int32_t i;
+    int32_t i, k = 0;
+    const double due = t + 1e-9;
+    for (i = 0; i < s->n; i++)
+        k += s->fresh[i] || s->phase[i] + (double)s->tick_no[i] * tick_s <= due;
+    return k;
+}
+
+int32_t kb_step(kb_swarm_t *s, double t, double tick_s)
+{
+    int32_t i, still = 0;
     const double due = t + 1e-9;
     for (i = 0; i < s->n; i++) {
         if (s->fresh[i]) {
@@ -221,5 +230,8 @@ void kb_step(kb_swarm_t *s, double t, double tick_s)
         } else {
             s->out[2 * i] = s->out[2 * i + 1] = 0;
         }
+        s->turn[i] = s->out[2 * i] ? 1.0 : -1.0;
+        still += (s->out[2 * i] != 0) == (s->out[2 * i + 1] != 0);
     }
+    return still;
 }
