@@ -88,6 +88,19 @@ def _open_serial(port: str, baudrate: int, write_timeout: float):
 
 
 class OverheadController:
+    """
+    Parameters
+    ----------
+    port : str
+        The OHC's serial device (e.g. ``/dev/ttyUSB0``), opened at 38400 baud 8N1.
+    cfg : OhcConfig, optional
+        Broadcast times (s) and bootload pacing; defaults as in ``OhcConfig``.
+    opener : callable(port, baudrate, write_timeout_s), optional
+        Opens the port (pyserial by default).
+    sleep : callable(seconds)
+        How the driver waits while a broadcast is held.
+    """
+
     def __init__(self, port: str, cfg: OhcConfig | None = None, *, opener: Callable | None = None,
                  sleep: Callable[[float], None] = time.sleep):
         self.cfg = cfg or OhcConfig(port=port)
@@ -157,7 +170,17 @@ class OverheadController:
         self.send(stop_packet())
 
     def broadcast(self, msg_type: int, data: bytes = b"", hold_s: float | None = None) -> None:
-        """Broadcast a message for ``hold_s`` (default ``cfg.hold_s``), then stop."""
+        """Broadcast a message, then stop.
+
+        Parameters
+        ----------
+        msg_type : int
+            Kilobot message type (``ohc_protocol.RUN`` ...).
+        data : bytes
+            Up to 9 data bytes.
+        hold_s : float, optional
+            Seconds to broadcast (default ``cfg.hold_s``).
+        """
         self.start(msg_type, data)
         try:
             self.sleep(self.cfg.hold_s if hold_s is None else hold_s)
@@ -201,7 +224,24 @@ class OverheadController:
         """Bootload ``image`` (a program from address 0) into every robot in
         range: BOOT for ``boot_s``, then ``rounds`` of the page count and
         every page, ``page_interval_s`` apart; then stop. Returns the number
-        of pages. ``progress(sent, total)`` is told after every packet."""
+        of pages. ``progress(sent, total)`` is told after every packet.
+
+        Parameters
+        ----------
+        image : bytes
+            The program from flash address 0 (``ohc_protocol.read_hex``).
+        boot_s : float, optional
+            Seconds BOOT is broadcast first (default ``cfg.boot_s``).
+        rounds : int, optional
+            Times every page is sent (default ``cfg.rounds``).
+        page_interval_s : float, optional
+            Seconds between bootload packets (default ``cfg.page_interval_s``).
+
+        Returns
+        -------
+        int
+            Pages sent per round.
+        """
         cut = pages(image)
         boot_s = self.cfg.boot_s if boot_s is None else boot_s
         rounds = self.cfg.rounds if rounds is None else rounds

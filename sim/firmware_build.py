@@ -85,7 +85,20 @@ def _check_sources(sources) -> None:
 def host_library(program: str = PROGRAM, build_dir: Path | None = None) -> Path:
     """The host build of ``program``: built if no library for these exact
     sources and flags exists yet. The name carries a digest of both, so a
-    stale library is never loaded and concurrent builders do not collide."""
+    stale library is never loaded and concurrent builders do not collide.
+
+    Parameters
+    ----------
+    program : str
+        ``firmware/<program>.c`` with its glue ``sim/firmware_host/<program>_glue.c``.
+    build_dir : Path, optional
+        Where the library goes (default ``sim/firmware_host/build``).
+
+    Returns
+    -------
+    Path
+        The shared library.
+    """
     sources = host_sources(program)
     _check_sources(sources)
     cc = _compiler()

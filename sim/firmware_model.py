@@ -148,7 +148,17 @@ class FirmwareModel(PhototaxisModel):
 
     # ------------------------------------------------------------ the OHC
     def ohc(self, msg_type: int, payload: bytes = b"") -> None:
-        """A message the overhead controller broadcasts; applied at the next step."""
+        """A message the overhead controller broadcasts; applied at the next step.
+
+        Parameters
+        ----------
+        msg_type : int
+            kilolib message type: RUN, WAKEUP (pause), RESET, SLEEP, VOLTAGE,
+            CHARGE, BOOT, BOOTPGM_SIZE (payload[0] = pages), BOOTPGM_PAGE
+            (payload = page number + 128 bytes).
+        payload : bytes
+            The message's data bytes.
+        """
         with self._lock:
             self._inbox.append((int(msg_type), bytes(payload)))
 
