@@ -1,8 +1,10 @@
-"""The closed loop in one process: twin -> state -> baseline -> light -> twin.
+"""The twin demo on the one loop (:mod:`deploy.loop`): twin -> rendered frame
+-> tracker -> controller -> ``SafeLight`` -> the twin's light.
 
-The same step functions run here as in the lab; only where the state comes
-from (the twin's truth or the tracker on the twin's rendered frames) and where
-the light command goes (the twin's light) differ.
+Only where the state comes from (the twin's truth or the tracker on the twin's
+rendered frames) and where the light command goes (the twin's light) differ
+from the table. :func:`twin_light`, :func:`twin_plant` and :func:`twin_tracker`
+are the twin's pieces of the loop, for any command that runs one.
 """
 from __future__ import annotations
 
@@ -14,7 +16,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from arena.config import ArenaConfig
@@ -24,10 +25,12 @@ from arena.light_config import light_driver_config
 from controller.baseline import BaselineController, BaselineParams, Goal
 from controller.movement import PolicyController, load_movement_policies
 from controller.routed import RoutedPolicyController
+from arena.atomic import atomic_write
 from light_driver import open_light
 from sim.world import Twin
 
-from .overlay import draw_overlay
+from .loop import Loop, Observer, Tick, TrackerPerception, TruthPerception, TwinPlant
+from .video import OverlayVideo
 
 
 @dataclass(frozen=True)
@@ -96,98 +99,128 @@ def policy_controller_for(cfg: ArenaConfig, policy_dir: Path = POLICY_DIR) -> Ro
     return RoutedPolicyController(baseline_for(cfg), mover)
 
 
+def twin_light(cfg: ArenaConfig, twin):
+    """``SafeLight`` around the twin backend, on the twin's clock: the twin's
+    light obeys the same safety filter, limits and dead-man as the table's."""
+    return open_light(light_driver_config(cfg), "twin", sink=twin, clock=lambda: twin.time,
+                      stamp_clock=lambda: twin.time)
+
+
+def twin_plant(cfg: ArenaConfig, twin, light) -> TwinPlant:
+    """Physics for one ``sim.action_period`` per loop step; the light ticks every
+    physics step when it travels (``motion = "target"``), once per command when
+    each command is one capped jump (``"step"``)."""
+    steps = max(1, int(round(cfg.sim.action_period / cfg.sim.dt)))
+    return TwinPlant(twin, light, steps, tick_light="step" if cfg.light.motion == "target" else "command")
+
+
+def twin_tracker(cfg: ArenaConfig, twin, camera):
+    """The tracker on the twin's rendered frames, through a frame source (so
+    corrupt, frozen and dropped frames are caught as on the table).
+
+    The board is learned first from one frame with the lamp off, as at the
+    table; returns the perception and that reference image."""
+    from vision import Pipeline
+    from vision.sources import CallableSource
+
+    pipeline = Pipeline(cfg, camera.model)
+    lx, ly = twin.light.state.x, twin.light.state.y
+    twin.set_light_target(lx, ly, 0.0)
+    twin.step(1)
+    reference = camera.render(twin.scene())[0]
+    pipeline.learn_background([reference])
+    counter = [0]
+
+    def grab():
+        img, _ = camera.render(twin.scene())
+        truth = twin.truth(seq=counter[0])
+        counter[0] += 1
+        return img, twin.time, truth
+
+    source = CallableSource(grab, fps=1.0 / cfg.sim.action_period, name="twin")
+    return TrackerPerception(source, pipeline), reference
+
+
+class _DemoWatch(Observer):
+    """Judges every step on the twin's truth (whatever the controller saw):
+    goal errors, the trace, how well the tracker did, the progress line."""
+
+    def __init__(self, cfg: ArenaConfig, controller_name: str, progress: "_Progress"):
+        self.cfg = cfg
+        self.name = controller_name
+        self.progress = progress
+        self.trace = []
+        self.track_errors = []
+        self.e_pos = self.e_rot = float("nan")
+        self.phase = ""
+
+    def at_goal(self) -> bool:
+        g = self.cfg.goal
+        return self.e_pos <= g.position_tolerance and abs(self.e_rot) <= g.angle_tolerance
+
+    def on_tick(self, tick: Tick) -> None:
+        g = self.cfg.goal
+        truth = tick.truth
+        part = truth.part(g.part)
+        self.e_pos = math.hypot(g.x - part.x, g.y - part.y)
+        self.e_rot = float(wrap_angle(g.theta - part.theta))
+        if tick.frame is not None:
+            self.track_errors.append(_tracking_error(tick.state, truth))
+        cmd = tick.command
+        self.trace.append((tick.t, part.x, part.y, part.theta, cmd.x, cmd.y))
+        self.progress(tick.t, f"demo: t = {tick.t:5.0f} s  error {self.e_pos * 1000:4.0f} mm "
+                              f"{math.degrees(self.e_rot):+5.1f} deg  [{self.phase}]")
+
+    def lines(self, tick: Tick) -> list[str]:
+        return [f"t = {tick.t:6.1f} s   {self.name}: {self.phase}",
+                f"error {self.e_pos * 1000:5.0f} mm  {math.degrees(self.e_rot):+5.1f} deg"]
+
+
+class _Phase(Observer):
+    """The controller's phase (gather, approach, push ...) for the overlay and trace."""
+
+    def __init__(self, ctrl, watch: _DemoWatch):
+        self.ctrl, self.watch = ctrl, watch
+
+    def on_tick(self, tick: Tick) -> None:
+        self.watch.phase = getattr(self.ctrl, "phase", "policy")
+
+
 def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     seed = cfg.sim.seed if opts.seed is None else opts.seed
     twin = Twin(cfg, seed=seed)
     ctrl = baseline_for(cfg) if opts.controller == "baseline" else policy_controller_for(cfg)
-    # The light goes through the same safety filter and dead-man as on the
-    # table, on the arena's clock, so the demo obeys the same limits.
-    light = open_light(light_driver_config(cfg), "twin", sink=twin, clock=lambda: twin.time,
-                       stamp_clock=lambda: twin.time)
-    steps = max(1, int(round(cfg.sim.action_period / cfg.sim.dt)))
+    light = twin_light(cfg, twin)
     opts.out_dir.mkdir(parents=True, exist_ok=True)
-    camera = writer = pipeline = None
+    camera = None
     if opts.video or opts.state == "tracker":
         from sim.camera import SyntheticCamera
 
         camera = SyntheticCamera.from_config(cfg, seed=seed)
     if opts.state == "tracker":
-        from vision import Pipeline
-        from vision.sources import Frame
-
-        pipeline = Pipeline(cfg, camera.model)
-        # As at the table: one reference frame of the board with the lamp off
-        # before the run, so the tracker knows the bare board under the light.
-        lx, ly = twin.light.state.x, twin.light.state.y
-        twin.set_light_target(lx, ly, 0.0)
-        twin.step(1)
-        pipeline.learn_background([camera.render(twin.scene())[0]])
-    if opts.video:
-        h = int(round(camera.model.height * opts.video_width / camera.model.width))
-        video_path = opts.out_dir / "demo.mp4"
-        writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), opts.video_fps,
-                                 (opts.video_width, h))
-        if not writer.isOpened():
-            raise RuntimeError(f"cannot open video writer for {video_path}")
-    goal_pose = (cfg.goal.part, cfg.goal.x, cfg.goal.y, cfg.goal.theta)
+        perception, _ = twin_tracker(cfg, twin, camera)
+    else:
+        perception = TruthPerception(twin)
     progress = _Progress(opts.quiet)
+    watch = _DemoWatch(cfg, opts.controller, progress)
+    observers: list[Observer] = [_Phase(ctrl, watch), watch]
+    video = None
+    if opts.video:
+        goal_pose = (cfg.goal.part, cfg.goal.x, cfg.goal.y, cfg.goal.theta)
+        video = OverlayVideo(opts.out_dir / "demo.mp4", cfg, camera.model, goal_pose, width=opts.video_width,
+                             fps=opts.video_fps, every=opts.frame_every, text=watch.lines,
+                             render=lambda: camera.render(twin.scene())[0], hold=1.0,
+                             end_text=lambda: "goal reached" if watch.at_goal() else "time limit")
+        observers.append(video)
     wall0 = time.perf_counter()
-    seq = 0
-    next_frame = 0.0
-    frames = 0
-    cmd = None
-    success = False
-    trace = []
-    track_errors = []
-    try:
-        while True:
-            truth = twin.truth(seq=seq)
-            img = None
-            if pipeline is not None:
-                img, _ = camera.render(twin.scene())
-                state = pipeline.process(Frame(img, twin.time, seq, "twin"))
-                track_errors.append(_tracking_error(state, truth))
-            else:
-                state = truth
-            seq += 1
-            cmd = ctrl.decide(state)
-            # Success and errors are judged on the truth, whatever the controller saw.
-            part = truth.part(cfg.goal.part)
-            e_pos = math.hypot(cfg.goal.x - part.x, cfg.goal.y - part.y)
-            e_rot = float(wrap_angle(cfg.goal.theta - part.theta))
-            phase = getattr(ctrl, "phase", "policy")
-            trace.append((twin.time, part.x, part.y, part.theta, cmd.x, cmd.y, phase))
-            if writer is not None and twin.time >= next_frame:
-                if img is None:
-                    img, _ = camera.render(twin.scene())
-                small = cv2.resize(img, (opts.video_width, int(round(img.shape[0] * opts.video_width / img.shape[1]))),
-                                   interpolation=cv2.INTER_AREA)
-                lines = [f"t = {twin.time:6.1f} s   {opts.controller}: {phase}",
-                         f"error {e_pos * 1000:5.0f} mm  {math.degrees(e_rot):+5.1f} deg"]
-                writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines))
-                frames += 1
-                next_frame += opts.frame_every
-            if e_pos <= cfg.goal.position_tolerance and abs(e_rot) <= cfg.goal.angle_tolerance:
-                success = True
-                break
-            if twin.time >= cfg.goal.time_limit:
-                break
-            progress(twin.time, f"demo: t = {twin.time:5.0f} s  error {e_pos * 1000:4.0f} mm "
-                                f"{math.degrees(e_rot):+5.1f} deg  [{phase}]")
-            light.command(cmd)
-            for _ in range(steps):
-                light.tick()
-                twin.step(1)
-    finally:
-        # Dark first, whatever ended the run.
-        light.shutdown()
-    status = light.status()
-    if writer is not None:
-        # Hold the final pose for a second so a viewer sees the result.
-        for _ in range(int(opts.video_fps)):
-            writer.write(draw_overlay(small, camera.model, cfg, state, goal_pose, cmd, lines + ["goal reached" if success else "time limit"]))
-        writer.release()
+    loop = Loop(perception, ctrl, light, plant=twin_plant(cfg, twin, light), clock=lambda: twin.time,
+                observers=observers, strict=True)
+    # The time limit is judged after the step, as the truth is: a run that ends
+    # on time still reports its last state.
+    result = loop.run(until=lambda tick: watch.at_goal() or tick.t >= cfg.goal.time_limit)
+    success = watch.at_goal()
     progress.close()
+    e_pos, e_rot = watch.e_pos, watch.e_rot
     report = {
         "success": success,
         "time_to_goal_s": round(twin.time, 2) if success else None,
@@ -199,18 +232,27 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         "robot_model": cfg.robots.model,
         "seed": seed,
         "config": cfg.file,
-        "video": "demo.mp4" if writer is not None else None,
-        "video_frames": frames,
-        "light_final_state": status.state,
+        "video": "demo.mp4" if video is not None else None,
+        "video_frames": video.frames if video is not None else 0,
+        "light_final_state": result.light.state if result.light is not None else None,
         "state_source": opts.state,
         "controller": opts.controller,
-        "tracking": _summarise_tracking(track_errors) if track_errors else None,
+        "tracking": _summarise_tracking(watch.track_errors) if watch.track_errors else None,
+        "frame_source": _source_stats(perception),
         "wall_time_s": round(time.perf_counter() - wall0, 2),
     }
-    (opts.out_dir / "report.json").write_text(json.dumps(report, indent=2))
-    np.savetxt(opts.out_dir / "trace.csv", np.array([t[:6] for t in trace]), delimiter=",",
-               header="time,part_x,part_y,part_theta,light_x,light_y", comments="", fmt="%.5f")
+    atomic_write(opts.out_dir / "report.json", json.dumps(report, indent=2))
+    rows = "\n".join(",".join(f"{v:.5f}" for v in row) for row in watch.trace)
+    atomic_write(opts.out_dir / "trace.csv", "time,part_x,part_y,part_theta,light_x,light_y\n" + rows + "\n")
     return report
+
+
+def _source_stats(perception) -> dict | None:
+    src = getattr(perception, "source", None)
+    if src is None:
+        return None
+    st = src.stats
+    return {"frames": st.frames, "corrupt": st.corrupt, "frozen": st.frozen, "dropped": st.dropped}
 
 
 def _tracking_error(state, truth) -> dict:

@@ -220,7 +220,8 @@ def push_episode(controller: str, policy_paths: tuple[str, ...], model: str, see
     from arena.geometry import wrap_angle
     from controller.baseline import Goal
     from controller.movement import PolicyController, load_movement_policies
-    from deploy.demo import baseline_for
+    from deploy.demo import baseline_for, twin_light, twin_plant
+    from deploy.loop import Loop, TruthPerception
     from deploy.envs import make_twin_env
     from dataclasses import replace
 
@@ -233,31 +234,26 @@ def push_episode(controller: str, policy_paths: tuple[str, ...], model: str, see
                                 position_tolerance=task.tolerance, angle_tolerance=math.pi,
                                 decision_period=cfg.sim.action_period,
                                 rng=np.random.default_rng([seed, 11]) if sample else None)
-        decide = ctrl.decide
     elif controller == "baseline":
         cfg_b = replace(cfg, goal=replace(cfg.goal, part=env.part.id, x=task.distance, y=0.0, theta=0.0,
                                           position_tolerance=task.tolerance, angle_tolerance=math.pi))
         base = baseline_for(cfg_b)
         # Only the position counts in this task: any heading is accepted.
         base.goal = Goal(env.part.id, task.distance, 0.0, 0.0, task.tolerance, math.pi)
-        decide = base.decide
+        ctrl = base
     else:
         raise ValueError(f"controller must be 'policy' or 'baseline', got {controller!r}")
     steps = int(round(task.time_limit / cfg.sim.action_period))
     start = twin.part_poses()[0]
     d0 = float(np.linalg.norm(goal_xy - start[:2]))
-    success_t = None
-    seq = 0
-    for _ in range(steps):
-        pose = twin.part_poses()[0]
-        if np.linalg.norm(goal_xy - pose[:2]) <= task.tolerance:
-            success_t = twin.time
-            break
-        cmd = decide(twin.truth(seq=seq))
-        action = np.array([cmd.x, cmd.y]) - twin.light.xy
-        seq += 1
-        twin.move_light(float(action[0]), float(action[1]))
-        twin.advance(cfg.sim.action_period)
+    # The light goes through SafeLight as on the table; with the twin's "step"
+    # motion each command is one jump of at most light.max_step.
+    light = twin_light(cfg, twin)
+    loop = Loop(TruthPerception(twin), ctrl, light, plant=twin_plant(cfg, twin, light),
+                clock=lambda: twin.time, strict=True)
+    result = loop.run(until=lambda tick: bool(np.linalg.norm(goal_xy - tick.truth.part(env.part.id).pose[:2])
+                                               <= task.tolerance), max_steps=steps)
+    success_t = twin.time if result.reason == "until" else None
     end = twin.part_poses()[0]
     t = success_t if success_t is not None else twin.time
     d1 = float(np.linalg.norm(goal_xy - end[:2]))
