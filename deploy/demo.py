@@ -49,6 +49,9 @@ class DemoOptions:
     # "baseline": the hand-coded gather-and-push controller; "policy": the
     # shipped AC-REPS movement policies (square, w = 0, 0.5, 1).
     controller: str = "baseline"
+    # Record the run (frames, states, commands, light status, events, config)
+    # into out_dir/run.mcap for Foxglove and ``kbarena replay``.
+    record: bool = True
 
 
 def baseline_for(cfg: ArenaConfig) -> BaselineController:
@@ -114,12 +117,14 @@ def twin_plant(cfg: ArenaConfig, twin, light) -> TwinPlant:
     return TwinPlant(twin, light, steps, tick_light="step" if cfg.light.motion == "target" else "command")
 
 
-def twin_tracker(cfg: ArenaConfig, twin, camera):
+def twin_tracker(cfg: ArenaConfig, twin, camera, recorder=None):
     """The tracker on the twin's rendered frames, through a frame source (so
     corrupt, frozen and dropped frames are caught as on the table).
 
     The board is learned first from one frame with the lamp off, as at the
-    table; returns the perception and that reference image."""
+    table; returns the perception and that reference image. With a
+    ``recorder`` (:class:`deploy.recorder.RunRecorder`) the reference and
+    every frame are recorded as the tracker sees them."""
     from vision import Pipeline
     from vision.sources import CallableSource
 
@@ -128,6 +133,8 @@ def twin_tracker(cfg: ArenaConfig, twin, camera):
     twin.set_light_target(lx, ly, 0.0)
     twin.step(1)
     reference = camera.render(twin.scene())[0]
+    if recorder is not None:
+        reference = recorder.reference(reference, twin.time)
     pipeline.learn_background([reference])
     counter = [0]
 
@@ -138,6 +145,8 @@ def twin_tracker(cfg: ArenaConfig, twin, camera):
         return img, twin.time, truth
 
     source = CallableSource(grab, fps=1.0 / cfg.sim.action_period, name="twin")
+    if recorder is not None:
+        source = recorder.wrap(source)
     return TrackerPerception(source, pipeline), reference
 
 
@@ -197,8 +206,15 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         from sim.camera import SyntheticCamera
 
         camera = SyntheticCamera.from_config(cfg, seed=seed)
+    recorder = None
+    if opts.record:
+        from .recorder import RunRecorder
+
+        recorder = RunRecorder(opts.out_dir / "run.mcap", cfg, camera=camera.model if camera is not None else None,
+                               meta={"controller": opts.controller, "state": opts.state, "seed": seed,
+                                     "source": "twin"})
     if opts.state == "tracker":
-        perception, _ = twin_tracker(cfg, twin, camera)
+        perception, _ = twin_tracker(cfg, twin, camera, recorder)
     else:
         perception = TruthPerception(twin)
     progress = _Progress(opts.quiet)
@@ -212,6 +228,8 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
                              render=lambda: camera.render(twin.scene())[0], hold=1.0,
                              end_text=lambda: "goal reached" if watch.at_goal() else "time limit")
         observers.append(video)
+    if recorder is not None:
+        observers.append(recorder)
     wall0 = time.perf_counter()
     loop = Loop(perception, ctrl, light, plant=twin_plant(cfg, twin, light), clock=lambda: twin.time,
                 observers=observers, strict=True)
@@ -234,6 +252,8 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         "config": cfg.file,
         "video": "demo.mp4" if video is not None else None,
         "video_frames": video.frames if video is not None else 0,
+        "recording": "run.mcap" if recorder is not None else None,
+        "recording_dropped_frames": recorder.dropped if recorder is not None else None,
         "light_final_state": result.light.state if result.light is not None else None,
         "state_source": opts.state,
         "controller": opts.controller,

@@ -48,7 +48,13 @@ controller or an observer is logged and counted, and the loop goes on: the
 light, which got no command, goes safe on its own. Whatever ends the run, the
 light is shut down (dark) first.
 
-:func:`make_loop` builds the usual twin loop from an arena config.
+The twin's pieces are built by :func:`deploy.demo.twin_light`,
+:func:`deploy.demo.twin_plant` and :func:`deploy.demo.twin_tracker`; a
+controller by name (``baseline``, ``policy`` ...) by
+:func:`deploy.controllers.make_controller`; the camera of a config, or a video
+file or recorded run in its place, by :func:`deploy.camera.open_camera`;
+recording by :class:`deploy.recorder.RunRecorder`, an observer whose
+:meth:`~deploy.recorder.RunRecorder.wrap` also records the frames.
 """
 from __future__ import annotations
 
@@ -62,7 +68,7 @@ from arena.messages import ArenaState, LightCommand, LightStatus
 
 log = logging.getLogger("kbarena.loop")
 
-__all__ = ["Controller", "Perception", "Sensed", "TrackerPerception", "TruthPerception", "Plant", "TwinPlant",
+__all__ = ["Controller", "Perception", "Sensed", "TrackerPerception", "TruthPerception", "FrameClock", "Plant", "TwinPlant",
            "RealTime", "NoPlant", "Observer", "Tick", "LoopResult", "Loop"]
 
 
@@ -108,14 +114,17 @@ class TrackerPerception:
     truth : callable, optional
         ``truth(frame) -> ArenaState``: ground truth for the frame where the
         source knows it (the twin); defaults to ``frame.truth``.
+    clock : FrameClock, optional
+        Set to each frame's capture time as it is read.
     """
 
     def __init__(self, source, tracker, *, timeout: float | None = None,
-                 truth: Callable[[object], ArenaState | None] | None = None):
+                 truth: Callable[[object], ArenaState | None] | None = None, clock: "FrameClock | None" = None):
         self.source = source
         self.tracker = tracker
         self.timeout = timeout
         self._truth = truth
+        self.clock = clock
 
     @property
     def ended(self) -> bool:
@@ -125,12 +134,25 @@ class TrackerPerception:
         frame = self.source.read(self.timeout)
         if frame is None:
             return None
+        if self.clock is not None:
+            self.clock.t = frame.stamp
         state = self.tracker.process(frame)
         truth = self._truth(frame) if self._truth is not None else getattr(frame, "truth", None)
         return Sensed(state, frame, truth if isinstance(truth, ArenaState) else None)
 
     def close(self) -> None:
         self.source.close()
+
+
+class FrameClock:
+    """Time as the frames tell it: the capture time (s) of the last frame a
+    :class:`TrackerPerception` read (replay, recorded video)."""
+
+    def __init__(self, t0: float = 0.0):
+        self.t = float(t0)
+
+    def __call__(self) -> float:
+        return self.t
 
 
 class TruthPerception:

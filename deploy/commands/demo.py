@@ -13,7 +13,8 @@ def register(sub):
     p = sub.add_parser(
         "demo", help="push a part to a goal pose in the twin and write a video and report",
         description="Runs the closed loop on the twin: the baseline light controller pushes the goal part "
-                    "to its goal pose. Writes demo.mp4 (camera view with overlays), report.json and trace.csv "
+                    "to its goal pose. Writes demo.mp4 (camera view with overlays, H.264), run.mcap (the recording: "
+                    "open it in Foxglove or replay it with kbarena replay), report.json and trace.csv "
                     "into runs/<timestamp>/ and prints a short summary.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="arena config (TOML)")
@@ -25,6 +26,8 @@ def register(sub):
     p.add_argument("--controller", choices=("baseline", "policy"), default="baseline",
                    help="the hand-coded baseline, or the shipped learned movement policies")
     p.add_argument("--no-video", action="store_true", help="skip rendering the video")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not record the run (run.mcap: frames, states, commands, light status, events, config)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
 
@@ -35,7 +38,8 @@ def run(args) -> int:
 
     out = args.out or default_out_dir()
     report = run_demo(cfg, DemoOptions(out_dir=out, seed=args.seed, video=not args.no_video, quiet=args.quiet,
-                                          state=args.state, controller=args.controller))
+                                          state=args.state, controller=args.controller,
+                                          record=not args.no_record))
     verdict = "reached the goal" if report["success"] else "did NOT reach the goal"
     t = report["time_to_goal_s"] if report["success"] else report["sim_time_s"]
     print(f"demo: {report['robots']} robots ({report['robot_model']}) {verdict} in {t:.0f} s of arena time; "

@@ -1,0 +1,53 @@
+"""``kbarena replay run.mcap``: tracker and controller again over a recorded run."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def register(sub):
+    p = sub.add_parser(
+        "replay", help="run tracker and controller again over a recorded run and compare",
+        description="Reads a run recorded by demo, run or the recorder node (run.mcap), runs the tracker and the "
+                    "controller again on its frames with its recorded config, camera model and reference frames, "
+                    "and compares the states and light commands with the recorded ones. Prints one JSON object; "
+                    "exits 1 when they differ. --camera VIDEO replays a plain video (or any camera stand-in) "
+                    "instead of the recorded frames.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("run", type=Path, help="the recorded run (.mcap)")
+    p.add_argument("--config", type=Path, default=None, help="arena config instead of the recorded one")
+    p.add_argument("--camera", default=None, metavar="VIDEO",
+                   help="video file, image folder, device number or another .mcap in place of the recorded frames")
+    p.add_argument("--controller", default=None, help="controller name instead of the recorded one")
+    p.add_argument("--record", type=Path, default=None, metavar="OUT.mcap", help="record the replay too")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from arena.config import load_config
+    from deploy.replay import replay
+    from deploy.runfile import RunFile
+
+    observers = []
+    if args.record is not None:
+        from deploy.recorder import RunRecorder
+
+        rf = RunFile(args.run)
+        cfg = load_config(args.config) if args.config else None
+        if cfg is None:
+            import tempfile
+            tmp = Path(tempfile.mkdtemp(prefix="kbarena-replay-"))
+            cfg = load_config(rf.extract(tmp))
+        observers.append(RunRecorder(args.record, cfg, camera=rf.camera_model(),
+                                     meta={**rf.metadata.get("run", {}), "replay_of": str(args.run)}))
+    print(f"replay: {args.run}", file=sys.stderr)
+    result = replay(args.run, config=args.config, camera=args.camera, controller=args.controller,
+                    observers=observers)
+    summary = result.summary()
+    json.dump(summary, sys.stdout)
+    sys.stdout.write("\n")
+    if args.camera is None and not summary["identical"]:
+        return 1
+    return 0

@@ -1,0 +1,332 @@
+"""Recording a run in MCAP, with Foxglove's well-known schemas.
+
+One file, ``runs/<timestamp>/run.mcap``, holds everything needed to look at a
+run in Foxglove or Lichtblick and to replay it (``kbarena replay``):
+
+==========================  =============================  ============================================
+topic                       schema                         what
+==========================  =============================  ============================================
+``/camera/image``           foxglove.CompressedImage       every frame the tracker saw (``frames="jpeg"``)
+                            or foxglove.RawImage           ... or the raw pixels (``frames="raw"``)
+``/camera/reference``       (as ``/camera/image``)         lamp-off board frames the tracker learnt from
+``/camera/calibration``     foxglove.CameraCalibration     intrinsics of the camera model the tracker used
+``/camera/annotations``     foxglove.ImageAnnotations      robots, parts, goal, light over the image
+``/arena/scene``            foxglove.SceneUpdate           the same in 3-D, frame ``table`` (metres)
+``/arena/state``            ArenaState (JSON, arena.codec) the state the controller acted on
+``/light/command``          LightCommand (JSON)            what the controller commanded
+``/light/status``           LightStatus (JSON)             what the light did
+``/estop``                  EStop (JSON)                   e-stops and resets
+``/events``                 foxglove.Log                   start, end, errors, e-stops, node events
+==========================  =============================  ============================================
+
+Attachments: the arena config (``config.toml``), every calibration file it
+names (at its path relative to the config), and ``camera_model.json`` (the
+exact camera model the tracker mapped pixels with). Metadata ``run``: the
+controller, the state source, the frame encoding, the clock's epoch.
+
+**Frames and exact replay.** With ``frames="jpeg"`` the recorder sits in
+front of the tracker (:meth:`RunRecorder.wrap`): each frame is JPEG-encoded for
+the file and the tracker is handed the *decoded* JPEG -- what an MJPEG camera
+delivers -- so replay decodes the same bytes to the same pixels and gets the
+same states. ``frames="raw"`` records the pixels themselves (exact, about 6 MB
+a 1080p frame). Chunks are not compressed further: JPEG does not shrink and
+camera noise defeats lz4/zstd on raw pixels.
+
+**Surviving a kill.** The file is written by one thread that finishes the
+current chunk and flushes it to the OS at least every ``flush_every`` seconds
+(and whenever a chunk passes ``chunk_size``). A writer killed with SIGKILL
+leaves a file without its summary; :mod:`deploy.runfile` reads it back up to
+the last complete chunk -- at most ``flush_every`` seconds are lost.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import register_schema
+
+from arena.codec import encode
+
+from . import foxglove_msgs as fm
+from .loop import Observer, Tick
+
+log = logging.getLogger("kbarena.recorder")
+
+FRAME_MODES = ("jpeg", "raw")
+JSON_TOPICS = {"/arena/state": "ArenaState", "/light/command": "LightCommand", "/light/status": "LightStatus",
+               "/estop": "EStop", "/heartbeat": "Heartbeat"}
+PROFILE = "kbarena"
+
+
+def _json_schema(name: str) -> bytes:
+    return json.dumps({"title": name, "type": "object",
+                       "description": f"kbarena {name}, arena/codec.py (schema version in field 'v')"}).encode()
+
+
+class RecordedSource:
+    """A frame source whose every frame is recorded as it is read (see the
+    module docstring for why the tracker gets the decoded JPEG)."""
+
+    def __init__(self, source, recorder: "RunRecorder"):
+        self.source = source
+        self.recorder = recorder
+
+    @property
+    def ended(self):
+        return self.source.ended
+
+    @property
+    def stats(self):
+        return self.source.stats
+
+    @property
+    def fps(self):
+        return getattr(self.source, "fps", None)
+
+    def read(self, timeout=None):
+        frame = self.source.read(timeout)
+        if frame is None:
+            return None
+        # The stamp travels as integer nanoseconds; the tracker gets it as
+        # replay will read it back, so states match to the last bit.
+        ns = int(round(frame.stamp * 1e9))
+        image = self.recorder.frame(frame.image, ns, "/camera/image")
+        return replace(frame, image=image, stamp=ns / 1e9)
+
+    def close(self):
+        self.source.close()
+
+
+class RunRecorder(Observer):
+    """The MCAP recorder, as a loop observer.
+
+    Parameters
+    ----------
+    path : path
+        The ``.mcap`` file to write (its folder is created).
+    cfg : ArenaConfig
+        Attached with the calibration files it names; gives the part shapes and
+        goal for the annotations.
+    camera : CameraModel, optional
+        The tracker's camera model: attached exactly, and used to draw the
+        annotations over the image.
+    frames : {"jpeg", "raw"}
+    meta : dict
+        Extra ``run`` metadata (controller name, state source ...).
+    flush_every : float
+        Longest time, seconds of wall clock, between two flushes to the OS.
+    max_queue : int
+        Items the writer thread may fall behind by before frames are dropped
+        (counted in ``dropped``); the loop never waits on the disk.
+    """
+
+    def __init__(self, path, cfg, *, camera=None, frames: str = "jpeg", jpeg_quality: int = 90,
+                 meta: dict | None = None, flush_every: float = 1.0, chunk_size: int = 4 << 20,
+                 max_queue: int = 512):
+        if frames not in FRAME_MODES:
+            raise ValueError(f"frames must be one of {', '.join(FRAME_MODES)}, got {frames!r}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.cfg = cfg
+        self.camera = camera
+        self.frames_mode = frames
+        self.jpeg_quality = jpeg_quality
+        self.meta = dict(meta or {})
+        self.flush_every = float(flush_every)
+        self.annotator = fm.Annotator(cfg, camera)
+        self.epoch: float | None = None
+        self.dropped = 0
+        self.written = 0
+        self.flushes = 0
+        self.flushed_messages = 0
+        self.max_backlog = 0
+        self._q: queue.Queue = queue.Queue()
+        self._max_queue = max_queue
+        self._fh = open(self.path, "wb")
+        self._w = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.NONE)
+        self._w.start(profile=PROFILE, library="kbarena")
+        self._channels: dict[str, int] = {}
+        self._error: BaseException | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        self._thread.start()
+        self._put(self._write_header)
+
+    # -- the writer thread ------------------------------------------------------
+    def _put(self, fn, *args, frame: bool = False) -> None:
+        backlog = self._q.qsize()
+        self.max_backlog = max(self.max_backlog, backlog)
+        if frame and backlog >= self._max_queue:
+            self.dropped += 1
+            return
+        self._q.put((fn, args))
+
+    def _run(self) -> None:
+        last_flush = time.monotonic()
+        while True:
+            try:
+                item = self._q.get(timeout=max(0.01, self.flush_every / 4))
+            except queue.Empty:
+                item = ()
+            if item is None:
+                break
+            if item:
+                fn, args = item
+                try:
+                    fn(*args)
+                except Exception as e:  # one bad message never stops the recording
+                    self._error = e
+                    log.exception("recording a message failed")
+            if time.monotonic() - last_flush >= self.flush_every:
+                self._flush()
+                last_flush = time.monotonic()
+        self._flush()
+        self._w.finish()
+        self._fh.close()
+
+    def _flush(self) -> None:
+        self._w.flush()
+        self.flushes += 1
+        # Everything counted here is on the OS's side now: it survives a kill.
+        self.flushed_messages = self.written
+
+    def _channel(self, topic: str, proto_cls=None) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            if proto_cls is not None:
+                sid = register_schema(self._w, proto_cls)
+                cid = self._w.register_channel(topic, "protobuf", sid)
+            else:
+                name = JSON_TOPICS[topic]
+                sid = self._w.register_schema(name, "jsonschema", _json_schema(name))
+                cid = self._w.register_channel(topic, "json", sid)
+            self._channels[topic] = cid
+        return cid
+
+    def _ns(self, t: float) -> int:
+        return max(0, int(round((t + (self.epoch or 0.0)) * 1e9)))
+
+    def _msg(self, topic: str, t: float, data: bytes, proto_cls=None) -> None:
+        ns = self._ns(t)
+        self._w.add_message(self._channel(topic, proto_cls), log_time=ns, data=data, publish_time=ns)
+        self.written += 1
+
+    def _proto(self, topic: str, t: float, msg) -> None:
+        self._msg(topic, t, msg.SerializeToString(), type(msg))
+
+    def _write_header(self) -> None:
+        now_ns = time.time_ns()
+        cfg = self.cfg
+        if cfg.file and Path(cfg.file).is_file():
+            base = Path(cfg.file).parent
+            self._w.add_attachment(now_ns, now_ns, "config.toml", "application/toml", Path(cfg.file).read_bytes())
+            for rel in calibration_files(cfg):
+                p = Path(rel) if Path(rel).is_absolute() else base / rel
+                if p.is_file():
+                    self._w.add_attachment(now_ns, now_ns, str(rel), "application/json", p.read_bytes())
+        if self.camera is not None:
+            self._w.add_attachment(now_ns, now_ns, "camera_model.json", "application/json",
+                                   json.dumps(camera_model_dict(self.camera)).encode())
+        meta = {"frames": self.frames_mode, "config_name": str(getattr(cfg, "name", "")),
+                "config_file": str(cfg.file or ""), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        meta.update({k: str(v) for k, v in self.meta.items()})
+        self._w.add_metadata("run", meta)
+
+    # -- what the loop and the nodes hand in -----------------------------------
+    def _set_epoch(self, t: float) -> None:
+        if self.epoch is None:
+            # A clock that reads like Unix time is used as is; arena time
+            # (twin, replay of a twin run) is placed at the recording's start.
+            self.epoch = 0.0 if t > 1e8 else time.time() - t
+            self._put(lambda: self._w.add_metadata("clock", {"epoch_s": repr(self.epoch)}))
+
+    def frame(self, image, ns: int, topic: str = "/camera/image"):
+        """Record one camera image captured at ``ns`` (integer nanoseconds of
+        the loop clock); returns the image the tracker should use (the decoded
+        JPEG in ``jpeg`` mode, ``image`` itself in ``raw``)."""
+        t = ns / 1e9
+        self._set_epoch(t)
+        ts = fm.stamp_ns(ns)
+        if self.frames_mode == "jpeg":
+            msg = fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality), ts)
+            self._put(self._proto, topic, t, msg, frame=True)
+            return fm.decode_image(msg)
+        self._put(lambda: self._proto(topic, t, fm.raw_image(image, ts)), frame=True)
+        return image
+
+    def reference(self, image, t: float):
+        """A lamp-off board frame the tracker learns from; returns the image to learn."""
+        return self.frame(image, int(round(t * 1e9)), "/camera/reference")
+
+    def wrap(self, source) -> RecordedSource:
+        return RecordedSource(source, self)
+
+    def message(self, topic: str, t: float, msg) -> None:
+        """A loop message (ArenaState, LightCommand, LightStatus, EStop,
+        Heartbeat) on one of the JSON topics."""
+        self._set_epoch(t)
+        self._put(self._msg, topic, t, encode(msg))
+
+    def on_start(self, loop) -> None:
+        if self.camera is not None:
+            t = loop.clock()
+            self._set_epoch(t)
+            self._put(lambda: self._proto("/camera/calibration", t, fm.camera_calibration(self.camera, t)))
+
+    def on_tick(self, tick: Tick) -> None:
+        t = tick.state.stamp if tick.state is not None else tick.t
+        self._set_epoch(t)
+        self._put(self._tick, tick, t)
+
+    def _tick(self, tick: Tick, t: float) -> None:
+        if tick.state is not None:
+            self._msg("/arena/state", t, encode(tick.state))
+        if tick.command is not None:
+            self._msg("/light/command", t, encode(tick.command))
+        if tick.status is not None:
+            self._msg("/light/status", t, encode(tick.status))
+        self._proto("/arena/scene", t, self.annotator.scene(t, tick.state, tick.command))
+        if self.camera is not None:
+            self._proto("/camera/annotations", t, self.annotator.image(t, tick.state, tick.command))
+
+    def on_event(self, t: float, kind: str, text: str) -> None:
+        self._set_epoch(t)
+        level = "error" if kind == "error" else "warning" if kind in ("estop", "reset") else "info"
+        self._put(lambda: self._proto("/events", t, fm.log(t, kind, text, level)))
+
+    def on_end(self, result) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Write what is queued, the summary and the footer; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._q.put(None)
+        self._thread.join()
+
+
+def calibration_files(cfg) -> list[str]:
+    """Calibration files the config names, as written in it (relative to the config's folder)."""
+    out = []
+    cam = getattr(cfg, "camera", None)
+    if cam is not None and getattr(cam, "calibration", None):
+        out.append(cam.calibration)
+    raw = getattr(cfg, "raw", None) or {}
+    ld = raw.get("light_driver", {}) if isinstance(raw, dict) else {}
+    for sec, key in (("projector", "map"), ("dmx", "lamp"), ("can", "lamp"), ("can", "dbc")):
+        v = ld.get(sec, {}).get(key) if isinstance(ld.get(sec), dict) else None
+        if v:
+            out.append(v)
+    return out
+
+
+def camera_model_dict(camera) -> dict:
+    return {"K": camera.K.tolist(), "dist": camera.dist.tolist(), "width": int(camera.width),
+            "height": int(camera.height), "rvec": camera.rvec.tolist(), "tvec": camera.tvec.tolist()}

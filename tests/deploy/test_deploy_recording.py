@@ -1,0 +1,190 @@
+"""Recording a run in MCAP and replaying it: mcap's own reader accepts every
+file, a killed writer's file reads back, a replay with the recorded config
+gives the same states and commands, and the demo's video is H.264."""
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from mcap_check import validate_mcap
+
+from arena.config import load_config
+from arena.messages import ArenaState, LightCommand
+from deploy.demo import DemoOptions, run_demo
+from deploy.replay import replay
+from deploy.runfile import RunFile
+
+ARENA = """name = "rec"
+[table]
+width = 0.5
+height = 0.4
+[robots]
+count = 8
+spawn_x = -0.1
+spawn_y = 0.0
+spawn_spread = 0.05
+[[parts]]
+id = 0
+shape = "square"
+size = 0.1
+x = 0.05
+y = 0.0
+marker = 2
+[light]
+radius = 0.08
+motion = "target"
+max_speed = 0.05
+x = -0.1
+y = 0.0
+[camera]
+width = 560
+height = 440
+px_per_mm = 1.0
+height_m = 1.2
+[sim]
+action_period = 0.2
+seed = 2
+[goal]
+part = 0
+x = {goal_x}
+y = 0.0
+time_limit = 3
+"""
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    conf = out / "arena.toml"
+    conf.write_text(ARENA.format(goal_x=0.15))
+    report = run_demo(load_config(conf), DemoOptions(out_dir=out, video=True, video_width=280, frame_every=0.0,
+                                                     quiet=True, state="tracker"))
+    return out, report
+
+
+def test_the_demo_records_a_run_that_mcaps_reader_accepts(recorded):
+    out, report = recorded
+    counts = validate_mcap(out / "run.mcap")
+    frames = report["frame_source"]["frames"]
+    assert frames == 16 and report["recording_dropped_frames"] == 0
+    for topic in ("/camera/image", "/arena/state", "/light/command", "/light/status", "/arena/scene",
+                  "/camera/annotations"):
+        assert counts[topic] == frames, topic
+    assert counts["/camera/reference"] == 1 and counts["/camera/calibration"] == 1 and counts["/events"] >= 2
+    run = RunFile(out / "run.mcap")
+    assert run.complete and not run.truncated
+    assert run.metadata["run"]["controller"] == "baseline" and run.metadata["run"]["frames"] == "jpeg"
+    assert run.attachments["config.toml"] == (out / "arena.toml").read_bytes()
+    states = [m for _, _, m in run.messages(["/arena/state"])]
+    assert all(isinstance(s, ArenaState) for s in states) and [s.seq for s in states] == list(range(frames))
+    # Robots over the image and in the scene, where the tracker put them.
+    _, _, ann = next(run.messages(["/camera/annotations"]))
+    assert len(ann.circles) >= states[0].n_robots > 0
+    _, _, scene = next(run.messages(["/arena/scene"]))
+    robots = next(e for e in scene.entities if e.id == "robots")
+    xy = np.array([[c.pose.position.x, c.pose.position.y] for c in robots.cylinders])
+    np.testing.assert_allclose(xy, states[0].robot_xy)
+
+
+def test_the_demo_video_is_h264_a_browser_plays(recorded):
+    import av
+
+    out, report = recorded
+    with av.open(str(out / "demo.mp4")) as c:
+        s = c.streams.video[0]
+        assert s.codec_context.name == "h264" and s.codec_context.pix_fmt == "yuv420p"
+        assert sum(1 for _ in c.decode(s)) == report["video_frames"] > 0
+
+
+def test_a_replay_with_the_recorded_config_gives_identical_states_and_commands(recorded):
+    out, _ = recorded
+    result = replay(out / "run.mcap")
+    s = result.summary()
+    assert s["frames"] == 16 and s["states"] == s["recorded_states"] == 16
+    assert s["commands"] == s["recorded_commands"] == 16
+    assert s["identical"], s["first_difference"]
+    assert all(isinstance(c, LightCommand) for c in result.commands)
+
+
+def test_a_replay_with_another_goal_commands_differently(recorded, tmp_path):
+    out, _ = recorded
+    other = tmp_path / "other.toml"
+    other.write_text(ARENA.format(goal_x=-0.15))
+    result = replay(out / "run.mcap", config=other)
+    s = result.summary()
+    # The same frames, so the same robots; the controller aims elsewhere.
+    assert s["states"] == 16
+    assert not s["identical"] and s["commands_identical"] < 16
+
+
+def test_replay_runs_the_loop_on_a_plain_video_in_place_of_the_camera(recorded, tmp_path):
+    import cv2
+
+    out, _ = recorded
+    run = RunFile(out / "run.mcap")
+    from deploy.runfile import McapFrameSource
+
+    video = tmp_path / "table.avi"
+    wr = None
+    for frame in McapFrameSource(run):
+        if wr is None:
+            h, w = frame.image.shape[:2]
+            wr = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 5.0, (w, h))
+        wr.write(frame.image)
+    wr.release()
+    result = replay(out / "run.mcap", camera=str(video))
+    assert result.frames == 16 and len(result.commands) == 16 and not result.recorded_states
+    # Recompressed footage: the tracker still finds the swarm and the part.
+    recorded = [m for _, _, m in run.messages(["/arena/state"])]
+    assert sum(s.n_robots for s in result.states) >= 0.8 * sum(s.n_robots for s in recorded)
+    assert all(s.parts for s in result.states)
+
+
+KILLED_WRITER = textwrap.dedent("""
+    import sys, numpy as np
+    from arena.config import ArenaConfig
+    from arena.messages import ArenaState
+    from deploy.recorder import RunRecorder
+    rec = RunRecorder(sys.argv[1], ArenaConfig(), frames="raw", flush_every=0.05)
+    rng = np.random.default_rng(0)
+    seen, k = -1, 0
+    while True:
+        rec.frame(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8), k * 50_000_000)
+        rec.message("/arena/state", k * 0.05, ArenaState(k * 0.05, k, np.arange(3), rng.random((3, 2)), np.zeros(3)))
+        k += 1
+        if rec.flushed_messages != seen:
+            seen = rec.flushed_messages
+            print(seen, flush=True)
+        import time; time.sleep(0.005)
+""")
+
+
+def test_a_recording_whose_writer_was_killed_reads_back(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(path)], stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    flushed = []
+    try:
+        for line in proc.stdout:
+            n = int(line)
+            if n > 0:
+                flushed.append(n)
+            if len(flushed) >= 4:
+                break
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL and len(flushed) >= 4
+    validate_mcap(path, complete=False)
+    run = RunFile(path)
+    assert not run.complete
+    msgs = list(run.messages())
+    # Everything flushed before the kill is there, frames and states alike.
+    assert len(msgs) >= flushed[-1]
+    topics = [t for t, _, _ in msgs]
+    assert topics.count("/camera/image") >= flushed[-1] // 2 - 1
+    states = [m for t, _, m in msgs if t == "/arena/state"]
+    assert [s.seq for s in states] == list(range(len(states)))
