@@ -291,7 +291,7 @@ class ArenaConfig:
 
 
 # Sections owned by parts other than arena/: read by them through section().
-FOREIGN_SECTIONS = ("light_driver", "render", "vision", "controller", "calibration", "zenoh", "tracker")
+FOREIGN_SECTIONS = ("light_driver", "render", "vision", "controller", "calibration", "zenoh", "tracker", "lab")
 
 
 def _table(s: Section) -> TableConfig:

@@ -36,3 +36,67 @@ def open_camera(cfg, camera: str | None = None, *, fps: float | None = None):
         return source_from_config(cfg, str(camera), fps=fps)
     except SourceError as e:
         raise ConfigError(str(camera) if camera else cfg.file, None if camera else "vision.source", str(e)) from None
+
+
+class PacedSource:
+    """A stand-in that behaves like a camera: frames handed out at the
+    source's frame rate, each stamped with the wall clock (``time.time()``)
+    when handed out; with ``repeat`` a file starts again when it ends.
+
+    Parameters
+    ----------
+    open_source : callable
+        ``open_source() -> FrameSource``; called again to repeat.
+    fps : float, optional
+        Frames per second (default: the source's own rate, else 15).
+    """
+
+    def __init__(self, open_source, *, fps: float | None = None, repeat: bool = False):
+        import time
+
+        self._open = open_source
+        self.source = open_source()
+        self.fps = float(fps or getattr(self.source, "fps", None) or 15.0)
+        self.repeat = repeat
+        self.name = getattr(self.source, "name", "stand-in")
+        self._time = time
+        self._due = time.monotonic()
+        self._seq = 0
+
+    @property
+    def ended(self) -> bool:
+        return self.source.ended and not self.repeat
+
+    @property
+    def stats(self):
+        return self.source.stats
+
+    def read(self, timeout=None):
+        from dataclasses import replace
+
+        frame = self.source.read(timeout)
+        if frame is None and self.source.ended and self.repeat:
+            self.source.close()
+            self.source = self._open()
+            frame = self.source.read(timeout)
+        if frame is None:
+            return None
+        t = self._time
+        wait = self._due - t.monotonic()
+        if wait > 0:
+            t.sleep(wait)
+        self._due = max(self._due + 1.0 / self.fps, t.monotonic() - 1.0 / self.fps)
+        self._seq += 1
+        return replace(frame, stamp=t.time(), seq=self._seq - 1)
+
+    def close(self) -> None:
+        self.source.close()
+
+
+def is_live(camera: str | None, cfg) -> bool:
+    """Whether frames come from a live camera (else a stand-in to pace)."""
+    if camera is None:
+        from vision.config import vision_config
+
+        return vision_config(cfg).source.kind == "camera"
+    return str(camera).isdigit() and not os.path.exists(str(camera))

@@ -273,6 +273,25 @@ class RunRecorder(Observer):
         self._set_epoch(t)
         self._put(self._msg, topic, t, encode(msg))
 
+    def state(self, state) -> None:
+        """An ArenaState that did not come through a loop step (the recorder
+        node): the state, its scene and its image annotations."""
+        t = state.stamp
+        self._set_epoch(t)
+
+        def write():
+            self._msg("/arena/state", t, encode(state))
+            self._proto("/arena/scene", t, self.annotator.scene(t, state))
+            if self.camera is not None:
+                self._proto("/camera/annotations", t, self.annotator.image(t, state))
+        self._put(write)
+
+    def image_message(self, msg, topic: str = "/camera/image") -> None:
+        """A camera frame already encoded as a Foxglove image message (the camera node's)."""
+        t = fm.seconds(msg.timestamp)
+        self._set_epoch(t)
+        self._put(self._proto, topic, t, msg, frame=True)
+
     def on_start(self, loop) -> None:
         if self.camera is not None:
             t = loop.clock()

@@ -1,0 +1,343 @@
+"""The loop as nodes over zenoh: thin shells around the same steps.
+
+=====================  =========================================  ==========================================
+node                   step                                       publishes
+=====================  =========================================  ==========================================
+``camera``             frame source -> tracker                    ``state``, ``camera/image``
+                       (:class:`deploy.loop.TrackerPerception`)
+``controller``         :class:`deploy.loop.Loop` with the state   ``light/cmd``
+                       from zenoh and the light across zenoh
+``light``              ``SafeLight`` -> backend                   ``light/status``
+                       (:mod:`deploy.light_node`)
+``recorder``           every topic -> :class:`RunRecorder`        (writes run.mcap)
+=====================  =========================================  ==========================================
+
+Topics, under ``kbarena/<arena name>/`` (:class:`arena.topics.Topics`):
+
+- ``state`` -- ArenaState (JSON, :mod:`arena.codec`), one per frame;
+- ``camera/image`` -- the frame the tracker saw, a serialized
+  ``foxglove.CompressedImage`` (JPEG; the tracker is handed the decoded JPEG,
+  so a recording replays exactly);
+- ``light/cmd`` -- LightCommand; ``light/status`` -- LightStatus;
+- ``estop`` -- EStop (engage latches the light safe; only a reset unlatches);
+- ``heartbeat/<node>`` -- Heartbeat, ``heartbeat_hz`` per second from every node;
+- ``events`` -- JSON ``{"stamp", "node", "kind", "text"}``: start, stop,
+  lost input, input back, errors.
+
+A node that loses its input says so on ``events`` (and in its log): the camera
+when frames stop, the controller when states stop -- and then the controller
+sends no more commands, so the light node's dead-man takes the light safe
+within ``light_driver.watchdog.timeout_ms``. Nothing upstream is trusted to
+stop the light.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import replace
+
+import zenoh
+
+from arena.codec import decode, encode
+from arena.errors import MessageError
+from arena.messages import ArenaState, EStop, Heartbeat, LightCommand, LightStatus
+from arena.topics import Topics
+
+from . import foxglove_msgs as fm
+from .loop import Loop, NoPlant, Observer, Sensed
+
+log = logging.getLogger("kbarena.nodes")
+
+NODE_KINDS = ("camera", "controller", "light", "recorder")
+
+
+def camera_image_topic(topics: Topics) -> str:
+    return f"{topics.root}/camera/image"
+
+
+def events_topic(topics: Topics) -> str:
+    return f"{topics.root}/events"
+
+
+class NodeShell:
+    """What every node does besides its step: heartbeats and events."""
+
+    def __init__(self, name: str, session, topics: Topics, heartbeat_hz: float = 5.0):
+        self.name = name
+        self.session = session
+        self.topics = topics
+        self._hb = session.declare_publisher(topics.heartbeat(name))
+        self._ev = session.declare_publisher(events_topic(topics))
+        self._hb_every = 1.0 / heartbeat_hz
+        self._hb_next = 0.0
+        self._hb_seq = 0
+
+    def heartbeat(self) -> None:
+        now = time.monotonic()
+        if now >= self._hb_next:
+            self._hb_next = now + self._hb_every
+            self._hb_seq += 1
+            self._hb.put(encode(Heartbeat(time.time(), self._hb_seq, self.name)))
+
+    def event(self, kind: str, text: str = "", level: int = logging.INFO) -> None:
+        log.log(level, "%s: %s %s", self.name, kind, text)
+        self._ev.put(json.dumps({"stamp": time.time(), "node": self.name, "kind": kind, "text": text}))
+
+    def close(self) -> None:
+        for ent in (self._hb, self._ev):
+            try:
+                ent.undeclare()
+            except Exception:
+                pass
+
+
+# ------------------------------------------------------------------ camera
+class CameraNode(NodeShell):
+    """Frame source -> tracker -> ``state`` (and the frame on ``camera/image``).
+
+    Parameters
+    ----------
+    source : FrameSource
+        A live camera, or a stand-in (video file, images, recorded run),
+        paced like a camera by :class:`deploy.camera.PacedSource`.
+    pipeline : tracker with ``process(frame) -> ArenaState``
+    lost_after : float
+        Seconds without a frame before the node says it lost its input.
+    """
+
+    def __init__(self, source, pipeline, session, topics: Topics, *, lost_after: float = 1.0,
+                 jpeg_quality: int = 90, publish_frames: bool = True):
+        super().__init__("camera", session, topics)
+        self.source = source
+        self.pipeline = pipeline
+        self.lost_after = lost_after
+        self.jpeg_quality = jpeg_quality
+        self.publish_frames = publish_frames
+        self.frames = 0
+        self._state = session.declare_publisher(topics.state)
+        self._image = session.declare_publisher(camera_image_topic(topics))
+
+    def run(self, stop: threading.Event) -> None:
+        self.event("start", getattr(self.source, "name", ""))
+        last_frame = time.monotonic()
+        lost = False
+        try:
+            while not stop.is_set():
+                self.heartbeat()
+                frame = self.source.read(0.2)
+                if frame is None:
+                    if self.source.ended:
+                        self.event("end", "the frame source ended", logging.WARNING)
+                        break
+                    if not lost and time.monotonic() - last_frame > self.lost_after:
+                        lost = True
+                        self.event("lost_input", f"no frame for {self.lost_after:g} s", logging.WARNING)
+                    continue
+                last_frame = time.monotonic()
+                if lost:
+                    lost = False
+                    self.event("input_back", "frames again")
+                self.step(frame)
+        finally:
+            self.event("stop")
+
+    def step(self, frame) -> ArenaState:
+        """One frame: JPEG for the wire, the decoded JPEG to the tracker, publish."""
+        ns = int(round(frame.stamp * 1e9))
+        msg = fm.compressed_image(fm.encode_jpeg(frame.image, self.jpeg_quality), fm.stamp_ns(ns))
+        frame = replace(frame, image=fm.decode_image(msg), stamp=ns / 1e9)
+        state = self.pipeline.process(frame)
+        if self.publish_frames:
+            self._image.put(msg.SerializeToString())
+        self._state.put(encode(state))
+        self.frames += 1
+        return state
+
+    def close(self) -> None:
+        for ent in (self._state, self._image):
+            try:
+                ent.undeclare()
+            except Exception:
+                pass
+        super().close()
+
+
+# ------------------------------------------------------------------ controller
+class ZenohStatePerception:
+    """The loop's perception in the controller node: the newest ``state``
+    from zenoh (latest wins: a slow controller never works through a backlog)."""
+
+    ended = False
+
+    def __init__(self, session, topics: Topics, shell: NodeShell, *, timeout: float = 0.1,
+                 lost_after: float = 0.5):
+        self._sub = session.declare_subscriber(topics.state, zenoh.handlers.RingChannel(1))
+        self.shell = shell
+        self.timeout = timeout
+        self.lost_after = lost_after
+        self.bad_messages = 0
+        self._last = time.monotonic()
+        self._lost = False
+
+    def sense(self) -> Sensed | None:
+        self.shell.heartbeat()
+        end = time.monotonic() + self.timeout
+        while True:
+            sample = self._sub.try_recv()
+            if sample is not None:
+                try:
+                    state = decode(sample.payload.to_bytes(), expect=ArenaState)
+                except MessageError as e:
+                    self.bad_messages += 1
+                    log.warning("ignored state message: %s", e)
+                    continue
+                self._last = time.monotonic()
+                if self._lost:
+                    self._lost = False
+                    self.shell.event("input_back", "states again")
+                return Sensed(state)
+            now = time.monotonic()
+            if not self._lost and now - self._last > self.lost_after:
+                self._lost = True
+                self.shell.event("lost_input", f"no state for {self.lost_after:g} s; no commands, the light goes safe",
+                                 logging.WARNING)
+            if now >= end:
+                return None
+            time.sleep(0.001)
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:
+            pass
+
+
+class RemoteLight:
+    """The light as the controller node sees it: commands and e-stops go out
+    on zenoh, the status comes back from the light node. Safety is the light
+    node's: shutting this down sends nothing (silence takes the light safe)."""
+
+    def __init__(self, session, topics: Topics):
+        self._cmd = session.declare_publisher(topics.light_cmd)
+        self._estop = session.declare_publisher(topics.estop)
+        self._status: LightStatus | None = None
+        self._estop_seq = 0
+        self._sub = session.declare_subscriber(topics.light_status, self._on_status)
+
+    def _on_status(self, sample) -> None:
+        try:
+            self._status = decode(sample.payload.to_bytes(), expect=LightStatus)
+        except MessageError as e:
+            log.warning("ignored light status: %s", e)
+
+    def command(self, cmd: LightCommand, now: float | None = None) -> str:
+        self._cmd.put(encode(cmd))
+        return "sent"
+
+    def estop(self, engaged: bool, source: str = "", now: float | None = None) -> None:
+        self._estop_seq += 1
+        self._estop.put(encode(EStop(time.time(), self._estop_seq, engaged, source)))
+
+    def tick(self, now: float | None = None) -> str:
+        return self._status.state if self._status is not None else "unknown"
+
+    def status(self, now: float | None = None) -> LightStatus | None:
+        return self._status
+
+    def shutdown(self) -> None:
+        for ent in (self._cmd, self._estop, self._sub):
+            try:
+                ent.undeclare()
+            except Exception:
+                pass
+
+
+def controller_loop(controller, session, topics: Topics, *, observers=(), lost_after: float = 0.5) -> Loop:
+    """The controller node's loop: state from zenoh -> controller -> light across zenoh."""
+    shell = NodeShell("controller", session, topics)
+    perception = ZenohStatePerception(session, topics, shell, lost_after=lost_after)
+
+    class _Events(Observer):
+        def on_event(self, t, kind, text):
+            if kind in ("start", "end", "error"):
+                shell.event(kind, text, logging.ERROR if kind == "error" else logging.INFO)
+
+    loop = Loop(perception, controller, RemoteLight(session, topics), plant=NoPlant(), clock=time.monotonic,
+                observers=[_Events(), *observers], strict=False)
+    loop.shell = shell
+    return loop
+
+
+# ------------------------------------------------------------------ recorder
+class RecorderNode(NodeShell):
+    """Every topic of the arena into one :class:`deploy.recorder.RunRecorder`."""
+
+    def __init__(self, recorder, session, topics: Topics):
+        super().__init__("recorder", session, topics)
+        self.recorder = recorder
+        self.bad_messages = 0
+        subs = [(topics.state, "/arena/state", ArenaState), (topics.light_cmd, "/light/command", LightCommand),
+                (topics.light_status, "/light/status", LightStatus), (topics.estop, "/estop", EStop)]
+        self._subs = [session.declare_subscriber(key, self._json(topic, cls)) for key, topic, cls in subs]
+        self._subs.append(session.declare_subscriber(f"{topics.root}/heartbeat/*", self._json("/heartbeat", Heartbeat)))
+        self._subs.append(session.declare_subscriber(camera_image_topic(topics), self._on_image))
+        self._subs.append(session.declare_subscriber(events_topic(topics), self._on_event))
+
+    def _json(self, topic, cls):
+        def on(sample):
+            try:
+                msg = decode(sample.payload.to_bytes(), expect=cls)
+            except MessageError as e:
+                self.bad_messages += 1
+                log.warning("recorder ignored %s: %s", topic, e)
+                return
+            if topic == "/arena/state":
+                self.recorder.state(msg)
+            else:
+                self.recorder.message(topic, msg.stamp, msg)
+        return on
+
+    def _on_image(self, sample) -> None:
+        from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+        try:
+            msg = CompressedImage.FromString(sample.payload.to_bytes())
+        except Exception as e:
+            self.bad_messages += 1
+            log.warning("recorder ignored a camera image: %s", e)
+            return
+        self.recorder.image_message(msg)
+
+    def _on_event(self, sample) -> None:
+        try:
+            ev = json.loads(sample.payload.to_bytes())
+            self.recorder.on_event(float(ev["stamp"]), f"{ev['node']}.{ev['kind']}", str(ev.get("text", "")))
+        except Exception as e:
+            self.bad_messages += 1
+            log.warning("recorder ignored an event: %s", e)
+
+    def run(self, stop: threading.Event) -> None:
+        self.event("start", str(self.recorder.path))
+        try:
+            while not stop.wait(0.05):
+                self.heartbeat()
+        finally:
+            self.event("stop", f"{self.recorder.written} messages, {self.recorder.dropped} frames dropped")
+            for s in self._subs:
+                try:
+                    s.undeclare()
+                except Exception:
+                    pass
+            self.recorder.close()
+
+
+def zenoh_from_args(zc, connect=None, listen=None):
+    """``--connect`` / ``--listen`` over the config's ``[zenoh]``: either flag
+    replaces both endpoint lists (several nodes share one config file, and
+    only one of them can listen on its endpoint)."""
+    from dataclasses import replace as _replace
+
+    if connect is None and listen is None:
+        return zc
+    return _replace(zc, connect=tuple(connect or ()), listen=tuple(listen or ()))

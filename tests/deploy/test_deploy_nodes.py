@@ -1,0 +1,161 @@
+"""The loop as separate node processes on real zenoh sessions (loopback only,
+multicast scouting off): camera on a recorded video -> controller -> light
+node driving an emulated DMX moving head, with the recorder listening. A
+node that loses its input says so and the light goes safe; a killed
+controller leaves the lamp dark at the dead-man's time."""
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap_check import validate_mcap
+
+from arena import calibfile
+from arena.codec import decode
+from arena.config import load_config
+from arena.light_config import ZenohConfig, light_driver_config
+from arena.messages import LightStatus
+from arena.models import LampModel
+from arena.topics import Topics
+from deploy.light_node import open_session, run_light_node
+from deploy.runfile import RunFile
+from sim.dmx_emulator import DmxMovingHeadEmulator
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow
+TIMEOUT_MS = 300
+
+
+def _port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.fixture
+def lab(tmp_path):
+    from deploy.vision_scenarios import Scenario, write_clip
+
+    scen = {"name": "nodes", "table": {"width": 0.5, "height": 0.4},
+            "robots": {"count": 8, "spawn_x": -0.1, "spawn_y": 0.0, "spawn_spread": 0.05},
+            "light": {"radius": 0.08, "x": -0.1, "y": 0.0, "profile": "gaussian"},
+            "parts": [{"id": 0, "shape": "square", "size": 0.1, "x": 0.05, "y": 0.0, "marker": 2}],
+            "goal": {"part": 0, "x": 0.15, "y": 0.0},
+            "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2, "fps": 10}}
+    video, ref, conf, _ = write_clip(Scenario("nodes", scen, frames=10), tmp_path / "clip", seed=4)
+    emu = DmxMovingHeadEmulator(LampModel(np.array([0.0, 0.0, 2.0])), link_path=str(tmp_path / "ttyDMX"),
+                                pan_rate_deg_s=3000.0, tilt_rate_deg_s=3000.0)
+    calibfile.save(conf.parent / "lamp.json", LampModel(np.array([0.0, 0.0, 2.0])))
+    light_ep = f"tcp/127.0.0.1:{_port()}"
+    conf.write_text(conf.read_text() + f"""
+[zenoh]
+mode = "peer"
+listen = ["{light_ep}"]
+[lab]
+lost_input_s = 0.3
+[light_driver]
+backend = "dmx"
+[light_driver.dmx]
+port = "{emu.path}"
+lamp = "lamp.json"
+[light_driver.safety]
+max_lamp_rate_deg = 2000.0
+max_speed = 5.0
+intensity_rate = 100.0
+[light_driver.watchdog]
+timeout_ms = {TIMEOUT_MS}
+[light_driver.node]
+status_hz = 50
+""")
+    cfg = light_driver_config(load_config(conf))
+    stop = threading.Event()
+    t = threading.Thread(target=run_light_node, args=(cfg,), kwargs={"stop": stop}, daemon=True)
+    t.start()
+    procs = []
+
+    def start(kind, *extra, listen=None, connect=()):
+        argv = [sys.executable, "-m", "deploy.cli", "node", kind, "--config", str(conf), *extra]
+        argv += [a for ep in connect for a in ("--connect", ep)]
+        argv += ["--listen", listen] if listen else []
+        p = subprocess.Popen(argv, cwd=REPO, stderr=subprocess.PIPE, text=True)
+        procs.append(p)
+        assert "node: up" in p.stderr.readline()
+        return p
+
+    yield {"conf": conf, "video": video, "ref": ref, "emu": emu, "light": light_ep, "start": start,
+           "tmp": tmp_path}
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    stop.set()
+    t.join(timeout=5.0)
+    emu.close()
+
+
+def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
+    emu, light_ep = lab["emu"], lab["light"]
+    topics = Topics("nodes")
+    camera_ep, rec_out = f"tcp/127.0.0.1:{_port()}", lab["tmp"] / "run.mcap"
+    sess = open_session(ZenohConfig(mode="peer", connect=(light_ep, camera_ep)))
+    statuses, events = [], []
+    sess.declare_subscriber(topics.light_status,
+                            lambda s: statuses.append((time.monotonic(), decode(s.payload.to_bytes(), LightStatus))))
+    sess.declare_subscriber(f"{topics.root}/events", lambda s: events.append(json.loads(s.payload.to_bytes())))
+    camera_args = ("--camera", str(lab["video"]), "--repeat", "--background", str(lab["ref"]))
+    try:
+        recorder = lab["start"]("recorder", "--out", str(rec_out), connect=(light_ep, camera_ep))
+        camera = lab["start"]("camera", *camera_args, listen=camera_ep, connect=(light_ep,))
+        controller = lab["start"]("controller", connect=(light_ep, camera_ep))
+        assert emu.wait_for(lambda s: s.lit, 60.0), "the nodes never lit the lamp"
+
+        # The camera dies: the controller says it lost its input and the lamp goes dark.
+        os.kill(camera.pid, signal.SIGKILL)
+        camera.wait()
+        assert emu.wait_for(lambda s: not s.lit, 10.0), "the lamp stayed on without a camera"
+        deadline = time.monotonic() + 10.0
+        while not any(e["node"] == "controller" and e["kind"] == "lost_input" for e in events):
+            assert time.monotonic() < deadline, events
+            time.sleep(0.05)
+
+        # A new camera: the loop comes back.
+        lab["start"]("camera", *camera_args, listen=camera_ep, connect=(light_ep,))
+        assert emu.wait_for(lambda s: s.lit, 60.0), "the lamp did not come back with the camera"
+
+        # The controller dies: dark at the dead-man's time.
+        time.sleep(0.5)
+        os.kill(controller.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        controller.wait()
+        assert emu.wait_for(lambda s: not s.lit, 10.0), "the lamp stayed on after the controller died"
+        time.sleep(0.2)
+        after = [s for t, s in statuses if t > killed]
+        first_safe = next(s for s in after if s.state == "safe")
+        # The light node's own measure: it went safe once the last command was
+        # older than the watchdog allows, not later than a few ticks after.
+        assert TIMEOUT_MS / 1000 <= first_safe.command_age <= TIMEOUT_MS / 1000 + 0.5, first_safe
+        assert any(s.state == "armed" for t, s in statuses if t < killed)
+        recorder.send_signal(signal.SIGTERM)
+        assert recorder.wait(timeout=20) == 0
+    finally:
+        sess.close()
+    counts = validate_mcap(rec_out)
+    for topic in ("/camera/image", "/arena/state", "/light/command", "/light/status", "/heartbeat", "/events",
+                  "/arena/scene"):
+        assert counts[topic] > 0, (topic, counts)
+    run = RunFile(rec_out)
+    kinds = [m.message for _, _, m in run.messages(["/events"])]
+    assert any("controller.lost_input" in k for k in kinds), kinds
