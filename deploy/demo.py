@@ -52,6 +52,8 @@ class DemoOptions:
     # Record the run (frames, states, commands, light status, events, config)
     # into out_dir/run.mcap for Foxglove and ``kbarena replay``.
     record: bool = True
+    # A live operator console (deploy.console.ConsoleSession), or None.
+    console: object | None = None
 
 
 def baseline_for(cfg: ArenaConfig) -> BaselineController:
@@ -195,14 +197,53 @@ class _Phase(Observer):
         self.watch.phase = getattr(self.ctrl, "phase", "policy")
 
 
+class _ConsoleBridge(Observer):
+    """Each step to the operator console, judged on the truth like the report."""
+
+    def __init__(self, console, cfg: ArenaConfig, watch: _DemoWatch, render):
+        self.console, self.cfg, self.watch, self.render = console, cfg, watch, render
+
+    def on_tick(self, tick: Tick) -> None:
+        g = self.cfg.goal
+        img = tick.frame.image if tick.frame is not None else self.render()
+        self.console.publish(img, tick.wall.get("start", time.time()), tick.t, tick.index, tick.state, tick.command,
+                             tick.status, {
+                                 "goals": [{"part": g.part, "x": g.x, "y": g.y, "theta": g.theta}],
+                                 "errors": {g.part: {"mm": round(self.watch.e_pos * 1000, 1),
+                                                     "deg": round(math.degrees(self.watch.e_rot), 1)}}})
+
+
+class _PacedPlant:
+    """The twin's physics, then the console's pacing (real time for a watcher)."""
+
+    def __init__(self, plant, console, twin):
+        self.plant, self.console, self.twin = plant, console, twin
+
+    def start(self):
+        self.plant.start()
+
+    def advance(self):
+        self.plant.advance()
+        self.console.pace(self.twin.time)
+
+    def stop(self):
+        self.plant.stop()
+
+
 def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     seed = cfg.sim.seed if opts.seed is None else opts.seed
     twin = Twin(cfg, seed=seed)
-    ctrl = baseline_for(cfg) if opts.controller == "baseline" else policy_controller_for(cfg)
     light = twin_light(cfg, twin)
+    console = opts.console
+    if console is not None:
+        console.attach_light(light)
+        ctrl = console.steer({"baseline": lambda: baseline_for(cfg), "policy": lambda: policy_controller_for(cfg)},
+                             opts.controller, radius=cfg.light.radius, intensity=cfg.light.intensity)
+    else:
+        ctrl = baseline_for(cfg) if opts.controller == "baseline" else policy_controller_for(cfg)
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     camera = None
-    if opts.video or opts.state == "tracker":
+    if opts.video or opts.state == "tracker" or console is not None:
         from sim.camera import SyntheticCamera
 
         camera = SyntheticCamera.from_config(cfg, seed=seed)
@@ -230,12 +271,16 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         observers.append(video)
     if recorder is not None:
         observers.append(recorder)
+    plant = twin_plant(cfg, twin, light)
+    if console is not None:
+        observers.append(_ConsoleBridge(console, cfg, watch, lambda: camera.render(twin.scene())[0]))
+        plant = _PacedPlant(plant, console, twin)
     wall0 = time.perf_counter()
-    loop = Loop(perception, ctrl, light, plant=twin_plant(cfg, twin, light), clock=lambda: twin.time,
-                observers=observers, strict=True)
+    loop = Loop(perception, ctrl, light, plant=plant, clock=lambda: twin.time, observers=observers, strict=True)
     # The time limit is judged after the step, as the truth is: a run that ends
     # on time still reports its last state.
-    result = loop.run(until=lambda tick: watch.at_goal() or tick.t >= cfg.goal.time_limit)
+    result = loop.run(until=lambda tick: watch.at_goal() or tick.t >= cfg.goal.time_limit
+                      or (console is not None and console.stopped))
     success = watch.at_goal()
     progress.close()
     e_pos, e_rot = watch.e_pos, watch.e_rot

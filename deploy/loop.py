@@ -275,8 +275,9 @@ class Tick:
     """One step of the loop, as the observers see it.
 
     ``t`` is the loop clock (s) when the step began; ``wall`` holds
-    ``time.time()`` (s) at ``sensed`` (state ready), ``decided`` (command left
-    the controller) and ``commanded`` (the light took it); ``verdict`` is the
+    ``time.time()`` (s) at ``start`` (the step began: before the frame was
+    read), ``sensed`` (state ready), ``decided`` (command left the
+    controller) and ``commanded`` (the light took it); ``verdict`` is the
     light's answer to the command (fresh, repeat, old, rejected ...)."""
     index: int
     t: float
@@ -388,11 +389,12 @@ class Loop:
         """Sense, decide, command, observe; returns the tick, or None when the
         perception had nothing (the light is still ticked)."""
         t = self.clock()
+        start = time.time()
         sensed = self.perception.sense()
         if sensed is None:
             self.light.tick(self.clock())
             return None
-        wall = {"sensed": time.time()}
+        wall = {"start": start, "sensed": time.time()}
         cmd = verdict = None
         try:
             cmd = self.controller.decide(sensed.state)
