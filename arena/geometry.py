@@ -95,3 +95,19 @@ def clamp_to_polygon(pts, poly):
     inside = points_in_polygon(pts, poly)
     nearest, _ = nearest_on_edges(pts, poly)
     return np.where(inside[:, None], pts, nearest), ~inside
+
+
+def goal_errors(pose, goal):
+    """Position error (m, goal minus pose, shape (..., 2)) and heading error
+    (rad, wrapped) of part poses ``(x, y, theta)`` against a goal pose."""
+    pose = np.asarray(pose, dtype=float)
+    goal = np.asarray(goal, dtype=float)
+    return goal[..., :2] - pose[..., :2], wrap_angle(goal[..., 2] - pose[..., 2])
+
+
+def at_goal(pose, goal, position_tolerance: float, angle_tolerance: float):
+    """Whether a part pose is within ``position_tolerance`` (m) and
+    ``angle_tolerance`` (rad) of the goal pose: the one definition of "at goal"."""
+    e_pos, e_rot = goal_errors(pose, goal)
+    ok = (np.linalg.norm(e_pos, axis=-1) <= position_tolerance) & (np.abs(e_rot) <= angle_tolerance)
+    return bool(ok) if np.ndim(ok) == 0 else ok

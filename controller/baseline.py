@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from arena.geometry import at_goal as pose_at_goal
 from arena.geometry import clamp_to_polygon, wrap_angle
 from arena.messages import ArenaState, LightCommand
 
@@ -95,8 +96,8 @@ class BaselineController:
         return e_pos, e_rot
 
     def at_goal(self, state: ArenaState) -> bool:
-        e_pos, e_rot = self.errors(state)
-        return bool(np.linalg.norm(e_pos) <= self.goal.position_tolerance and abs(e_rot) <= self.goal.angle_tolerance)
+        g = self.goal
+        return pose_at_goal(state.part(g.part).pose, (g.x, g.y, g.theta), g.position_tolerance, g.angle_tolerance)
 
     def _push_direction(self, state: ArenaState, e_pos: np.ndarray, e_rot: float):
         """Direction to push and the signed lateral offset of the light.

@@ -18,6 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
+from arena.geometry import at_goal as pose_at_goal
 from arena.geometry import rot2, wrap_angle
 from arena.messages import ArenaState, LightCommand
 from controller.policy import GPPolicy, load_policy
@@ -149,9 +150,7 @@ class PolicyController:
         self._next_decision = -math.inf
 
     def at_goal(self, pose) -> bool:
-        e = self.goal[:2] - np.asarray(pose[:2], dtype=float)
-        return bool(np.linalg.norm(e) <= self.position_tolerance
-                    and abs(float(wrap_angle(self.goal[2] - pose[2]))) <= self.angle_tolerance)
+        return pose_at_goal(pose, self.goal, self.position_tolerance, self.angle_tolerance)
 
     def _command(self, state: ArenaState, xy, intensity: float) -> LightCommand:
         self.seq += 1

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from arena.config import ArenaConfig
-from arena.geometry import wrap_angle
+from arena.geometry import at_goal, goal_errors
 from arena.shapes import part_radius
 from arena.light_config import light_driver_config
 from controller.baseline import BaselineController, BaselineParams, Goal
@@ -163,18 +163,22 @@ class _DemoWatch(Observer):
         self.trace = []
         self.track_errors = []
         self.e_pos = self.e_rot = float("nan")
+        self.pose = None
         self.phase = ""
 
     def at_goal(self) -> bool:
         g = self.cfg.goal
-        return self.e_pos <= g.position_tolerance and abs(self.e_rot) <= g.angle_tolerance
+        return self.pose is not None and at_goal(self.pose, (g.x, g.y, g.theta), g.position_tolerance,
+                                                 g.angle_tolerance)
 
     def on_tick(self, tick: Tick) -> None:
         g = self.cfg.goal
         truth = tick.truth
         part = truth.part(g.part)
-        self.e_pos = math.hypot(g.x - part.x, g.y - part.y)
-        self.e_rot = float(wrap_angle(g.theta - part.theta))
+        self.pose = part.pose
+        e_xy, e_rot = goal_errors(part.pose, (g.x, g.y, g.theta))
+        self.e_pos = float(np.hypot(*e_xy))
+        self.e_rot = float(e_rot)
         if tick.frame is not None:
             self.track_errors.append(_tracking_error(tick.state, truth))
         cmd = tick.command

@@ -217,7 +217,7 @@ def push_episode(controller: str, policy_paths: tuple[str, ...], model: str, see
 
     Both controllers act once per ``sim.action_period`` and move the light by at
     most ``light.max_step`` per action, so they face the same limits."""
-    from arena.geometry import wrap_angle
+    from arena.geometry import at_goal, wrap_angle
     from controller.baseline import Goal
     from controller.movement import PolicyController, load_movement_policies
     from deploy.demo import baseline_for, twin_light, twin_plant
@@ -251,8 +251,9 @@ def push_episode(controller: str, policy_paths: tuple[str, ...], model: str, see
     light = twin_light(cfg, twin)
     loop = Loop(TruthPerception(twin), ctrl, light, plant=twin_plant(cfg, twin, light),
                 clock=lambda: twin.time, strict=True)
-    result = loop.run(until=lambda tick: bool(np.linalg.norm(goal_xy - tick.truth.part(env.part.id).pose[:2])
-                                               <= task.tolerance), max_steps=steps)
+    goal = (goal_xy[0], goal_xy[1], 0.0)
+    result = loop.run(until=lambda tick: at_goal(tick.truth.part(env.part.id).pose, goal, task.tolerance, math.pi),
+                      max_steps=steps)
     success_t = twin.time if result.reason == "until" else None
     end = twin.part_poses()[0]
     t = success_t if success_t is not None else twin.time

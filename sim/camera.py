@@ -13,12 +13,11 @@ the table, and shadows lie on the table plane.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-from arena import calibfile
+from arena.camera_config import camera_model_from_config
 from arena.config import ArenaConfig, PartConfig
 from arena.models import CameraModel
 
@@ -31,19 +30,6 @@ from .render_options import RenderOptions
 from .render_parts import MATERIALS, marker_corners, part_bbox, part_texture, sample_texture
 from .scene import Scene
 from .truth import FrameTruth
-
-
-def camera_model_from_config(cfg: ArenaConfig) -> CameraModel:
-    """The camera of an arena config: its calibration file if set, else an ideal overhead camera."""
-    cam = cfg.camera
-    if cam.calibration:
-        path = Path(cam.calibration)
-        if not path.is_absolute() and cfg.file:
-            path = Path(cfg.file).parent / path
-        return calibfile.load(path, "camera")
-    return CameraModel.overhead(cfg.table.width, cfg.table.height, cam.width, cam.height, height_m=cam.height_m,
-                                px_per_m=None if cam.px_per_mm is None else cam.px_per_mm * 1000.0,
-                                dist=cam.distortion)
 
 
 class _RobotSprites:

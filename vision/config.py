@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from arena.camera_config import camera_model_from_config
 from arena.config import ArenaConfig, Section
 from arena.models import CameraModel
 
@@ -168,15 +169,7 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
 
 
 def camera_model(cfg: ArenaConfig) -> CameraModel:
-    """The camera model the tracker maps pixels with: the calibration file
-    when ``camera.calibration`` is set, else the nominal overhead camera."""
-    c = cfg.camera
-    if c.calibration:
-        from arena import calibfile
-        path = Path(c.calibration)
-        if cfg.file and not path.is_absolute():
-            path = Path(cfg.file).parent / path
-        return calibfile.load(path, "camera")
-    return CameraModel.overhead(cfg.table.width, cfg.table.height, c.width, c.height, height_m=c.height_m,
-                                px_per_m=None if c.px_per_mm is None else c.px_per_mm * 1000.0,
-                                dist=c.distortion)
+    """The camera model the tracker maps pixels with (:func:`arena.camera_config.camera_model_from_config`)."""
+    return camera_model_from_config(cfg)
+
+
