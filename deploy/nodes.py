@@ -144,13 +144,19 @@ class CameraNode(NodeShell):
             self.event("stop")
 
     def step(self, frame) -> ArenaState:
-        """One frame: JPEG for the wire, the decoded JPEG to the tracker, publish."""
+        """One frame: JPEG for the wire, the decoded JPEG to the tracker (so a
+        recording of the wire replays exactly), publish. Without frames on the
+        wire the tracker gets the frame itself."""
+        if not self.publish_frames:
+            state = self.pipeline.process(frame)
+            self._state.put(encode(state))
+            self.frames += 1
+            return state
         ns = int(round(frame.stamp * 1e9))
         msg = fm.compressed_image(fm.encode_jpeg(frame.image, self.jpeg_quality), fm.stamp_ns(ns))
         frame = replace(frame, image=fm.decode_image(msg), stamp=ns / 1e9)
         state = self.pipeline.process(frame)
-        if self.publish_frames:
-            self._image.put(msg.SerializeToString())
+        self._image.put(msg.SerializeToString())
         self._state.put(encode(state))
         self.frames += 1
         return state

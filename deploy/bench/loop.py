@@ -12,14 +12,16 @@ leaving the controller (``to_command``) and to the backend applying it
 - ``nodes``: ``kbarena node camera`` and ``kbarena node controller`` as
   processes, the light node in this process (same ``LightNode`` as
   ``kbarena node light``, twin backend), zenoh on loopback; the camera node
-  plays a video of the frames at ``--fps``. ``to_command`` is when the
+  plays a video of the frames at ``--fps`` and publishes states only (no
+  frames, so no JPEG round trip). ``to_command`` is when the
   command reaches a subscriber here (an upper bound of its leaving), and
   ``to_backend`` when the light node's ``SafeLight`` has handed it to the
   backend.
-- ``recorder``: 1920x1080 frames and states fed at 30 fps for
-  ``--recorder-seconds``: frames dropped, the writer's largest backlog, the
-  per-frame cost in the loop's thread (JPEG encode + decode), and whether it
-  kept up (every frame handled within its 33 ms).
+- ``recorder`` (JPEG frames) and ``recorder_raw`` (raw pixels): 1920x1080
+  frames and states fed at 30 fps for ``--recorder-seconds``: frames
+  dropped, the writer's largest backlog, the per-frame cost in the loop's
+  thread (JPEG encode + decode, or nothing for raw), and whether it kept up
+  (nothing dropped, fed in real time).
 """
 from __future__ import annotations
 
@@ -135,8 +137,9 @@ def _in_process(cfg, camera, reference, frames, n, record: bool):
         def on_tick(self, tick):
             stamp = tick.frame.stamp
             to_cmd.append((tick.wall["decided"] - stamp) * 1000)
-            if sink.applied and sink.applied[-1] >= stamp:
-                to_backend.append((sink.applied[-1] - stamp) * 1000)
+            # SafeLight hands a fresh command to the backend before command() returns.
+            if tick.verdict == "fresh":
+                to_backend.append((tick.wall["commanded"] - stamp) * 1000)
             track.append((tick.wall["sensed"] - stamp) * 1000)
 
     loop = Loop(TrackerPerception(source, pipe), make_controller("baseline", cfg), light, plant=NoPlant(),
@@ -258,14 +261,14 @@ def _toml(d, prefix="") -> str:
     return out
 
 
-def _recorder(cfg, camera, frames, seconds: float):
+def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg"):
     from arena.messages import ArenaState
 
     from ..recorder import RunRecorder
 
     n = int(round(30 * seconds))
     tmp = tempfile.TemporaryDirectory(prefix="kbarena-bench-rec-")
-    rec = RunRecorder(Path(tmp.name) / "run.mcap", cfg, camera=camera, frames="jpeg")
+    rec = RunRecorder(Path(tmp.name) / "run.mcap", cfg, camera=camera, frames=mode)
     rng = np.random.default_rng(0)
     xy = rng.uniform(-0.5, 0.5, (100, 2))
     cost, late = [], 0
@@ -286,7 +289,7 @@ def _recorder(cfg, camera, frames, seconds: float):
     rec.close()
     size = (Path(tmp.name) / "run.mcap").stat().st_size
     tmp.cleanup()
-    return {"fps": 30, "frames": n, "dropped": rec.dropped, "max_backlog": rec.max_backlog,
+    return {"mode": mode, "fps": 30, "frames": n, "dropped": rec.dropped, "max_backlog": rec.max_backlog,
             "frame_cost_ms": _stats(cost), "frames_over_33ms": int(late),
             "kept_up": rec.dropped == 0 and t_fed <= seconds + 0.5, "mb_per_s": round(size / 1e6 / seconds, 1)}
 
@@ -314,7 +317,9 @@ def run(args) -> dict:
         out["nodes"] = {**nodes["to_command"], "to_command": nodes["to_command"], "to_backend": nodes["to_backend"],
                         "fps": nodes["fps"]}
     _say(f"recorder: {args.recorder_seconds:g} s of 30 fps frames")
-    out["recorder"] = _recorder(cfg, camera, frames, args.recorder_seconds)
+    out["recorder"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg")
+    _say(f"recorder, raw frames: {args.recorder_seconds:g} s of 30 fps frames")
+    out["recorder_raw"] = _recorder(cfg, camera, frames, args.recorder_seconds, "raw")
     out["goals"] = {"in_process_p99_ms": 20, "nodes_p99_ms": 30}
     out["machine"] = "shared: 2 cores, other jobs running"
     return out
