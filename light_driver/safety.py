@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from arena.geometry import clamp_to_polygon
 from arena.light_config import SafetyConfig
 
 _EPS = 1e-12
@@ -58,15 +59,6 @@ def boundary_distance(poly: np.ndarray, pts, with_edge: bool = False):
     if with_edge:
         return d[idx, k], q[idx, k], k
     return d[idx, k], q[idx, k]
-
-
-def clamp_to_polygon(poly: np.ndarray, xy) -> tuple[np.ndarray, bool]:
-    """The point itself if inside, else its nearest point on the outline."""
-    p = np.asarray(xy, float).reshape(2)
-    if inside(poly, p)[0]:
-        return p.copy(), False
-    _, q = boundary_distance(poly, p)
-    return q[0], True
 
 
 def _segment_params(poly: np.ndarray, p: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -127,7 +119,8 @@ class SafetyFilter:
         vals = (x, y, intensity, radius)
         if not all(isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) for v in vals):
             raise UnsafeCommand(f"non-finite value in command (x={x}, y={y}, intensity={intensity}, radius={radius})")
-        q, clamped = clamp_to_polygon(self.poly, (x, y))
+        q, outside = clamp_to_polygon([(x, y)], self.poly)
+        q, clamped = q[0], bool(outside[0])
         ti = min(max(float(intensity), 0.0), self.cfg.max_intensity)
         r = min(max(float(radius), self.cfg.min_radius), self.cfg.max_radius)
         clamped = clamped or ti != intensity or r != radius

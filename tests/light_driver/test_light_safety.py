@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 from arena.light_config import SafetyConfig
 from light_driver.pantilt import PanTiltAim
-from light_driver.safety import AxisLimiter, SafetyFilter, UnsafeCommand, boundary_distance, clamp_to_polygon, inside
+from arena.geometry import clamp_to_polygon
+from light_driver.safety import AxisLimiter, SafetyFilter, UnsafeCommand, boundary_distance, inside
 from light_testkit import RECT, lamp_model
 
 L_SHAPE = ((-0.5, -0.4), (0.5, -0.4), (0.5, 0.0), (0.0, 0.0), (0.0, 0.4), (-0.5, 0.4))
@@ -61,8 +62,8 @@ def test_target_outside_is_clamped_and_reported():
     assert f.set_target(2.0, 0.1, 1.0, 0.2) is True
     assert np.allclose(f.target, [0.6, 0.1])
     assert f.set_target(0.1, 0.1, 1.0, 0.2) is False
-    q, c = clamp_to_polygon(np.array(L_SHAPE), (0.3, 0.3))  # in the notch of the L
-    assert c and _in_bound(np.array(L_SHAPE), *q)
+    q, c = clamp_to_polygon([(0.3, 0.3)], np.array(L_SHAPE))  # in the notch of the L
+    assert c[0] and _in_bound(np.array(L_SHAPE), *q[0])
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
