@@ -175,12 +175,13 @@ def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: 
             out_dir = Path(out_dir) if out_dir else default_out_dir(Path(lab.runs))
             out["recording"] = str(out_dir / "run.mcap")
             start("recorder", "--out", out["recording"], "--connect", eps["light"], "--connect", eps["camera"])
+        # The controller first, so it listens before the first state is published.
+        start("controller", "--connect", eps["light"], "--connect", eps["camera"],
+              *(["--controller", controller] if controller else []))
         cam_args = ["--listen", eps["camera"], "--connect", eps["light"], *extra_camera_args]
         if camera is not None:
             cam_args += ["--camera", str(camera)]
         start("camera", *cam_args)
-        start("controller", "--connect", eps["light"], "--connect", eps["camera"],
-              *(["--controller", controller] if controller else []))
         end = None if duration is None else time.monotonic() + duration
         while not stop.wait(0.1):
             if end is not None and time.monotonic() >= end:

@@ -34,6 +34,9 @@ def register(sub):
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                    help="zenoh endpoint to listen on (repeatable; overrides zenoh.listen)")
     p.add_argument("--port", default=None, help="override light_driver.dmx.port (serial device)")
+    from deploy.logs import add_logging_args
+
+    add_logging_args(p)
     p.set_defaults(func=run)
 
 
@@ -43,7 +46,9 @@ def run(args) -> int:
     from arena.config import load_config
     from arena.light_config import light_driver_config
     from deploy.light_node import run_light_node
+    from deploy.logs import setup_logging
 
+    setup_logging(args)
     cfg = light_driver_config(load_config(args.config))
     if args.connect is not None or args.listen is not None:
         cfg = replace(cfg, zenoh=replace(cfg.zenoh,
