@@ -37,7 +37,9 @@ deterministic.
     loop = Loop(TrackerPerception(source, Pipeline(cfg)), controller, light,
                 plant=TwinPlant(twin, light, steps=2), clock=lambda: twin.time,
                 observers=[recorder, video])
-    result = loop.run(until=lambda tick: at_goal(tick.truth), max_steps=4500)
+    # arena.geometry.at_goal: the one definition of "at goal"
+    result = loop.run(until=lambda tick: at_goal(tick.truth.part(0).pose, goal, 0.02, 0.14),
+                      max_steps=4500)
 
 One step (:meth:`Loop.step`) is: sense (frame -> state), decide (state ->
 command), command the light, tell the observers, then -- unless ``until`` says
@@ -54,7 +56,12 @@ controller by name (``baseline``, ``policy`` ...) by
 :func:`deploy.controllers.make_controller`; the camera of a config, or a video
 file or recorded run in its place, by :func:`deploy.camera.open_camera`;
 recording by :class:`deploy.recorder.RunRecorder`, an observer whose
-:meth:`~deploy.recorder.RunRecorder.wrap` also records the frames.
+:meth:`~deploy.recorder.RunRecorder.wrap` also records the frames. Across
+processes the same loop runs in the controller node
+(:func:`deploy.nodes.controller_loop`): its perception is the newest state
+from zenoh and its light a :class:`deploy.nodes.RemoteLight` (the light node's
+``SafeLight`` is the one that counts). ``kbarena run`` builds the table's loop
+(:mod:`deploy.lab`).
 """
 from __future__ import annotations
 
