@@ -30,21 +30,24 @@ def run(args) -> int:
     from deploy.replay import replay
     from deploy.runfile import RunFile
 
-    observers = []
-    if args.record is not None:
-        from deploy.recorder import RunRecorder
+    import tempfile
 
-        rf = RunFile(args.run)
-        cfg = load_config(args.config) if args.config else None
-        if cfg is None:
-            import tempfile
-            tmp = Path(tempfile.mkdtemp(prefix="kbarena-replay-"))
-            cfg = load_config(rf.extract(tmp))
-        observers.append(RunRecorder(args.record, cfg, camera=rf.camera_model(),
-                                     meta={**rf.metadata.get("run", {}), "replay_of": str(args.run)}))
-    print(f"replay: {args.run}", file=sys.stderr)
-    result = replay(args.run, config=args.config, camera=args.camera, controller=args.controller,
-                    observers=observers)
+    observers = []
+    with tempfile.TemporaryDirectory(prefix="kbarena-replay-") as tmp:
+        if args.record is not None:
+            from deploy.recorder import RunRecorder
+
+            rf = RunFile(args.run)
+            cfg_path = args.config or rf.extract(Path(tmp))
+            if cfg_path is None:
+                from arena.errors import ConfigError
+
+                raise ConfigError(str(args.run), None, "records no config; give one with --config")
+            observers.append(RunRecorder(args.record, load_config(cfg_path), camera=rf.camera_model(),
+                                         meta={**rf.metadata.get("run", {}), "replay_of": str(args.run)}))
+        print(f"replay: {args.run}", file=sys.stderr)
+        result = replay(args.run, config=args.config, camera=args.camera, controller=args.controller,
+                        observers=observers)
     summary = result.summary()
     json.dump(summary, sys.stdout)
     sys.stdout.write("\n")
