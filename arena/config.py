@@ -1,7 +1,7 @@
 """Arena config files (TOML) and the validation toolkit every section uses.
 
 Errors name the file, the dotted key and the allowed values, e.g.
-``arena.toml, key 'robots.model': must be one of direct, phototaxis; got 'fast'``.
+``arena.toml, key 'robots.model': must be one of direct, phototaxis, firmware; got 'fast'``.
 A part that owns a section of its own (``[light_driver]``, ``[render]`` …) reads
 it from ``ArenaConfig.raw`` through :class:`Section`, so its errors look the same.
 """
@@ -19,7 +19,7 @@ from .light_profile import PROFILES
 _MISSING = object()
 
 PART_SHAPES = ("square", "rect", "L", "T", "C")
-ROBOT_MODELS = ("direct", "phototaxis")
+ROBOT_MODELS = ("direct", "phototaxis", "firmware")
 LIGHT_PROFILES = PROFILES
 LIGHT_MOTIONS = ("step", "target")
 
@@ -292,7 +292,7 @@ class ArenaConfig:
 
 # Sections owned by parts other than arena/: read by them through section().
 FOREIGN_SECTIONS = ("light_driver", "render", "vision", "controller", "calibration", "zenoh", "tracker",
-                    "console", "lab")
+                    "console", "ohc", "lab")
 
 
 def _table(s: Section) -> TableConfig:
