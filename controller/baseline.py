@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -67,6 +68,17 @@ class BaselineParams:
     stall_seconds: float = 15.0
     intensity: float = 1.0
     light_radius: float = 0.2
+    # The swarm is the robots within this distance of the light (m; None: the
+    # light radius): robots that lost a faint light do not drag the swarm
+    # position away. Below ``follow_min`` of the robots, all of them count.
+    follow_radius: float | None = None
+    follow_min: float = 0.4
+    # While pushing, the light is at most this far ahead of the swarm (m), so
+    # that robots whose sensors need the bright part of the spot keep it.
+    push_leash: float = 0.2
+    # Fastest the commanded light moves (m/s): a phototaxis Kilobot zigzags
+    # towards the light at well under its 1 cm/s and loses a faster one.
+    light_speed: float = 0.008
 
 
 @dataclass
@@ -74,6 +86,10 @@ class BaselineController:
     goal: Goal
     params: BaselineParams = field(default_factory=BaselineParams)
     bound: tuple[tuple[float, float], ...] | None = None
+    # Where the light goes to bring the swarm at ``centre`` to ``goal`` while
+    # approaching: router(state, centre, goal, spread) -> light target (m).
+    # None: straight, with a detour round the goal part only.
+    router: Callable | None = None
     phase: str = "gather"
     seq: int = 0
     _detour_side: float = 0.0
@@ -81,11 +97,13 @@ class BaselineController:
     _best: float = math.inf
     _best_at: float | None = None
     _last: tuple | None = None
+    _last_stamp: float | None = None
 
     def reset(self):
         self._enter("gather")
         self.seq = 0
         self._last = None
+        self._last_stamp = None
 
     # --- what the controller sees -------------------------------------------------
     def errors(self, state: ArenaState) -> tuple[np.ndarray, float]:
@@ -98,7 +116,7 @@ class BaselineController:
         e_pos, e_rot = self.errors(state)
         return bool(np.linalg.norm(e_pos) <= self.goal.position_tolerance and abs(e_rot) <= self.goal.angle_tolerance)
 
-    def _push_direction(self, state: ArenaState, e_pos: np.ndarray, e_rot: float):
+    def _push_direction(self, state: ArenaState, e_pos: np.ndarray, e_rot: float, swarm=None):
         """Direction to push and the signed lateral offset of the light.
 
         Mostly translation: push along the position error, the light offset
@@ -114,11 +132,16 @@ class BaselineController:
         if w_des < p.rotate_above and dist > self.goal.position_tolerance:
             # Pushing along u with the swarm offset to the right of the line of
             # action turns the part counter-clockwise.
-            return e_pos / dist, float(-np.clip(p.turn_gain * e_rot, -cap, cap))
+            return e_pos / dist, float(-np.clip(p.turn_gain * e_rot, -cap, cap)), False
         normals = part.theta + np.arange(4) * (math.pi / 2)
         faces = np.stack([np.cos(normals), np.sin(normals)], 1)
-        u = faces[int(np.argmax(faces @ e_pos))] if dist > 1e-3 else faces[0]
-        return u, float(-math.copysign(cap, e_rot))
+        if dist <= self.goal.position_tolerance and swarm is not None:
+            # In place, only turning: push the face the swarm is already behind
+            # rather than walk it round (maybe past other parts) to another.
+            u = faces[int(np.argmax(faces @ (np.array([part.x, part.y]) - swarm)))]
+        else:
+            u = faces[int(np.argmax(faces @ e_pos))] if dist > 1e-3 else faces[0]
+        return u, float(-math.copysign(cap, e_rot)), True
 
     def _enter(self, phase: str, centre=None):
         self.phase = phase
@@ -154,10 +177,11 @@ class BaselineController:
         if self.phase == "done":
             self._enter("gather")
 
+        xy = self._followers(state, xy)
         centre = np.median(xy, axis=0)
         packed = p.robot_radius * math.sqrt(len(xy) / 0.85)
         spread = float(np.percentile(np.linalg.norm(xy - centre, axis=1), 80)) / packed
-        u, lateral = self._push_direction(state, e_pos, e_rot)
+        u, lateral, rotating = self._push_direction(state, e_pos, e_rot, centre)
         n = np.array([-u[1], u[0]])
         behind_point = c_part - u * (p.part_radius + p.robot_radius + p.standoff + packed) + n * lateral
         frac_behind = float(np.mean((xy - c_part) @ u < -0.5 * p.part_radius))
@@ -183,9 +207,30 @@ class BaselineController:
             if gap < p.arrive or self._stalled(gap, state.stamp):
                 self._enter("push")
             else:
+                if self.router is not None:
+                    return self._command(state, self.router(state, centre, behind_point, spread * packed))
                 return self._command(state, self._route(centre, behind_point, c_part, spread * packed))
-        # push: the light sits past the part, offset sideways to turn it
-        return self._command(state, c_part + u * p.push_reach + n * lateral)
+        # push: the light leads the swarm by ``push_leash`` (no further than
+        # the robots can follow), along the line from the swarm through the
+        # part (through its face when turning), swung sideways to turn it:
+        # robots slide along the face towards the side the light is on.
+        base = u if rotating else (c_part - centre) / max(float(np.linalg.norm(c_part - centre)), 1e-9)
+        beta = math.atan2(lateral, float(np.linalg.norm(c_part - centre)) + p.push_reach)
+        c, s = math.cos(beta), math.sin(beta)
+        f = np.array([c * base[0] - s * base[1], s * base[0] + c * base[1]])
+        return self._command(state, centre + f * p.push_leash)
+
+    def _followers(self, state: ArenaState, xy: np.ndarray) -> np.ndarray:
+        """The robots near the light, or all of them when too few are."""
+        p = self.params
+        if state.light is not None:
+            light = np.array([state.light.x, state.light.y])
+        elif self._last is not None:
+            light = np.array(self._last[:2])
+        else:
+            return xy
+        near = np.linalg.norm(xy - light, axis=1) <= (p.follow_radius or p.light_radius)
+        return xy[near] if near.sum() >= max(3, p.follow_min * len(xy)) else xy
 
     def _route(self, centre, goal, c_part, spread) -> np.ndarray:
         """Light position leading the swarm towards ``goal`` around the part."""
@@ -214,6 +259,12 @@ class BaselineController:
         ds = float(np.linalg.norm(step))
         return centre + step * min(1.0, p.lead / ds) if ds > 1e-9 else waypoint
 
+    def follow_on(self, cmd: LightCommand) -> None:
+        """Continue from the light command another controller gave last, so
+        the light keeps its speed limit across the hand-over."""
+        self._last = (float(cmd.x), float(cmd.y), float(cmd.intensity))
+        self._last_stamp = float(cmd.stamp)
+
     def _hold(self, state: ArenaState) -> LightCommand:
         if self._last is not None:
             return self._command(state, self._last[:2], intensity=self._last[2])
@@ -223,11 +274,18 @@ class BaselineController:
 
     def _command(self, state: ArenaState, target, intensity: float | None = None) -> LightCommand:
         target = np.asarray(target, float)
+        if self._last is not None and self._last[2] > 0 and self._last_stamp is not None:
+            step = target - np.array(self._last[:2])
+            cap = self.params.light_speed * max(float(state.stamp) - self._last_stamp, 0.0)
+            d = float(np.linalg.norm(step))
+            if d > cap:
+                target = np.array(self._last[:2]) + step * (cap / d)
         if self.bound is not None:
             target = clamp_to_polygon(target[None], np.asarray(self.bound))[0][0]
         self.seq += 1
         intensity = self.params.intensity if intensity is None else intensity
         self._last = (float(target[0]), float(target[1]), intensity)
+        self._last_stamp = float(state.stamp)
         return LightCommand(stamp=float(state.stamp), seq=self.seq, x=float(target[0]), y=float(target[1]),
                             intensity=intensity, radius=self.params.light_radius)
 

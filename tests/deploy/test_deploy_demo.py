@@ -42,12 +42,15 @@ def test_baseline_gathers_then_routes_round_the_part_then_pushes():
     assert ctrl.phase == "approach"
     assert np.hypot(cmd.x, cmd.y) > 0.106 + 0.0165
     assert abs(cmd.y) > 0.01
-    # Gathered behind the part: push, with the light beyond the part on the goal side.
+    # Gathered behind the part: push, the light on the goal side of the part,
+    # leading the swarm by no more than the push leash.
     ctrl2 = BaselineController(Goal(0, 0.3, 0.0, 0.0))
     behind = rng.normal([-0.24, 0.0], 0.01, size=(15, 2))
     ctrl2.decide(_state(behind))
     cmd = ctrl2.decide(_state(behind))
-    assert ctrl2.phase == "push" and cmd.x > 0.1 and abs(cmd.y) < 1e-9
+    lead = np.hypot(cmd.x - np.median(behind[:, 0]), cmd.y - np.median(behind[:, 1]))
+    assert ctrl2.phase == "push" and cmd.x > -0.075 and abs(cmd.y) < 0.01
+    assert lead == pytest.approx(ctrl2.params.push_leash)
     assert cmd.seq == 2
 
 
