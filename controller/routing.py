@@ -16,6 +16,7 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -44,10 +45,13 @@ def potential(cells: np.ndarray, points: np.ndarray, q: float, gain: float = 10.
     points = np.asarray(points, float).reshape(-1, 2)
     if len(points) == 0:
         return np.zeros(len(cells))
-    d = np.linalg.norm(cells[:, None, :] - points[None, :, :], axis=2)
-    d = np.maximum(d, d_min)
-    term = np.where(d < q, gain * (1.0 / d - 1.0 / q) ** 2, 0.0)
-    return term.sum(axis=1)
+    dx = cells[:, 0, None] - points[None, :, 0]
+    dy = cells[:, 1, None] - points[None, :, 1]
+    d = np.sqrt(dx * dx + dy * dy)
+    np.maximum(d, d_min, out=d)
+    inv = 1.0 / d - 1.0 / q
+    np.maximum(inv, 0.0, out=inv)     # zero beyond q
+    return gain * np.einsum("ij,ij->i", inv, inv)
 
 
 def step_cost(a, b, points: np.ndarray, q: float = 0.4, gain: float = 10.0) -> float:
@@ -89,12 +93,15 @@ class Grid:
             poly = np.asarray(poly, float)
             blocked |= points_in_polygon(flat, poly) | (nearest_on_edges(flat, poly)[1] < p.clearance)
             points.append(sample_outline(poly, p.cell))
+        parts = np.concatenate(points)
+        field = potential(flat, parts, p.q, p.gain, p.d_min)
         if walls:
-            w, h = width / 2, height / 2
-            points.append(sample_outline(np.array([[-w, -h], [w, -h], [w, h], [-w, h]]), p.cell))
-        self.points = np.concatenate(points)
+            wall_points, wall_field = _walls(width, height, p)
+            parts = np.concatenate([parts, wall_points])
+            field = field + wall_field
+        self.points = parts
         self.blocked = blocked.reshape(self.nx, self.ny)
-        self.field = potential(flat, self.points, p.q, p.gain, p.d_min).reshape(self.nx, self.ny)
+        self.field = field.reshape(self.nx, self.ny)
 
     def index(self, xy) -> tuple[int, int]:
         i = int(np.clip(round((xy[0] - self.x0) / self.dx), 0, self.nx - 1))
@@ -120,43 +127,61 @@ class Grid:
         swarm pressed against a part must still get away); a blocked goal is
         moved to the nearest free cell. Returns None if the goal cannot be
         reached."""
-        s = self.index(start)
-        g = self.nearest_free(self.index(goal))
-        step = math.hypot(self.dx, self.dy) / SQRT2
-        field, blocked = self.field, self.blocked
+        si, sj = self.index(start)
+        gi, gj = self.nearest_free(self.index(goal))
         nx, ny = self.nx, self.ny
-        gx, gy = g
+        step = math.hypot(self.dx, self.dy) / SQRT2
+        # Flat Python lists: the search indexes one cell at a time, where
+        # numpy scalar access would cost more than the arithmetic.
+        field = self.field.ravel().tolist()
+        blocked = self.blocked.ravel().tolist()
+        s, g = si * ny + sj, gi * ny + gj
         best = {s: 0.0}
-        came: dict[tuple[int, int], tuple[int, int]] = {}
+        came: dict[int, int] = {}
         heap = [(0.0, 0.0, s)]
+        moves = [(di, dj, di * ny + dj, ln * step) for di, dj, ln in _MOVES]
+        # No step costs less than its length times (1 + the lowest potential
+        # anywhere): distance times that is an admissible heuristic, and much
+        # tighter than distance alone where walls and parts raise the field.
+        floor = step * (1.0 + float(self.field.min()))
         while heap:
             _, cost, cur = heapq.heappop(heap)
             if cur == g:
                 break
             if cost > best.get(cur, math.inf):
                 continue
-            ci, cj = cur
-            for di, dj, ln in _MOVES:
+            ci, cj = divmod(cur, ny)
+            leaving = blocked[cur]
+            for di, dj, dk, length in moves:
                 ni, nj = ci + di, cj + dj
-                if not (0 <= ni < nx and 0 <= nj < ny):
+                if ni < 0 or nj < 0 or ni >= nx or nj >= ny:
                     continue
+                nxt = cur + dk
                 # Blocked cells may be left (the start) but not entered.
-                if blocked[ni, nj] and not blocked[ci, cj]:
+                if blocked[nxt] and not leaving:
                     continue
-                length = ln * step
-                c = cost + length * (1.0 + field[ni, nj])
-                nxt = (ni, nj)
+                c = cost + length * (1.0 + field[nxt])
                 if c < best.get(nxt, math.inf):
                     best[nxt] = c
                     came[nxt] = cur
-                    h = math.hypot(ni - gx, nj - gy) * step      # admissible: cost >= length
+                    h = math.hypot(ni - gi, nj - gj) * floor
                     heapq.heappush(heap, (c + h, c, nxt))
         if g not in best:
             return None
         path = [g]
         while path[-1] != s:
             path.append(came[path[-1]])
-        return [self.centre(ij) for ij in reversed(path)]
+        return [self.centre(divmod(k, ny)) for k in reversed(path)]
+
+
+@lru_cache(maxsize=8)
+def _walls(width: float, height: float, p: RoutingParams) -> tuple[np.ndarray, np.ndarray]:
+    """The table edge's obstacle points and their potential on the grid: the
+    same for every plan on one table, so computed once."""
+    g = Grid(width, height, [], p, walls=False)
+    w, h = width / 2, height / 2
+    pts = sample_outline(np.array([[-w, -h], [w, -h], [w, h], [-w, h]]), p.cell)
+    return pts, potential(g.centres.reshape(-1, 2), pts, p.q, p.gain, p.d_min)
 
 
 def path_length(path) -> float:
