@@ -135,7 +135,7 @@ class BaselineController:
             return e_pos / dist, float(-np.clip(p.turn_gain * e_rot, -cap, cap)), False
         normals = part.theta + np.arange(4) * (math.pi / 2)
         faces = np.stack([np.cos(normals), np.sin(normals)], 1)
-        if dist <= self.goal.position_tolerance and swarm is not None:
+        if dist <= 2.0 * self.goal.position_tolerance and swarm is not None:
             # In place, only turning: push the face the swarm is already behind
             # rather than walk it round (maybe past other parts) to another.
             u = faces[int(np.argmax(faces @ (np.array([part.x, part.y]) - swarm)))]
