@@ -48,6 +48,7 @@ class DirectModel:
         self.cfg = cfg
         self.n = n
         self.heading = rng.uniform(-math.pi, math.pi, n)
+        self._buf = None
 
     @property
     def heading(self) -> np.ndarray:
@@ -58,16 +59,32 @@ class DirectModel:
         h = np.asarray(h, dtype=float)
         self.dir = np.stack([np.cos(h), np.sin(h)], -1)
 
+    def _buffers(self, n: int) -> tuple:
+        if self._buf is None or len(self._buf[0]) != n:
+            d, v = np.empty((n, 2)), np.empty((n, 2))
+            dist, scale, tmp = np.empty(n), np.empty(n), np.empty(n)
+            moving = np.empty(n, dtype=bool)
+            self._buf = (d, v, dist, scale, tmp, moving, scale[:, None], moving[:, None])
+        return self._buf
+
     def command(self, t: float, xy: np.ndarray, light, dt: float) -> np.ndarray:
-        d = np.subtract((light.state.x, light.state.y), xy)
-        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+        # In place on buffers kept between steps: at 15 robots the allocations
+        # of the plain expressions cost more than the arithmetic. The returned
+        # array is overwritten by the next call.
+        d, v, dist, scale, tmp, moving, scale_col, moving_col = self._buffers(len(xy))
+        np.subtract(light.pos, xy, out=d)
+        np.einsum("ij,ij->i", d, d, out=dist)
+        np.sqrt(dist, out=dist)
         # velocity = d / 1 s, capped at max_speed
-        scale = np.minimum(1.0, self.cfg.max_speed / np.maximum(dist, 1e-12))
+        np.maximum(dist, 1e-12, out=tmp)
+        np.divide(self.cfg.max_speed, tmp, out=tmp)
+        np.minimum(1.0, tmp, out=scale)
         if self.cfg.light_radius_only:
-            scale[dist > light.state.radius] = 0.0
-        v = d * scale[:, None]
-        moving = dist * scale > 1e-6
-        np.copyto(self.dir, v, where=moving[:, None])
+            scale[dist > light.radius] = 0.0
+        np.multiply(d, scale_col, out=v)
+        np.multiply(dist, scale, out=tmp)
+        np.greater(tmp, 1e-6, out=moving)
+        np.copyto(self.dir, v, where=moving_col)
         return v
 
     def get_state(self) -> dict:
@@ -133,7 +150,8 @@ class PhototaxisModel:
     def sense(self, xy: np.ndarray, light) -> np.ndarray:
         """One light reading per robot on the 10-bit scale, in [0, 1]."""
         z = np.ascontiguousarray(xy, dtype=float).view(complex).reshape(-1)
-        d = complex(light.state.x, light.state.y) - (z + self.u * self._sensor_at)
+        # (1,) for one light, (n,) when every robot sees its own arena's light
+        d = light.pos.view(complex).reshape(-1) - (z + self.u * self._sensor_at)
         # the bearing of the light in the frame of the sensor's best direction
         rel = d * (self.u * self._facing).conj()
         off = np.abs(np.arctan2(rel.imag, rel.real))

@@ -54,6 +54,7 @@ class TwinLight:
         self.bound = np.asarray(bound, dtype=float)
         x, y = self._clamp(cfg.x, cfg.y)
         self.state = LightState(x, y, x, y, cfg.radius, cfg.intensity)
+        self._pos = np.empty(2)
 
     def _clamp(self, x, y):
         p, _ = clamp_to_polygon(np.array([[x, y]], dtype=float), self.bound)
@@ -62,6 +63,19 @@ class TwinLight:
     @property
     def xy(self) -> np.ndarray:
         return np.array([self.state.x, self.state.y])
+
+    @property
+    def pos(self) -> np.ndarray:
+        """The spot centre (2,) (m) as the locomotion models read it: one
+        array, refreshed on every read (do not keep it across steps)."""
+        s, p = self.state, self._pos
+        p[0] = s.x
+        p[1] = s.y
+        return p
+
+    @property
+    def radius(self) -> float:
+        return self.state.radius
 
     @property
     def target(self) -> np.ndarray:
@@ -125,6 +139,8 @@ class TwinLight:
             return
         s = self.state
         dx, dy = s.target_x - s.x, s.target_y - s.y
+        if dx == 0.0 and dy == 0.0:       # arrived: the common case, nothing to move
+            return
         n = np.hypot(dx, dy)
         reach = self.cfg.max_speed * dt
         if n <= reach:

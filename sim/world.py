@@ -25,6 +25,7 @@ from arena.config import ArenaConfig, PartConfig
 from arena.geometry import nearest_on_edges, points_in_polygon, se2_apply, wrap_angle
 from arena.messages import ArenaState, LightObs, PartState
 
+from .bodyio import BodyIO
 from .kilobots import make_model
 from .light import LightState, TwinLight
 from .parts import build_part, part_geometry
@@ -154,11 +155,7 @@ class Twin:
         self._sel_robot, self._sel_ctrl = _as_slice(robots), _as_slice(ctrls)
         self._n_rows = len(row_of)
         self._rbuf = pb.Buffer()
-        self._sbuf = pb.Buffer()
-        self._warr = np.zeros(self._n_rows * 2)
-        self._wview = self._warr.reshape(-1, 2)
-        self._wbuf = pb.Buffer()
-        self._wbuf.set_float_buf(self._warr)
+        self._io = BodyIO(space, _STEP_READ, _F.VELOCITY)
         self._xy = np.zeros((self.n_robots, 2))
 
     # ------------------------------------------------------------ placement
@@ -169,43 +166,9 @@ class Twin:
         a circle of radius ``ring`` around it), filled outwards if too few fit.
         ``noise`` (m) blurs the ordering so the cluster edge is ragged. Parts
         are taken where they are now unless ``part_poses`` (P, 3) is given."""
-        if n == 0:
-            return np.zeros((0, 2))
-        rr = self.cfg.robots.radius
-        pitch = 2.0 * rr * 1.12
-        hw = self.cfg.table.width / 2 - rr * 1.05
-        hh = self.cfg.table.height / 2 - rr * 1.05
-        rows = np.arange(-hh, hh + 1e-12, pitch * math.sqrt(3) / 2)
-        cols = np.arange(-hw, hw + 1e-12, pitch)
-        gx, gy = np.meshgrid(cols, rows)
-        gx = gx + (np.arange(len(rows)) % 2)[:, None] * pitch / 2
-        pts = np.stack([gx.ravel(), gy.ravel()], -1)
-        pts = pts[(np.abs(pts[:, 0]) <= hw) & (np.abs(pts[:, 1]) <= hh)]
-        jitter = (pitch - 2.0 * rr) * 0.45
-        pts = pts + self.rng.uniform(-jitter, jitter, pts.shape)
-        if self.parts:
-            poses = self.part_poses() if part_poses is None else np.asarray(part_poses, dtype=float)
-            pts = pts[self._clear_of_parts(pts, rr * 1.1, poses)]
-        if len(pts) < n:
-            raise ValueError(f"{n} robots of radius {rr} m do not fit on a "
-                             f"{self.cfg.table.width} x {self.cfg.table.height} m table (room for {len(pts)})")
-        c = np.asarray(center, dtype=float)
-        d = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
-        if ring is not None:
-            d = np.abs(d - ring)
-        score = np.where(d <= spread, self.rng.random(len(pts)) * spread, d)
-        if noise > 0:
-            score = score + self.rng.normal(0.0, noise, len(pts))
-        return pts[np.argsort(score, kind="stable")[:n]]
-
-    def _clear_of_parts(self, pts: np.ndarray, margin: float, poses: np.ndarray) -> np.ndarray:
-        ok = np.ones(len(pts), dtype=bool)
-        for geo, pose in zip(self._geoms, poses):
-            for piece in geo.pieces:
-                poly = se2_apply(pose, piece)
-                inside = points_in_polygon(pts, poly)
-                ok &= ~inside & (nearest_on_edges(pts, poly)[1] > margin)
-        return ok
+        if n and self.parts and part_poses is None:
+            part_poses = self.part_poses()
+        return free_spots(self.cfg, self._geoms, self.rng, n, center, spread, ring, noise, part_poses)
 
     def place_robots(self, xy, heading=None) -> None:
         """Put every robot at ``xy`` (N, 2) at rest; heading (N,) or random."""
@@ -251,38 +214,39 @@ class Twin:
         return self._steps * self.dt
 
     def step(self, n: int = 1) -> None:
+        """``n`` physics steps. Each reads every body in one batch call, asks
+        the locomotion model for the robots' velocities and writes every
+        body's velocity back in one call: the robots' and parts' as the solver
+        left them, the control bodies' as commanded."""
         dt = self.dt
-        space, model, light = self._space, self.model, self.light
-        sel_r, sel_c, wview, xy = self._sel_robot, self._sel_ctrl, self._wview, self._xy
-        ctrl_v = wview[sel_c]
+        io, model, light, xy = self._io, self.model, self.light, self._xy
+        solve = io.stepper()
+        out = io.out
+        ctrl_v = out[self._sel_ctrl]
+        gather = not isinstance(self._sel_ctrl, slice)
         inv = 1.0 / SCALE
+        a = views = None
         for _ in range(int(n)):
             light.update(dt)
-            a = self._read_step()
-            np.multiply(a[sel_r, _SPOS:_SPOS + 2], inv, out=xy)
+            got = io.read()
+            if got is not a:            # the read buffer moved: new views on it
+                a = got
+                views = (a[self._sel_robot, _SPOS:_SPOS + 2], a[:, _SVEL:_SVEL + 2])
+            np.multiply(views[0], inv, out=xy)
             v = model.command(self._steps * dt, xy, light, dt)
-            # Every body's velocity is written back: the robots' and parts' as
-            # the solver left them, the control bodies' as commanded.
-            wview[:] = a[:, _SVEL:_SVEL + 2]
-            if isinstance(sel_c, slice):
-                np.multiply(v, SCALE, out=ctrl_v)
+            np.copyto(out, views[1])
+            if gather:
+                out[self._sel_ctrl] = v * SCALE
             else:
-                wview[sel_c] = v * SCALE
-            pb.set_space_bodies(space, _F.VELOCITY, self._wbuf)
-            space.step(dt)
+                np.multiply(v, SCALE, out=ctrl_v)
+            io.write()
+            solve(dt)
             self._steps += 1
 
     def advance(self, seconds: float) -> None:
         if not seconds >= 0.0:
             raise ValueError(f"cannot advance by {seconds} s")
         self.step(int(round(seconds / self.dt)))
-
-    def _read_step(self) -> np.ndarray:
-        """All bodies as rows [x, y, vx, vy] (pymunk units); a view valid
-        until the next read."""
-        self._sbuf.clear()
-        pb.get_space_bodies(self._space, _STEP_READ, self._sbuf)
-        return np.frombuffer(self._sbuf.float_buf(), dtype=float).reshape(-1, _STEP_STRIDE)
 
     def _read(self) -> np.ndarray:
         """All bodies as rows [angle, x, y, vx, vy, w] (pymunk units); a view
@@ -390,6 +354,51 @@ class Twin:
         pb.set_space_bodies(self._space, _READ, buf)
         for b in self._part_bodies:
             self._space.reindex_shapes_for_body(b)
+
+
+def free_spots(cfg: ArenaConfig, geoms, rng: np.random.Generator, n: int, center, spread: float,
+               ring: float | None = None, noise: float = 0.0, part_poses=None) -> np.ndarray:
+    """``n`` non-overlapping robot positions (m) on the table of ``cfg``, clear
+    of the parts (``geoms`` from :func:`sim.parts.part_geometry`, at
+    ``part_poses`` (P, 3)); see :meth:`Twin.free_spots`. Draws from ``rng``
+    in a fixed order, so a seed gives the same spots in any world."""
+    if n == 0:
+        return np.zeros((0, 2))
+    rr = cfg.robots.radius
+    pitch = 2.0 * rr * 1.12
+    hw = cfg.table.width / 2 - rr * 1.05
+    hh = cfg.table.height / 2 - rr * 1.05
+    rows = np.arange(-hh, hh + 1e-12, pitch * math.sqrt(3) / 2)
+    cols = np.arange(-hw, hw + 1e-12, pitch)
+    gx, gy = np.meshgrid(cols, rows)
+    gx = gx + (np.arange(len(rows)) % 2)[:, None] * pitch / 2
+    pts = np.stack([gx.ravel(), gy.ravel()], -1)
+    pts = pts[(np.abs(pts[:, 0]) <= hw) & (np.abs(pts[:, 1]) <= hh)]
+    jitter = (pitch - 2.0 * rr) * 0.45
+    pts = pts + rng.uniform(-jitter, jitter, pts.shape)
+    if len(geoms):
+        pts = pts[_clear_of_parts(geoms, pts, rr * 1.1, np.asarray(part_poses, dtype=float))]
+    if len(pts) < n:
+        raise ValueError(f"{n} robots of radius {rr} m do not fit on a "
+                         f"{cfg.table.width} x {cfg.table.height} m table (room for {len(pts)})")
+    c = np.asarray(center, dtype=float)
+    d = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
+    if ring is not None:
+        d = np.abs(d - ring)
+    score = np.where(d <= spread, rng.random(len(pts)) * spread, d)
+    if noise > 0:
+        score = score + rng.normal(0.0, noise, len(pts))
+    return pts[np.argsort(score, kind="stable")[:n]]
+
+
+def _clear_of_parts(geoms, pts: np.ndarray, margin: float, poses: np.ndarray) -> np.ndarray:
+    ok = np.ones(len(pts), dtype=bool)
+    for geo, pose in zip(geoms, poses):
+        for piece in geo.pieces:
+            poly = se2_apply(pose, piece)
+            inside = points_in_polygon(pts, poly)
+            ok &= ~inside & (nearest_on_edges(pts, poly)[1] > margin)
+    return ok
 
 
 def _as_slice(rows: np.ndarray):
