@@ -176,6 +176,10 @@ def _run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int, mean_ac
     takes the policy mean (evaluation) instead of sampling (exploration).
     """
     policy = GPPolicy.from_arrays(*policy_payload, source="policy payload")
+    first = _env_pool(factory, 1)[0]
+    if isinstance(getattr(first, "num_envs", None), int):     # a batched (gymnasium.vector) env
+        from controller.rollout_vector import run_vector_chunk
+        return run_vector_chunk(factory, first, policy, specs, n_steps, mean_action, _env_pool)
     envs = _env_pool(factory, len(specs))
     rngs = [np.random.default_rng([s.seed, 7]) for s in specs]
     lights, robots, actions, rewards, terminal = [], [], [], [], []

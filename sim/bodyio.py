@@ -31,10 +31,18 @@ class BodyIO:
     space : pymunk.Space
         The space; its body set must not change while this object is used.
     read, write : pymunk.batch.BodyFields
-        The fields :meth:`read` returns and :meth:`write` applies.
+        The fields :meth:`read` returns and :meth:`write` applies (None:
+        this object only reads).
+    read_into, write_from : numpy.ndarray, optional
+        Contiguous float64 arrays to read into and write from instead of
+        buffers of this object's own, so that several spaces can share one
+        array. ``read_into`` must hold at least one row more than the space
+        has bodies: pymunk grows a buffer that comes within two floats of
+        full (it would reallocate memory it does not own).
     """
 
-    def __init__(self, space: pymunk.Space, read: pb.BodyFields, write: pb.BodyFields):
+    def __init__(self, space: pymunk.Space, read: pb.BodyFields, write: pb.BodyFields | None = None,
+                 read_into: np.ndarray | None = None, write_from: np.ndarray | None = None):
         self.space = space
         self._ptr = space._space
         self._rbuf = pb.Buffer()
@@ -48,9 +56,26 @@ class BodyIO:
         ids = pb.Buffer()
         pb.get_space_bodies(space, pb.BodyFields.BODY_ID, ids)
         self.n_rows = len(np.frombuffer(ids.int_buf(), dtype=np.uintp))
+        if read_into is not None:
+            if read_into.dtype != np.float64 or not read_into.flags.c_contiguous or \
+                    read_into.size < (self.n_rows + 1) * self._rstride:
+                raise ValueError(f"read_into must be a contiguous float64 array of at least "
+                                 f"{(self.n_rows + 1) * self._rstride} values")
+            self._rbuf.set_float_buf(read_into.reshape(-1))
+            self._rptr = self._rbuf._float_arr.arr
+            self._rarr = read_into.reshape(-1)[:self.n_rows * self._rstride].reshape(-1, self._rstride)
+        if write is None:
+            self.out = None
+            return
         self._wstride = pb.get_body_layout(write).float_stride
         #: (rows, write stride) array applied by :meth:`write`; fill it in place
-        self.out = np.zeros((self.n_rows, self._wstride))
+        if write_from is not None:
+            if write_from.dtype != np.float64 or not write_from.flags.c_contiguous or \
+                    write_from.size != self.n_rows * self._wstride:
+                raise ValueError(f"write_from must be a contiguous float64 array of {self.n_rows * self._wstride} values")
+            self.out = write_from.reshape(self.n_rows, self._wstride)
+        else:
+            self.out = np.zeros((self.n_rows, self._wstride))
         self._wbuf = pb.Buffer()
         self._wbuf.set_float_buf(self.out.reshape(-1))
         self._wdata = ffi.new("pmBatchedData *")
@@ -67,7 +92,7 @@ class BodyIO:
         fa.num = 0
         lib.cpSpaceEachBody(self._ptr, _GET, self._rdata)
         if fa.arr != self._rptr:
-            # first read, or pymunk grew the buffer: a new view
+            # first read, or pymunk grew its own buffer: a new view
             self._rptr = fa.arr
             self._rarr = np.frombuffer(ffi.buffer(fa.arr, fa.num * ffi.sizeof("cpFloat")),
                                        dtype=float).reshape(-1, self._rstride)
@@ -79,6 +104,14 @@ class BodyIO:
         fa.num = 0
         lib.cpSpaceEachBody(self._ptr, _SET, self._wdata)
         fa.num = self._wn
+
+    def calls(self) -> tuple:
+        """(read, write) as raw C calls for a loop over many spaces, valid
+        only with ``read_into``: each is (float array, C function, space,
+        iterator, data) to run as ``fa.num = 0; f(space, it, data)`` (a write
+        then sets ``fa.num`` back to its size)."""
+        return ((self._rbuf._float_arr, lib.cpSpaceEachBody, self._ptr, _GET, self._rdata),
+                (self._wbuf._float_arr, lib.cpSpaceEachBody, self._ptr, _SET, self._wdata, self._wn))
 
     def plain(self) -> bool:
         """True when a step may go straight to the solver: nothing queued

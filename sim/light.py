@@ -154,3 +154,83 @@ class TwinLight:
 
     def set_state(self, state: LightState) -> None:
         self.state = replace(state)
+
+
+class BatchLight:
+    """The lights of ``k`` arenas of one config, one per arena, as arrays:
+    what :class:`TwinLight` does for one, with the same arithmetic, for all
+    at once. Positions are in each arena's own table frame. The locomotion
+    models see it through the same three members as a TwinLight (``pos``,
+    ``radius``, ``intensity_sq``), per robot: ``per`` robots in each arena,
+    arena-major."""
+
+    def __init__(self, cfg: LightConfig, bound, k: int, per: int):
+        self.cfg = cfg
+        self.bound = np.asarray(bound, dtype=float)
+        self.k, self.per = int(k), int(per)
+        one = TwinLight(cfg, bound)
+        s = one.state
+        self.xy = np.tile([s.x, s.y], (self.k, 1))
+        self.target_xy = self.xy.copy()
+        self.radius_k = np.full(self.k, s.radius)
+        self.intensity_k = np.full(self.k, s.intensity)
+        self._pos3 = np.empty((self.k, self.per, 2))
+        self._pos = self._pos3.reshape(-1, 2)
+
+    def load(self, j, state: LightState) -> None:
+        """Arena ``j`` takes a single light's state."""
+        self.xy[j] = state.x, state.y
+        self.target_xy[j] = state.target_x, state.target_y
+        self.radius_k[j] = state.radius
+        self.intensity_k[j] = state.intensity
+
+    def state(self, j: int) -> LightState:
+        return LightState(float(self.xy[j, 0]), float(self.xy[j, 1]), float(self.target_xy[j, 0]),
+                          float(self.target_xy[j, 1]), float(self.radius_k[j]), float(self.intensity_k[j]))
+
+    def move(self, d) -> np.ndarray:
+        """Displace every arena's light by its row of ``d`` (k, 2) (m), each
+        norm capped at ``max_step``; returns the displacements actually
+        commanded (k, 2), as :meth:`TwinLight.move` does for one."""
+        d = np.array(d, dtype=float).reshape(self.k, 2)
+        if not np.all(np.isfinite(d)):
+            raise ValueError("light displacements must be finite")
+        n = np.hypot(d[:, 0], d[:, 1])
+        over = n > self.cfg.max_step
+        if over.any():
+            d[over] *= (self.cfg.max_step / n[over])[:, None]
+        base = (self.xy if self.cfg.motion == "step" else self.target_xy).copy()
+        aim, _ = clamp_to_polygon(base + d, self.bound)
+        self.target_xy[:] = aim
+        if self.cfg.motion == "step":
+            self.xy[:] = aim
+        return aim - base
+
+    def update(self, dt: float) -> None:
+        if self.cfg.motion != "target":
+            return
+        d = self.target_xy - self.xy
+        n = np.hypot(d[:, 0], d[:, 1])
+        reach = self.cfg.max_speed * dt
+        far = n > reach
+        self.xy[~far] = self.target_xy[~far]
+        if far.any():
+            self.xy[far] += d[far] * reach / n[far][:, None]     # as TwinLight.update rounds
+
+    @property
+    def pos(self) -> np.ndarray:
+        """(k * per, 2): each robot's own arena's light (m), refreshed on every read."""
+        self._pos3[:] = self.xy[:, None, :]
+        return self._pos
+
+    @property
+    def radius(self) -> np.ndarray:
+        return np.repeat(self.radius_k, self.per)
+
+    def intensity_sq(self, d2) -> np.ndarray:
+        """Intensity at squared distances ``d2`` (k * per,) (m^2), each from
+        its robot's arena's light."""
+        r = np.repeat(self.radius_k, self.per)
+        lit = r > 0.0
+        q = np.asarray(d2, dtype=float) * (1.0 / np.where(lit, r * r, 1.0))
+        return np.where(lit, np.repeat(self.intensity_k, self.per) * profile_q(self.cfg.profile, q), 0.0)

@@ -41,10 +41,12 @@ _ANG = _LAYOUT[_F.ANGLE][0]
 _POS = _LAYOUT[_F.POSITION][0]
 _VEL = _LAYOUT[_F.VELOCITY][0]
 _AVEL = _LAYOUT[_F.ANGULAR_VELOCITY][0]
-# What a step reads back: positions for the model, velocities to write back.
-_STEP_READ = _F.POSITION | _F.VELOCITY
+# What a step reads back: positions for the model, velocities to write back
+# (angles too, for a batch of arenas to read parts' poses with the same call).
+_STEP_READ = _F.ANGLE | _F.POSITION | _F.VELOCITY
 _STEP_LAYOUT = pb.get_body_layout(_STEP_READ)
 _STEP_STRIDE = _STEP_LAYOUT.float_stride
+_SANG = _STEP_LAYOUT[_F.ANGLE][0]
 _SPOS = _STEP_LAYOUT[_F.POSITION][0]
 _SVEL = _STEP_LAYOUT[_F.VELOCITY][0]
 
@@ -91,69 +93,23 @@ class Twin:
         self._build_space(xy)
 
     def _build_space(self, robot_xy: np.ndarray) -> None:
-        cfg = self.cfg
-        space = pymunk.Space()
-        space.iterations = cfg.sim.iterations
-        space.collision_slop = 0.1
-        w, h = cfg.table.width * SCALE / 2, cfg.table.height * SCALE / 2
-        r = WALL_RADIUS
-        corners = [(-w - r, -h - r), (w + r, -h - r), (w + r, h + r), (-w - r, h + r)]
-        for a, b in zip(corners, corners[1:] + corners[:1]):
-            seg = pymunk.Segment(space.static_body, a, b, r)
-            seg.friction = cfg.robots.contact_friction
-            space.add(seg)
+        space = new_space(self.cfg)
+        add_walls(space, self.cfg)
         for j, p in enumerate(self.parts):
             build_part(space, p, SCALE, j)
-        rc = cfg.robots
-        # All robot bodies, then all control bodies: each kind fills one
-        # contiguous block of batch rows, so the step reads and writes them
-        # through slices rather than gathers.
-        robots, ctrls = [], []
-        for i in range(self.n_robots):
-            body = pymunk.Body(rc.mass, math.inf)
-            body.position = (robot_xy[i, 0] * SCALE, robot_xy[i, 1] * SCALE)
-            body.kb_role = ("robot", i)
-            disc = pymunk.Circle(body, rc.radius * SCALE)
-            disc.friction = rc.contact_friction
-            space.add(body, disc)
-            robots.append(body)
-        for i, body in enumerate(robots):
-            ctrl = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            ctrl.position = body.position
-            ctrl.kb_role = ("ctrl", i)
-            space.add(ctrl)
-            ctrls.append(ctrl)
-        for body, ctrl in zip(robots, ctrls):
-            drive = pymunk.PivotJoint(ctrl, body, (0, 0), (0, 0))
-            drive.max_bias = 0.0
-            drive.max_force = rc.push_force * SCALE
-            space.add(drive)
+        add_robots(space, self.cfg.robots, robot_xy)
         self._adopt(space)
 
     def _adopt(self, space: pymunk.Space) -> None:
         """Make ``space`` the live one and map its batch rows to robots/parts."""
         self._space = space
-        ids = pb.Buffer()
-        pb.get_space_bodies(space, _F.BODY_ID, ids)
-        row_of = {int(v): k for k, v in enumerate(np.frombuffer(ids.int_buf(), dtype=np.uintp))}
-        robots = np.zeros(self.n_robots, dtype=np.intp)
-        ctrls = np.zeros(self.n_robots, dtype=np.intp)
-        parts = np.zeros(len(self.parts), dtype=np.intp)
-        self._robot_bodies = [None] * self.n_robots
-        self._ctrl_bodies = [None] * self.n_robots
-        self._part_bodies = [None] * len(self.parts)
-        for b in space.bodies:
-            role = getattr(b, "kb_role", None)
-            if role is None:
-                continue
-            kind, i = role
-            table = {"robot": (robots, self._robot_bodies), "ctrl": (ctrls, self._ctrl_bodies),
-                     "part": (parts, self._part_bodies)}[kind]
-            table[0][i] = row_of[b.id]
-            table[1][i] = b
+        m = body_rows(space, self.n_robots, len(self.parts))
+        robots, ctrls, parts = m["rows"]["robot"], m["rows"]["ctrl"], m["rows"]["part"]
+        self._robot_bodies, self._ctrl_bodies, self._part_bodies = (
+            m["bodies"]["robot"], m["bodies"]["ctrl"], m["bodies"]["part"])
         self._rows_robot, self._rows_ctrl, self._rows_part = robots, ctrls, parts
         self._sel_robot, self._sel_ctrl = _as_slice(robots), _as_slice(ctrls)
-        self._n_rows = len(row_of)
+        self._n_rows = m["n_rows"]
         self._rbuf = pb.Buffer()
         self._io = BodyIO(space, _STEP_READ, _F.VELOCITY)
         self._xy = np.zeros((self.n_robots, 2))
@@ -354,6 +310,79 @@ class Twin:
         pb.set_space_bodies(self._space, _READ, buf)
         for b in self._part_bodies:
             self._space.reindex_shapes_for_body(b)
+
+
+def new_space(cfg: ArenaConfig) -> pymunk.Space:
+    """An empty space with the solver settings of ``cfg.sim``."""
+    space = pymunk.Space()
+    space.iterations = cfg.sim.iterations
+    space.collision_slop = 0.1
+    return space
+
+
+def add_walls(space: pymunk.Space, cfg: ArenaConfig, offset=(0.0, 0.0)) -> list:
+    """The table's four walls, just outside its edge; the table centred at
+    ``offset`` (m). Returns the wall shapes."""
+    w, h = cfg.table.width * SCALE / 2, cfg.table.height * SCALE / 2
+    ox, oy = offset[0] * SCALE, offset[1] * SCALE
+    r = WALL_RADIUS
+    corners = [(-w - r + ox, -h - r + oy), (w + r + ox, -h - r + oy), (w + r + ox, h + r + oy),
+               (-w - r + ox, h + r + oy)]
+    segs = []
+    for a, b in zip(corners, corners[1:] + corners[:1]):
+        seg = pymunk.Segment(space.static_body, a, b, r)
+        seg.friction = cfg.robots.contact_friction
+        space.add(seg)
+        segs.append(seg)
+    return segs
+
+
+def add_robots(space: pymunk.Space, rc, robot_xy: np.ndarray) -> tuple[list, list]:
+    """One disc body per row of ``robot_xy`` (M, 2) (m, space frame), each on
+    its own kinematic control body by a force-capped pivot joint. All robot
+    bodies first, then all control bodies: each kind fills one contiguous
+    block of batch rows, so a step reads and writes them through slices
+    rather than gathers. Returns (robot bodies, control bodies)."""
+    robots, ctrls = [], []
+    for i in range(len(robot_xy)):
+        body = pymunk.Body(rc.mass, math.inf)
+        body.position = (robot_xy[i, 0] * SCALE, robot_xy[i, 1] * SCALE)
+        body.kb_role = ("robot", i)
+        disc = pymunk.Circle(body, rc.radius * SCALE)
+        disc.friction = rc.contact_friction
+        space.add(body, disc)
+        robots.append(body)
+    for i, body in enumerate(robots):
+        ctrl = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        ctrl.position = body.position
+        ctrl.kb_role = ("ctrl", i)
+        space.add(ctrl)
+        ctrls.append(ctrl)
+    for body, ctrl in zip(robots, ctrls):
+        drive = pymunk.PivotJoint(ctrl, body, (0, 0), (0, 0))
+        drive.max_bias = 0.0
+        drive.max_force = rc.push_force * SCALE
+        space.add(drive)
+    return robots, ctrls
+
+
+def body_rows(space: pymunk.Space, n_robots: int, n_parts: int) -> dict:
+    """Batch rows of the space's robots, control bodies and parts (tagged
+    ``kb_role``), and the bodies themselves, each in index order."""
+    ids = pb.Buffer()
+    pb.get_space_bodies(space, _F.BODY_ID, ids)
+    row_of = {int(v): k for k, v in enumerate(np.frombuffer(ids.int_buf(), dtype=np.uintp))}
+    sizes = {"robot": n_robots, "ctrl": n_robots, "part": n_parts}
+    rows = {k: np.zeros(m, dtype=np.intp) for k, m in sizes.items()}
+    bodies = {k: [None] * m for k, m in sizes.items()}
+    for b in space.bodies:
+        role = getattr(b, "kb_role", None)
+        if role is None:
+            continue
+        kind, i = role
+        rows[kind][i] = row_of[b.id]
+        bodies[kind][i] = b
+    return {"rows": rows, "bodies": bodies, "n_rows": len(row_of)}
 
 
 def free_spots(cfg: ArenaConfig, geoms, rng: np.random.Generator, n: int, center, spread: float,

@@ -1,0 +1,62 @@
+"""Episodes of a chunk collected from one batched env (``gymnasium.vector``
+conventions: ``num_envs``, ``reset(seed=[...], options=...)`` and ``step``
+on arrays with a row per sub-environment), instead of one env per episode.
+
+The batched env gets one sub-environment per episode of the chunk, reset
+with the episode's seed and options (``{"init": [...], "light_radius":
+[...]}``, a value per sub-environment), and the policy decides for every
+running episode in one call, exactly as the one-env-per-episode path does:
+with a batched env whose sub-environments follow the single env bit for bit,
+the episodes come out the same.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from controller.kernels import StateBatch
+
+
+def run_vector_chunk(factory, env, policy, specs, n_steps: int, mean_action: bool, env_pool) -> list[dict]:
+    """``specs`` episodes, ``n_steps`` steps at most each, from the batched
+    env ``env`` made by ``factory`` (remade with ``num_envs = len(specs)``
+    when it holds another number; ``env_pool(factory, 1)`` caches it).
+    Returns one dict of arrays per episode, as ``controller.rollout`` does."""
+    from controller.rollout import parse_observation
+
+    k = len(specs)
+    if env.num_envs != k:
+        factory = replace(factory, kwargs={**factory.kwargs, "num_envs": k})
+        env = env_pool(factory, 1)[0]
+    keys = sorted({key for s in specs for key in s.options})
+    options = {key: [s.options.get(key) for s in specs] for key in keys}
+    obs, _ = env.reset(seed=[s.seed for s in specs], options=options)
+    rngs = [np.random.default_rng([s.seed, 7]) for s in specs]
+    lights, robots = [[None] for _ in specs], [[None] for _ in specs]
+    actions, rewards, terminal = [[] for _ in specs], [[] for _ in specs], [[] for _ in specs]
+    for i in range(k):
+        l, r = parse_observation({"light": obs["light"][i], "robots": obs["robots"][i]})
+        lights[i][0], robots[i][0] = l, r
+    active = list(range(k))
+    act = np.zeros((k, 2))
+    for _ in range(n_steps):
+        if not active:
+            break
+        states = StateBatch.from_observations([{"light": lights[i][-1], "robots": robots[i][-1]} for i in active])
+        acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in active])
+        act[:] = 0.0
+        for i, a in zip(active, acts):
+            act[i] = a
+        obs, rew, term, trunc, _ = env.step(act)
+        still = []
+        for i, a in zip(active, acts):
+            l, r = parse_observation({"light": obs["light"][i], "robots": obs["robots"][i]})
+            lights[i].append(l); robots[i].append(r); actions[i].append(a)
+            rewards[i].append(float(rew[i])); terminal[i].append(bool(term[i]))
+            if not (term[i] or trunc[i]):
+                still.append(i)
+        active = still
+    return [{"index": spec.index, "light": np.array(lights[i]), "robots": np.array(robots[i]),
+             "actions": np.array(actions[i]).reshape(-1, 2), "rewards": np.array(rewards[i]),
+             "terminal": np.array(terminal[i], dtype=bool)} for i, spec in enumerate(specs)]

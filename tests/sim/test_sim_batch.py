@@ -1,0 +1,92 @@
+"""Batched arenas and the batched push env: each sub-environment is the
+single env, bit for bit, and the gymnasium.vector conventions hold."""
+import numpy as np
+import pytest
+
+from arena.config import config_from_dict
+from sim.batch import TwinBatch
+from sim.env import KilobotPushEnv
+from sim.vector_env import KilobotPushVectorEnv
+from sim.world import Twin
+
+
+def _cfg(**robots):
+    return config_from_dict({"robots": {"count": 15, **robots}, "parts": [{"shape": "square"}],
+                             "light": {"motion": "target", "x": -0.2, "y": 0.05}})
+
+
+@pytest.mark.parametrize("model", ["direct", "phototaxis"])
+def test_batch_arenas_follow_single_twins_bit_for_bit(model):
+    # noise-free sensors: the batch's one noise stream is then no difference
+    cfg = _cfg(model=model, sensor_noise=0.0)
+    batch = TwinBatch(cfg, 3, seed=5)
+    twins = [Twin(cfg, seed=5 + j) for j in range(3)]
+    for k in range(12):
+        batch.light.move(np.full((3, 2), 0.01))
+        for t in twins:
+            t.move_light(0.01, 0.01)
+        batch.step(10)
+        for t in twins:
+            t.step(10)
+    robots, parts = batch.poses()
+    for j, t in enumerate(twins):
+        np.testing.assert_array_equal(robots[j], t.robot_xy())
+        np.testing.assert_array_equal(parts[j], t.part_poses())
+        np.testing.assert_array_equal(batch.robot_heading()[j], t.robot_heading())
+    assert np.all(batch.time() == twins[0].time)
+    assert np.abs(robots - robots[:, :1]).max() > 0.01       # robots really moved apart from one another
+
+
+def test_vector_env_sub_envs_are_the_single_env():
+    single = KilobotPushEnv(_cfg(), w=0.5)
+    venv = KilobotPushVectorEnv(3, _cfg(), w=0.5)
+    seeds, inits = [21, 22, 23], ["ring", "light_circle", "mixed"]
+    obs, info = venv.reset(seed=seeds, options={"init": inits, "light_radius": 0.2})
+    acts = np.random.default_rng(1).uniform(-0.02, 0.02, (15, 3, 2))
+    got = [venv.step(a) for a in acts]
+    for j in range(3):
+        o, _ = single.reset(seed=seeds[j], options={"init": inits[j], "light_radius": 0.2})
+        np.testing.assert_array_equal(o["robots"], obs["robots"][j])
+        for t in range(15):
+            o, r, term, trunc, inf = single.step(acts[t, j])
+            np.testing.assert_array_equal(o["robots"], got[t][0]["robots"][j])
+            np.testing.assert_array_equal(o["light"], got[t][0]["light"][j])
+            assert r == got[t][1][j] and term == got[t][2][j] and trunc == got[t][3][j]
+            np.testing.assert_array_equal(inf["light_step"], got[t][4]["light_step"][j])
+    assert venv.observation_space.contains(got[-1][0])
+
+
+def test_vector_env_autoresets_on_the_next_step_and_by_mask():
+    venv = KilobotPushVectorEnv(2, _cfg(), episode_steps=3)
+    obs, _ = venv.reset(seed=4)
+    a = np.full((2, 2), 0.01)
+    for _ in range(2):
+        _, _, _, trunc, _ = venv.step(a)
+        assert not trunc.any()
+    last, _, _, trunc, _ = venv.step(a)
+    assert trunc.all()
+    new, rew, term, trunc, info = venv.step(a)        # the next step starts new episodes
+    assert not trunc.any() and not term.any() and np.all(rew == 0.0)
+    assert not info["_part_delta"].any()
+    assert np.abs(new["robots"] - last["robots"]).max() > 0.01
+    _, _, _, trunc, _ = venv.step(a)
+    assert not trunc.any()
+    before = venv.batch.poses()[0].copy()
+    obs, info = venv.reset(seed=[None, 9], options={"reset_mask": [False, True], "init": "ring"})
+    np.testing.assert_array_equal(venv.batch.poses()[0][0], before[0])
+    assert list(info["_init"]) == [False, True] and info["init"][1] == "ring"
+
+
+def test_vector_env_rejects_bad_input():
+    venv = KilobotPushVectorEnv(2, _cfg())
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros(2))
+    with pytest.raises(ValueError, match="finite"):
+        venv.step(np.array([[np.nan, 0.0], [0.0, 0.0]]))
+    with pytest.raises(ValueError, match="unknown reset options"):
+        venv.reset(options={"colour": "red"})
+    with pytest.raises(ValueError, match="init"):
+        venv.reset(options={"init": ["ring", "square"]})
+    with pytest.raises(ValueError, match="num_envs"):
+        KilobotPushVectorEnv(0, _cfg())
