@@ -16,7 +16,13 @@ table), a square never narrower than the default 1.2 m. Two scenarios:
               others). The worst case for the contact solver.
 
 Each measurement runs ``--warmup`` untimed simulated seconds, then
-``--seconds`` timed ones, the light re-aimed once a second. ``rtf*`` are
+``--seconds`` timed ones, the light re-aimed once a second.
+
+``steps_per_s``: push-env steps (actions) per second at 15 robots, of the
+single env and of the batched env with ``--batch-sizes`` sub-environments
+(summed over them), ``batched_speedup`` their ratio; ``fixed_cost``: one
+physics step of an empty arena (no robots, no parts), what a step costs
+whatever the swarm. ``rtf*`` are
 simulated over wall-clock seconds; the machine may be shared, so ``cpu_rtf``
 gives the same over process CPU time. ``contacts_per_robot`` is the mean
 number of other robots each robot touches (within 1 mm) at the end of the
@@ -59,6 +65,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--iterations", type=int, default=None,
                         help="constraint-solver passes per step (default: sim.iterations of the config)")
     parser.add_argument("--no-render", action="store_true", help="skip the renderer timing")
+    parser.add_argument("--batch-sizes", default="1,8,32",
+                        help="sub-environments of the batched push env to time (default %(default)s; '' skips it)")
+    parser.add_argument("--env-steps", type=int, default=100,
+                        help="timed steps of every episode for steps_per_s (default %(default)s)")
 
 
 def table_side(n: int) -> tuple[float, float]:
@@ -127,6 +137,38 @@ def _render_timing() -> dict:
     return {"render_ms": render_measure()}
 
 
+def _env_throughput(args) -> dict:
+    """steps_per_s of the push env, single and batched, and the fixed step cost."""
+    from deploy.bench._twin_batch import ROBOTS, empty_step_us, env_steps_per_s
+
+    try:
+        sizes = [int(k) for k in str(args.batch_sizes).split(",") if k.strip()]
+    except ValueError:
+        raise ConfigError(None, "--batch-sizes", f"must be comma-separated whole numbers, got {args.batch_sizes!r}") from None
+    if any(k < 1 for k in sizes):
+        raise ConfigError(None, "--batch-sizes", f"need sub-environment counts >= 1, got {args.batch_sizes!r}")
+    if args.env_steps < 1:
+        raise ConfigError(None, "--env-steps", f"must be >= 1, got {args.env_steps}")
+    out: dict = {"fixed_cost": empty_step_us()}
+    print(f"twin bench: empty arena: {out['fixed_cost']['fixed_step_us']} us per physics step "
+          f"({out['fixed_cost']['fixed_solver_us']} us of it in the solver)", file=sys.stderr)
+    if not sizes:
+        return out
+    single = env_steps_per_s(None, args.env_steps)
+    batched = {str(k): env_steps_per_s(k, args.env_steps) for k in sizes}
+    for k, r in batched.items():
+        print(f"twin bench: push env, {ROBOTS} robots, batch of {k}: {r['steps_per_s']} steps/s "
+              f"(single env {single['steps_per_s']})", file=sys.stderr)
+    out["steps_per_s"] = {"single": single["steps_per_s"], "batched": {k: r["steps_per_s"] for k, r in batched.items()}}
+    out["cpu_steps_per_s"] = {"single": single["cpu_steps_per_s"],
+                              "batched": {k: r["cpu_steps_per_s"] for k, r in batched.items()}}
+    out["batched_speedup"] = {k: round(r["steps_per_s"] / single["steps_per_s"], 2) for k, r in batched.items()}
+    out["steps_per_s_note"] = (f"push env steps (one 1 s action each, summed over sub-environments) per second, "
+                               f"{ROBOTS} robots, direct model, square part, default arena, random actions; "
+                               "fixed_cost: one physics step of an arena with no robots and no parts")
+    return out
+
+
 def run(args) -> dict:
     try:
         counts = [int(c) for c in str(args.counts).split(",") if c.strip()]
@@ -167,6 +209,7 @@ def run(args) -> dict:
     out["scenario"] = ("one square part at the centre, light circling it at 0.25 m once a minute; robots cover "
                        "15 % of the table; rtf*: robots start spread at random over the table; *_gathered: robots "
                        "start packed round the light")
+    out.update(_env_throughput(args))
     if args.no_render:
         out.update({"render_ms": None, "render_note": "skipped (--no-render)"})
     else:
