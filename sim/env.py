@@ -75,11 +75,12 @@ class KilobotPushEnv(gym.Env):
             self.reset(seed=seed)
 
     # ------------------------------------------------------------------
-    def _obs(self) -> dict:
-        p = self.twin.part_poses()[0]
+    def _obs(self, poses=None) -> dict:
+        robots, parts = self.twin.poses() if poses is None else poses
+        p = parts[0]
         return {
             "light": self.twin.light.xy - p[:2],
-            "robots": self.twin.robot_xy() - p[:2],
+            "robots": robots - p[:2],
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -113,13 +114,14 @@ class KilobotPushEnv(gym.Env):
         if a.shape != (2,) or not np.all(np.isfinite(a)):
             raise ValueError(f"action must be 2 finite numbers (dx, dy) in metres, got {action!r}")
         twin = self.twin
-        before = twin.part_poses()[0]
+        before = twin.poses()[1][0]
         moved = twin.move_light(a[0], a[1])
         twin.advance(self.cfg.sim.action_period)
-        after = twin.part_poses()[0]
+        poses = twin.poses()
+        after = poses[1][0]
         delta = np.array([after[0] - before[0], after[1] - before[1], wrap_angle(after[2] - before[2])])
         reward = push_reward(delta[0], delta[1], delta[2], self.w)
         self._t += 1
         truncated = self._t >= self.episode_steps
         info = {"part_pose": after, "part_delta": delta, "light_step": moved, "time": twin.time}
-        return self._obs(), float(reward), False, truncated, info
+        return self._obs(poses), float(reward), False, truncated, info

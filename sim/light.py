@@ -43,6 +43,22 @@ class LightState:
     intensity: float
 
 
+def axis_box(poly: np.ndarray):
+    """(xmin, ymin, xmax, ymax) when ``poly`` is an axis-aligned rectangle
+    (a table), else None. A point strictly inside it is inside the polygon
+    for ``clamp_to_polygon`` too, so clamping can skip the polygon test."""
+    poly = np.asarray(poly, dtype=float)
+    if poly.shape != (4, 2):
+        return None
+    xs, ys = np.unique(poly[:, 0]), np.unique(poly[:, 1])
+    if len(xs) != 2 or len(ys) != 2:
+        return None
+    corners = {(float(x), float(y)) for x in xs for y in ys}
+    if {tuple(map(float, p)) for p in poly} != corners:
+        return None
+    return float(xs[0]), float(ys[0]), float(xs[1]), float(ys[1])
+
+
 class TwinLight:
     """``motion="step"``: every command jumps the spot at once, by at most
     ``max_step`` from where it is. ``motion="target"``: the spot travels towards
@@ -52,11 +68,15 @@ class TwinLight:
     def __init__(self, cfg: LightConfig, bound):
         self.cfg = cfg
         self.bound = np.asarray(bound, dtype=float)
+        self._box = axis_box(self.bound)
         x, y = self._clamp(cfg.x, cfg.y)
         self.state = LightState(x, y, x, y, cfg.radius, cfg.intensity)
         self._pos = np.empty(2)
 
     def _clamp(self, x, y):
+        b = self._box
+        if b is not None and b[0] < x < b[2] and b[1] < y < b[3]:
+            return float(x), float(y)       # strictly inside the table: clamping keeps it
         p, _ = clamp_to_polygon(np.array([[x, y]], dtype=float), self.bound)
         return float(p[0, 0]), float(p[0, 1])
 
@@ -168,6 +188,7 @@ class BatchLight:
         self.cfg = cfg
         self.bound = np.asarray(bound, dtype=float)
         self.k, self.per = int(k), int(per)
+        self._box = axis_box(self.bound)
         one = TwinLight(cfg, bound)
         s = one.state
         self.xy = np.tile([s.x, s.y], (self.k, 1))
@@ -200,7 +221,11 @@ class BatchLight:
         if over.any():
             d[over] *= (self.cfg.max_step / n[over])[:, None]
         base = (self.xy if self.cfg.motion == "step" else self.target_xy).copy()
-        aim, _ = clamp_to_polygon(base + d, self.bound)
+        aim = base + d
+        b = self._box
+        if b is None or not (np.all(aim[:, 0] > b[0]) and np.all(aim[:, 0] < b[2])
+                             and np.all(aim[:, 1] > b[1]) and np.all(aim[:, 1] < b[3])):
+            aim, _ = clamp_to_polygon(aim, self.bound)
         self.target_xy[:] = aim
         if self.cfg.motion == "step":
             self.xy[:] = aim

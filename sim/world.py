@@ -215,6 +215,15 @@ class Twin:
     def robot_xy(self) -> np.ndarray:
         return self._read()[self._rows_robot, _POS:_POS + 2] / SCALE
 
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Robot positions (N, 2) and part poses (P, 3) from one batch read:
+        what robot_xy() and part_poses() give, for the price of one."""
+        a = self._io.read()
+        pr = a[self._rows_part]
+        parts = np.column_stack([pr[:, _SPOS:_SPOS + 2] / SCALE, np.asarray(wrap_angle(pr[:, _SANG])).reshape(-1)]) \
+            if self.parts else np.zeros((0, 3))
+        return a[self._rows_robot, _SPOS:_SPOS + 2] / SCALE, parts
+
     def robot_heading(self) -> np.ndarray:
         return np.asarray(wrap_angle(self.model.heading), dtype=float).reshape(-1)
 
