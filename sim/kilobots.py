@@ -61,19 +61,20 @@ class DirectModel:
 
     def _buffers(self, n: int) -> tuple:
         if self._buf is None or len(self._buf[0]) != n:
-            d, v = np.empty((n, 2)), np.empty((n, 2))
+            d, v, sq = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
             dist, scale, tmp = np.empty(n), np.empty(n), np.empty(n)
             moving = np.empty(n, dtype=bool)
-            self._buf = (d, v, dist, scale, tmp, moving, scale[:, None], moving[:, None])
+            self._buf = (d, v, sq, dist, scale, tmp, moving, scale[:, None], moving[:, None])
         return self._buf
 
     def command(self, t: float, xy: np.ndarray, light, dt: float) -> np.ndarray:
         # In place on buffers kept between steps: at 15 robots the allocations
         # of the plain expressions cost more than the arithmetic. The returned
         # array is overwritten by the next call.
-        d, v, dist, scale, tmp, moving, scale_col, moving_col = self._buffers(len(xy))
+        d, v, sq, dist, scale, tmp, moving, scale_col, moving_col = self._buffers(len(xy))
         np.subtract(light.pos, xy, out=d)
-        np.einsum("ij,ij->i", d, d, out=dist)
+        np.multiply(d, d, out=sq)
+        np.add(sq[:, 0], sq[:, 1], out=dist)          # the same sums as einsum("ij,ij->i")
         np.sqrt(dist, out=dist)
         # velocity = d / 1 s, capped at max_speed
         np.maximum(dist, 1e-12, out=tmp)
@@ -82,9 +83,15 @@ class DirectModel:
         if self.cfg.light_radius_only:
             scale[dist > light.radius] = 0.0
         np.multiply(d, scale_col, out=v)
-        np.multiply(dist, scale, out=tmp)
-        np.greater(tmp, 1e-6, out=moving)
-        np.copyto(self.dir, v, where=moving_col)
+        # a robot moves (and turns its heading) when |v| = dist * scale >
+        # 1e-6; |v| >= min(dist, max_speed) up to rounding, so when every
+        # robot is farther than 2e-6 m and not held still all of them move
+        if len(dist) and (self.cfg.light_radius_only or self.cfg.max_speed <= 2e-6 or dist.min() <= 2e-6):
+            np.multiply(dist, scale, out=tmp)
+            np.greater(tmp, 1e-6, out=moving)
+            np.copyto(self.dir, v, where=moving_col)
+        else:
+            np.copyto(self.dir, v)
         return v
 
     def get_state(self) -> dict:
