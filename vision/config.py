@@ -36,11 +36,11 @@ class RobotDetectConfig:
     # the radius is about refine_radius_px: cost hardly depends on resolution.
     detect_radius_px: float = 5.0
     refine_radius_px: float = 8.0
-    # Ring-template contrast (coin cell vs PCB ring), 0..1.
-    min_score: float = 0.3
-    # Fraction of edge rays that must cross a dark ring.
-    min_ring: float = 0.8
-    rays: int = 24
+    # Fraction of a robot's outline whose edge pixels must vote for its centre, 0..1.
+    min_support: float = 0.35
+    # How much darker the PCB ring must be than the board around it, 0..1.
+    min_contrast: float = 0.25
+    rays: int = 32
     led: bool = True
     led_min: float = 40.0
     led_offset: float = 0.76     # LED distance from the centre in robot radii
@@ -122,8 +122,8 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
         z=rs.float("z", d.z, min=0.0, max=1.0),
         detect_radius_px=rs.float("detect_radius_px", d.detect_radius_px, min=3.0, max=100.0),
         refine_radius_px=rs.float("refine_radius_px", d.refine_radius_px, min=4.0, max=200.0),
-        min_score=rs.float("min_score", d.min_score, min=0.05, max=1.0),
-        min_ring=rs.float("min_ring", d.min_ring, min=0.0, max=1.0),
+        min_support=rs.float("min_support", d.min_support, min=0.05, max=1.0),
+        min_contrast=rs.float("min_contrast", d.min_contrast, min=0.0, max=1.0),
         rays=rs.int("rays", d.rays, min=8, max=256),
         led=rs.bool("led", d.led),
         led_min=rs.float("led_min", d.led_min, min=0.0, max=255.0),

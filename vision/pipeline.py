@@ -5,7 +5,7 @@ small windows around the part markers):
 
     frame -(halve)-> refinement colour + grey (robot radius ~8 px)
           -(halve)-> detection grey (radius ~5 px) / board model
-                     -> ring template, peaks -> edge fit on the refinement grey
+                     -> outline votes, peaks -> edge fit on the refinement grey
           -(halve)-> light grid: gain = grey / board -> closed-form spot fit
     markers in windows around the last poses -> parts
     table metres (camera model, exact parallax per plane) -> tracker
@@ -91,8 +91,8 @@ class Pipeline:
         self.det_map = PixelMap(self.camera, self.det_scale)
         self.light_map = PixelMap(self.camera, self.light_scale)
         self.robot_params = RobotDetectorParams(
-            r_full / self.det_scale, ref_factor=2 ** self.det_h, min_score=rc.min_score, rays=rc.rays,
-            led=rc.led, led_min=rc.led_min, led_offset=rc.led_offset, min_ring=rc.min_ring)
+            r_full / self.det_scale, ref_factor=2 ** self.det_h, min_support=rc.min_support,
+            min_contrast=rc.min_contrast, rays=rc.rays, led=rc.led, led_min=rc.led_min, led_offset=rc.led_offset)
         lw, lh = self.light_size
         self._light_xy, _ = self.light_map.table_grid(self.light_scale, 0.0)
         self._light_xy = self._light_xy[:lh, :lw].astype(np.float32)
@@ -276,7 +276,6 @@ class Pipeline:
         if not bg.ready:
             mask = self._objects_mask(image, colour, ref_grey, det)[0]
             bg.set(BackgroundModel.from_images([det], mask), "bootstrap", mask)
-        norm = bg.normalise(det)
         t = self._tick("background", t)
         parts = self.parts.detect(image, ref_grey, self.ref_scale)
         if self.outlines is not None and self.outlines.parts:
@@ -293,7 +292,8 @@ class Pipeline:
         pm = self._part_mask(parts)
         t = self._tick("parts", t)
         p = self.robot_params
-        dets = detect_robots(norm, ref_grey, p, colour, None if pm is None else pm == 0, self._radius_ref)
+        dets = detect_robots(det, ref_grey, p, colour, None if pm is None else pm == 0, self._radius_ref,
+                             board=bg.board)
         t = self._tick("robots", t)
         z = self.vcfg.robots.z
         xy = self.ref_map.to_table(self.ref_map.work_to_camera(dets.uv), z)

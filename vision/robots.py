@@ -1,28 +1,43 @@
-"""Kilobot detection: a ring template at low resolution, then the PCB's outer
-edge fitted along rays at a finer one.
+"""Kilobot detection on what every Kilobot shares: a round dark body of known
+diameter whose outline is a strong edge against the board.
 
-Seen from above a Kilobot is a dark PCB ring around a bright coin cell. That
-pattern, not "a dark disc", is what separates robots packed edge to edge:
+Seen from above a Kilobot is a black PCB disc 33 mm across. What sits on it
+varies from robot to robot and lab to lab -- a coin cell darker or brighter
+than the board, a metal clip across it, legs at the rim, LEDs of any colour,
+lit or not -- so none of that is used to find a robot. Three stages:
 
-1. Template score on the detection image (a robot ~5-10 px in radius):
-   ``(C - M) / C`` with C the mean over a box inside the coin cell and M the
-   mean over the square annulus around it (the dark ring). Two box filters,
-   O(1) per pixel, and a ratio, so the light spot, vignetting and clipping
-   cancel. Between two touching robots the centre box covers dark PCB, so the
-   score dips there and peaks sit on robot centres.
-2. Peaks: local maxima over a window of the robot's radius (touching robots
-   are a diameter apart), above ``min_score``.
-3. Edge fit on the refinement image: along ``rays`` rays from the peak, the
-   crossing of each ray's own midpoint between the dark ring and whatever lies
-   outside (board, shadowed board, light spot) gives one edge point. Rays that
-   run into a touching neighbour have no bright outside and drop out; the
-   centre follows from the rest with the radius held at the frame's robust
-   estimate. Everything is vectorised over robots (one cv2.remap per pass).
-4. LED: samples on the circle the LED sits on; the brightest coloured one
-   gives the direction the robot faces.
+1. **Board-relative image.** The board is estimated by a grey closing (a max
+   then a min filter over a window wider than a robot): dark robots vanish
+   from it, light spots, vignetting and smooth projected light stay. The
+   image divided by it is about 1 on bare board and well below 1 on a PCB,
+   whatever the exposure.
+2. **Fixed-radius gradient votes.** Every edge pixel (Canny on the
+   board-relative image) whose gradient points from dark to light votes for
+   the point one robot radius behind it, at a few radii around the expected
+   one. A robot's outline puts most of its votes on its centre; a touching
+   neighbour's outline votes for the neighbour's centre, so packed robots
+   give one peak each. Support = votes / circumference, 0..1.
+3. **Check and refine.** Around every peak the PCB annulus (0.72-0.9 R) must
+   be dark against the board outside it (median over angles, so a lit LED
+   or a clip does not matter): a cable loop, a letter "O" or a ring of a
+   projected pattern has bright board inside and fails. Then along rays the
+   outer edge is located to sub-pixel (steepest dark-to-light step) and a
+   circle is fitted robustly; rays into a touching neighbour show no step
+   and drop out.
+
+The LED, where one is lit, gives the heading: samples on the circle it sits
+on, the brightest coloured one wins; no lit LED, no heading.
+
+Everything is vectorised over robots; the per-frame cost is a few image
+filters at a resolution where a robot is about 5 px in radius.
+
+Public, over plain arrays (trackpy style): :func:`locate` finds robots in
+one image given the robot radius in pixels; :func:`estimate_radius` finds
+that radius when it is not known.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -32,53 +47,124 @@ import numpy as np
 @dataclass(frozen=True, eq=False)
 class RobotDetections:
     uv: np.ndarray        # (N, 2) refinement-image pixels, sub-pixel
-    score: np.ndarray     # (N,) template score, 0..1
+    score: np.ndarray     # (N,) outline support, 0..1 (fraction of the circumference voting)
     led_uv: np.ndarray    # (N, 2) a point on the LED direction (refinement pixels), NaN where no LED is lit
-    fitted: np.ndarray    # (N,) bool: the edge fit converged (else the template peak is kept)
-    cell: np.ndarray      # (N,) coin-cell brightness (grey levels): it carries the lamp's gain on the robot
+    fitted: np.ndarray    # (N,) bool: the edge fit converged (else the vote peak is kept)
+    cell: np.ndarray      # (N,) brightness of the robot's middle (grey levels): carries the lamp's gain
+    radius: np.ndarray | None = None   # (N,) fitted outline radius (refinement px), NaN where not fitted
+    contrast: np.ndarray | None = None  # (N,) 1 - PCB ring / board outside, 0..1
 
     def __len__(self):
         return len(self.uv)
 
     def subset(self, keep) -> "RobotDetections":
         return RobotDetections(self.uv[keep], self.score[keep], self.led_uv[keep], self.fitted[keep],
-                               self.cell[keep])
+                               self.cell[keep], None if self.radius is None else self.radius[keep],
+                               None if self.contrast is None else self.contrast[keep])
 
     @staticmethod
     def empty() -> "RobotDetections":
-        return RobotDetections(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0))
+        return RobotDetections(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool), np.zeros(0),
+                               np.zeros(0), np.zeros(0))
 
 
 @dataclass(frozen=True)
 class RobotDetectorParams:
     radius: float              # robot radius in detection-image pixels
     ref_factor: int = 1        # refinement pixels per detection pixel (a power of two)
-    min_score: float = 0.3     # template contrast (C - M) / C
-    rays: int = 24
-    min_rays: int = 4
-    min_ring: float = 0.8      # fraction of rays that must cross a dark ring
+    min_support: float = 0.35  # fraction of the outline that must vote for the centre
+    min_contrast: float = 0.25  # PCB ring darker than the board outside it by this fraction
+    radius_tolerance: float = 0.12  # relative: radii voted for around ``radius``
+    min_edge: float = 0.08     # smallest board-relative step (fraction of the board) counted as an edge
+    rays: int = 32
+    min_rays: int = 6
     led: bool = True
     led_min: float = 40.0      # LED chroma (max - min over BGR) above the ring's median
     led_offset: float = 0.76   # LED distance from the centre, in robot radii (12.5 mm of 16.5 mm)
+    peel_rounds: int = 6       # rounds of painting found robots out to reach those packed inside clusters
 
 
-def template_score(img: np.ndarray, radius: float) -> np.ndarray:
-    """Ring-template score (float32, same size as ``img``)."""
-    a = max(1, int(round(0.36 * radius)))
-    b = max(a + 1, int(round(0.78 * radius)))
-    ka, kb = 2 * a + 1, 2 * b + 1
-    c = cv2.boxFilter(img, cv2.CV_32F, (ka, ka), borderType=cv2.BORDER_REPLICATE)
-    big = cv2.boxFilter(img, cv2.CV_32F, (kb, kb), borderType=cv2.BORDER_REPLICATE)
-    na, nb = float(ka * ka), float(kb * kb)
-    # M = (big nb - c na) / (nb - na); score = (c - M) / c = (c nb - big nb) / (c (nb - na))
-    num = cv2.subtract(c, big)
-    den = cv2.max(c, 1e-3)
-    s = cv2.divide(num, den, scale=nb / (nb - na))
-    return s
+# ---------------------------------------------------------------------------------------------- stage 1
+
+
+def estimate_board(img: np.ndarray, radius: float, reach: float = 8.0) -> np.ndarray:
+    """The bare board under an image of dark robots (float32, same size).
+
+    A grey closing fills every dark region that a square ``2 reach`` robot
+    radii wide does not fit into -- robots, packed clusters of a few dozen,
+    their shadows -- while light spots, glare and vignetting, which are
+    brighter than or as bright as the board around them, stay. It runs on a
+    copy shrunk until a robot is about 1.5 px in radius, after an opening that
+    takes out lit LEDs and specks of glare."""
+    g = img if img.dtype == np.float32 else img.astype(np.float32)
+    h, w = g.shape
+    q = max(1, int(radius / 1.5))
+    small = cv2.resize(g, (max(1, w // q), max(1, h // q)), interpolation=cv2.INTER_AREA) if q > 1 else g
+    rs = radius / q
+    small = cv2.morphologyEx(small, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    k = 2 * int(math.ceil(reach * rs)) + 1
+    small = cv2.morphologyEx(small, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)),
+                             borderType=cv2.BORDER_REPLICATE)
+    # Smooth the closing's blocky steps so they make no edges of their own.
+    kb = 2 * int(math.ceil(1.5 * rs)) + 1
+    small = cv2.blur(small, (kb, kb), borderType=cv2.BORDER_REPLICATE)
+    if q > 1:
+        small = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+    return small
+
+
+def board_relative(img: np.ndarray, radius: float) -> np.ndarray:
+    """``img`` over :func:`estimate_board` (float32, about 1 on bare board,
+    well below on a dark robot)."""
+    g = img if img.dtype == np.float32 else img.astype(np.float32)
+    return cv2.divide(g, cv2.max(estimate_board(g, radius), 1e-3))
+
+
+# ---------------------------------------------------------------------------------------------- stage 2
+
+
+def _edges(rel: np.ndarray, radius: float, min_edge: float):
+    """Edge pixels of the board-relative image and their unit gradients."""
+    s = max(0.5, 0.12 * radius)
+    sm = cv2.GaussianBlur(rel, (0, 0), s)
+    gx = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gy = cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    # A step of height h blurred over about 2.5 sigma has a slope of about h / (2.5 s).
+    lo = min_edge / (2.5 * max(s, 1.0))
+    u8 = np.clip(sm * 200.0, 0, 255).astype(np.uint8)
+    # Canny on the scaled image only for its thin, non-maximum-suppressed edges.
+    e = cv2.Canny(u8, 200.0 * lo * 8 * 0.5, 200.0 * lo * 8, L2gradient=True)
+    v, u = np.nonzero(e)
+    dx, dy = gx[v, u], gy[v, u]
+    mag = np.hypot(dx, dy)
+    ok = mag > lo
+    u, v, dx, dy, mag = u[ok], v[ok], dx[ok], dy[ok], mag[ok]
+    return u, v, dx / mag, dy / mag
+
+
+def vote(rel: np.ndarray, radius: float, tolerance: float = 0.12, min_edge: float = 0.08) -> np.ndarray:
+    """Outline support per pixel (float32, size of ``rel``): the fraction of a
+    dark disc's circumference of ``radius`` px whose edge pixels vote for it."""
+    h, w = rel.shape
+    u, v, nx, ny = _edges(rel, radius, min_edge)
+    radii = radius * np.array([1.0 - tolerance, 1.0 - tolerance / 2, 1.0, 1.0 + tolerance / 2, 1.0 + tolerance])
+    acc = np.zeros(h * w, np.float32)
+    if len(u):
+        # Gradient points from dark to light: the centre lies behind the edge.
+        cu = np.rint(u[None, :] - radii[:, None] * nx[None, :]).astype(np.int64).ravel()
+        cv = np.rint(v[None, :] - radii[:, None] * ny[None, :]).astype(np.int64).ravel()
+        ok = (cu >= 0) & (cu < w) & (cv >= 0) & (cv < h)
+        acc = np.bincount(cv[ok] * w + cu[ok], minlength=h * w).astype(np.float32)
+    acc = acc.reshape(h, w)
+    # Votes of one outline scatter over about a pixel: gather them in a 3x3 box.
+    acc = cv2.boxFilter(acc, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    # A thin edge has about one pixel per unit of length (1.1 on average over directions).
+    return acc / np.float32(len(radii) * 2 * math.pi * radius * 1.1)
 
 
 def find_peaks(score: np.ndarray, radius: float, min_score: float, mask: np.ndarray | None = None):
-    h = max(1, int(round(0.9 * radius)))
+    """Local maxima of ``score`` over a window of about one radius, above ``min_score``."""
+    h = max(1, int(round(0.8 * radius)))
     m = cv2.dilate(score, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * h + 1, 2 * h + 1)))
     peaks = (score >= m) & (score >= min_score)
     if mask is not None:
@@ -87,24 +173,9 @@ def find_peaks(score: np.ndarray, radius: float, min_score: float, mask: np.ndar
     return u.astype(np.int64), v.astype(np.int64)
 
 
-def subpixel(score: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    h, w = score.shape
-    u = np.clip(u, 1, w - 2)
-    v = np.clip(v, 1, h - 2)
-    c = score[v, u]
-    l, r = score[v, u - 1], score[v, u + 1]
-    t, b = score[v - 1, u], score[v + 1, u]
-    dx_den = l - 2 * c + r
-    dy_den = t - 2 * c + b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dx = np.where(dx_den < 0, 0.5 * (l - r) / dx_den, 0.0)
-        dy = np.where(dy_den < 0, 0.5 * (t - b) / dy_den, 0.0)
-    return np.stack([u + np.clip(dx, -0.5, 0.5), v + np.clip(dy, -0.5, 0.5)], -1)
-
-
 def merge_close(uv: np.ndarray, score: np.ndarray, min_dist: float) -> np.ndarray:
-    """Keep-mask dropping the weaker of any two peaks closer than ``min_dist``
-    (plateaus give several maxima for one robot)."""
+    """Keep-mask dropping the weaker of any two points closer than ``min_dist``
+    (a plateau gives several maxima for one robot)."""
     keep = np.ones(len(uv), bool)
     if len(uv) < 2:
         return keep
@@ -118,10 +189,61 @@ def merge_close(uv: np.ndarray, score: np.ndarray, min_dist: float) -> np.ndarra
     return keep
 
 
-def _fit_centres(e, valid, cos, sin, r0):
-    """Least-squares centre shift (dx, dy) from edge radii e (N, K) with the
-    radius fixed to r0 (N,): e_k - r0 = dx cos_k + dy sin_k."""
+# ---------------------------------------------------------------------------------------------- stage 3
+
+
+def _ring_samples(img, uv, radius, rho, angles):
+    """Samples (N, len(angles), len(rho)) of ``img`` on circles around ``uv``."""
+    n = len(uv)
+    ca, sa = np.cos(angles).astype(np.float32), np.sin(angles).astype(np.float32)
+    r = radius.astype(np.float32)[:, None] * rho.astype(np.float32)[None, :]
+    mx = uv[:, 0, None, None].astype(np.float32) + ca[None, :, None] * r[:, None, :]
+    my = uv[:, 1, None, None].astype(np.float32) + sa[None, :, None] * r[:, None, :]
+    k = len(angles) * len(rho)
+    # One row per robot: cv2.remap takes fewer than 32767 rows and columns.
+    out = cv2.remap(img, mx.reshape(n, k), my.reshape(n, k), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(n, len(angles), len(rho))
+
+
+_ANG16 = np.arange(16) * (2 * np.pi / 16)
+_RING_IN = np.array([0.66, 0.75, 0.84])
+_RING_OUT = np.array([1.2, 1.32, 1.45])
+
+
+def ring_contrast(sample, uv: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """1 - (PCB annulus / board around it), both robust over angles: about
+    0.6-0.8 on a Kilobot, near 0 where the inside is board.
+
+    The annulus must be dark across its width (max over radius) on most of
+    the way round (upper quartile over angles: a lit LED, a clip or a leg
+    may cover the rest)."""
+    if len(uv) == 0:
+        return np.zeros(0)
+    inner = sample(uv, radius, _RING_IN, _ANG16).min(axis=2)
+    outer = sample(uv, radius, _RING_OUT, _ANG16).max(axis=2)
+    ring = np.median(inner, axis=1)
+    # Touching neighbours darken part of the outside: its upper quartile is
+    # the board, and never less than the board estimate itself (1).
+    board = np.maximum(np.percentile(outer, 75, axis=1), 1.0)
+    return 1.0 - ring / np.maximum(board, 1e-3)
+
+
+_RHO = np.arange(0.55, 1.5, 1.0 / 20.0).astype(np.float32)   # ray samples, in robot radii
+
+
+def _fit_circle(e, valid, cos, sin, r0, free_radius):
+    """Least squares on e_k = r + dx cos_k + dy sin_k (r fixed to r0 unless free)."""
     w = valid.astype(np.float64)
+    if free_radius:
+        A = np.stack([np.ones_like(cos * w), np.broadcast_to(cos, w.shape), np.broadcast_to(sin, w.shape)], -1)
+        Aw = A * w[..., None]
+        M = np.einsum("nki,nkj->nij", Aw, A)
+        b = np.einsum("nki,nk->ni", Aw, np.where(valid, e, 0.0))
+        det = np.linalg.det(M)
+        good = det > 1e-6 * np.maximum(w.sum(1), 1) ** 3
+        M[~good] = np.eye(3)
+        x = np.linalg.solve(M, b[..., None])[..., 0]
+        return x[:, 1], x[:, 2], np.where(good, x[:, 0], r0), good
     res = np.where(valid, e - r0[:, None], 0.0)
     a11 = (w * cos * cos).sum(1)
     a12 = (w * cos * sin).sum(1)
@@ -133,98 +255,87 @@ def _fit_centres(e, valid, cos, sin, r0):
     with np.errstate(divide="ignore", invalid="ignore"):
         dx = np.where(good, (a22 * b1 - a12 * b2) / det, 0.0)
         dy = np.where(good, (a11 * b2 - a12 * b1) / det, 0.0)
-    return dx, dy, good
+    return dx, dy, r0.copy(), good
 
 
-_RHO = np.arange(0.7, 1.33, 1.0 / 16.0).astype(np.float32)   # sample radii, in robot radii
-_J_IN = int(np.count_nonzero(_RHO <= 0.97))                    # inside: the PCB ring
-_J_OUT = int(np.argmax(_RHO >= 1.06))                          # outside: up to 1.3 R
-
-
-def edge_radii(img: np.ndarray, uv: np.ndarray, radius: np.ndarray, rays: int):
-    """Edge crossing distance along each ray: (e (N, K), valid (N, K), cos, sin, lo (N, K))."""
-    n = len(uv)
+def edge_points(sample, uv: np.ndarray, radius: np.ndarray, rays: int):
+    """Distance (N, K) from ``uv`` to the steepest dark-to-light step along each
+    of ``rays`` rays, its height (N, K), and the rays' cos, sin (1, K).
+    ``sample(uv, radius, rho, angles)`` gives board-relative samples."""
     ang = np.arange(rays) * (2 * np.pi / rays)
-    cos, sin = np.cos(ang)[None, :], np.sin(ang)[None, :]
-    J = len(_RHO)
-    rho = radius.astype(np.float32)[:, None] * _RHO[None, :]                  # (N, J)
-    mx = uv[:, 0, None, None].astype(np.float32) + cos.astype(np.float32)[:, :, None] * rho[:, None, :]
-    my = uv[:, 1, None, None].astype(np.float32) + sin.astype(np.float32)[:, :, None] * rho[:, None, :]
-    # Maps one row per robot: cv2.remap takes fewer than 32767 rows.
-    V = cv2.remap(img, mx.reshape(n, rays * J), my.reshape(n, rays * J), cv2.INTER_LINEAR,
-                  borderMode=cv2.BORDER_REPLICATE).reshape(n * rays, J)
-    inner = V[:, :_J_IN]
-    jmin = inner.argmin(axis=1)
-    m = n * rays
-    rows = np.arange(m)
-    lo = inner[rows, jmin].astype(np.float32)
-    hi = V[:, _J_OUT:].max(axis=1).astype(np.float32)
-    thr = 0.5 * (lo + hi)
-    thr_v = np.ceil(thr).astype(V.dtype) if V.dtype == np.uint8 else thr
-    above = (V >= thr_v[:, None]) & (np.arange(J)[None, :] > jmin[:, None])
-    first = above.argmax(axis=1)
-    valid = (first > 0) & (hi > 1.8 * lo + 4.0)
-    f = np.maximum(first, 1)
-    v0 = V[rows, f - 1].astype(np.float32)
-    v1 = V[rows, f].astype(np.float32)
-    t = np.clip((thr - v0) / np.maximum(v1 - v0, 1e-3), 0.0, 1.0)
-    e = (_RHO[f - 1] + t * np.float32(1.0 / 16.0)).reshape(n, rays) * radius[:, None]
-    return e, valid.reshape(n, rays), cos, sin, lo.reshape(n, rays)
+    P = sample(uv, radius, _RHO, ang).astype(np.float32)                   # (N, K, J)
+    # Above the board level is a lit LED, glare or a glossy battery: clipped,
+    # so only the step from the dark PCB up to the board counts (the board
+    # itself may be brighter under the lamp).
+    top = np.maximum(np.percentile(P[..., _RHO >= 1.2], 75, axis=(1, 2)), 1.0)
+    P = np.minimum(P, 1.05 * top[:, None, None])
+    # Smooth along the ray a little, then the step over two samples.
+    d = P[..., 2:] - P[..., :-2]                                           # centred at j + 1
+    j = d.argmax(axis=2)
+    n, k = j.shape
+    ii, kk = np.meshgrid(np.arange(n), np.arange(k), indexing="ij")
+    dm = d[ii, kk, j]
+    dl = d[ii, kk, np.maximum(j - 1, 0)]
+    dr = d[ii, kk, np.minimum(j + 1, d.shape[2] - 1)]
+    den = dl - 2 * dm + dr
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = np.where(den < 0, 0.5 * (dl - dr) / den, 0.0)
+    off = np.clip(off, -0.5, 0.5)
+    step = 1.0 / 20.0
+    e = (_RHO[0] + (j + 1 + off) * step) * radius[:, None]
+    return e, dm, np.cos(ang)[None, :], np.sin(ang)[None, :]
+
+
+def refine_centres(sample, uv: np.ndarray, radius: np.ndarray, rays: int = 32, min_rays: int = 6,
+                   iters: int = 2):
+    """Sub-pixel centres from the outer edge. Returns (uv, fitted, radius_fit,
+    inliers): inliers the fraction of rays whose edge lies on the fitted circle."""
+    n = len(uv)
+    if n == 0:
+        return uv, np.zeros(0, bool), np.zeros(0), np.zeros(0)
+    uv = uv.astype(np.float64).copy()
+    fitted = np.zeros(n, bool)
+    rfit = np.full(n, np.nan)
+    inl = np.zeros(n)
+    for it in range(iters):
+        e, h, cos, sin = edge_points(sample, uv, radius, rays)
+        # Rays into a touching neighbour or its shadow show a weak step, or none.
+        hmax = np.percentile(h, 75, axis=1, keepdims=True)
+        valid = h > 0.35 * hmax
+        r0 = radius.astype(np.float64)
+        # Iteratively reweighted: rays whose step is an LED's glow, a clip or
+        # a neighbour drop out as the tolerance tightens.
+        use = valid
+        for tol in (0.3, 0.15, 0.08):
+            dx, dy, rr, good = _fit_circle(e, use, cos, sin, r0, free_radius=True)
+            rr = np.clip(rr, 0.75 * r0, 1.25 * r0)
+            res = e - (rr[:, None] + dx[:, None] * cos + dy[:, None] * sin)
+            use = valid & (np.abs(res) < np.maximum(tol * radius[:, None], 0.6))
+        valid = use
+        dx, dy, rr, good = _fit_circle(e, valid, cos, sin, r0, free_radius=True)
+        inl = valid.mean(1)
+        good &= valid.sum(1) >= min_rays
+        lim = 0.35 * radius
+        good &= (np.abs(dx) < lim) & (np.abs(dy) < lim) & (np.abs(rr - r0) < 0.25 * r0)
+        uv[good, 0] += dx[good]
+        uv[good, 1] += dy[good]
+        rfit = np.where(good, rr, np.nan)
+        fitted = good
+    return uv, fitted, rfit, inl
 
 
 _CELL = np.r_[[0.0], 0.33 * np.cos(np.arange(12) * np.pi / 6)], np.r_[[0.0], 0.33 * np.sin(np.arange(12) * np.pi / 6)]
 
 
 def centre_level(img: np.ndarray, uv: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """Mean brightness of the coin cell: its centre and a ring at 0.33 R
+    """Mean brightness of the robot's middle: its centre and a ring at 0.33 R
     (the ring's mean does not change as the robot turns)."""
+    if len(uv) == 0:
+        return np.zeros(0)
     ox, oy = _CELL
     mx = (uv[:, 0, None] + radius[:, None] * ox[None]).astype(np.float32)
     my = (uv[:, 1, None] + radius[:, None] * oy[None]).astype(np.float32)
     return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32).mean(1)
-
-
-def refine_centres(img: np.ndarray, uv: np.ndarray, radius: np.ndarray, rays: int = 24, iters: int = 1,
-                   min_rays: int = 4):
-    """Sub-pixel robot centres from the PCB's outer edge. Returns (uv, fitted,
-    ring, cell): ring is the fraction of rays whose ring is clearly darker
-    than the coin cell (about 1 for a robot, low for board beside a cluster),
-    cell the coin cell's mean brightness."""
-    n = len(uv)
-    if n == 0:
-        return uv, np.zeros(0, bool), np.zeros(0), np.zeros(0)
-    uv = uv.astype(np.float64).copy()
-    fitted = np.zeros(n, bool)
-    scale = 1.0
-    for it in range(iters):
-        e, valid, cos, sin, lo = edge_radii(img, uv, radius, rays)
-        # One apparent-radius factor per frame (blur and threshold move every edge alike).
-        ratio = e / radius[:, None]
-        if valid.sum() >= 8:
-            scale = float(np.median(ratio[valid]))
-        r0 = radius * scale
-        dx, dy, good = _fit_centres(e, valid, cos, sin, r0)
-        # One robust pass: rays far from the fitted circle (an LED's glow, a
-        # neighbour's bright housing) are dropped.
-        res = e - (r0[:, None] + dx[:, None] * cos + dy[:, None] * sin)
-        n_valid = valid.sum(1)
-        valid &= np.abs(res) < np.maximum(0.08 * radius[:, None], 0.75)
-        # A gap between three robots also looks like a bright middle in a dark
-        # ring, but its "edges" (the neighbours' coin cells) lie on no circle.
-        inliers = valid.sum(1) / np.maximum(n_valid, 1)
-        dx, dy, good = _fit_centres(e, valid, cos, sin, r0)
-        good &= valid.sum(1) >= min_rays
-        lim = 0.35 * radius
-        dx = np.clip(dx, -lim, lim)
-        dy = np.clip(dy, -lim, lim)
-        uv[good, 0] += dx[good]
-        uv[good, 1] += dy[good]
-        fitted = good
-    cell = centre_level(img, uv, radius)
-    ring = (lo < 0.55 * cell[:, None]).mean(1)
-    # A robot shows its edge on enough rays, and those lie on one circle.
-    ring = np.where(fitted & (inliers >= 0.7), ring, 0.0)
-    return uv, fitted, ring, cell
 
 
 def led_directions(colour: np.ndarray | None, uv: np.ndarray, radius: np.ndarray, offset: float,
@@ -245,9 +356,9 @@ def led_directions(colour: np.ndarray | None, uv: np.ndarray, radius: np.ndarray
     p = cv2.remap(colour, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.int16)
     chroma = p.max(-1) - p.min(-1)
     bright = p.max(-1)
-    # The LED covers a few of the samples: the mean is the ring's own level.
-    level = np.maximum(chroma - chroma.mean(axis=1, keepdims=True),
-                       bright - bright.mean(axis=1, keepdims=True) - 20).astype(np.float32)
+    # The LED covers a few of the samples: the median is the ring's own level.
+    level = np.maximum(chroma - np.median(chroma, axis=1, keepdims=True),
+                       bright - np.median(bright, axis=1, keepdims=True) - 20).astype(np.float32)
     k = level.argmax(axis=1)
     peak = level[np.arange(n), k]
     # Circular mean of the samples around the peak (the LED spans a few samples).
@@ -263,38 +374,240 @@ def led_directions(colour: np.ndarray | None, uv: np.ndarray, radius: np.ndarray
     return out
 
 
-def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorParams,
-                  colour: np.ndarray | None = None, mask: np.ndarray | None = None,
-                  radius_ref: np.ndarray | None = None) -> RobotDetections:
-    """Robots in one frame.
+# ---------------------------------------------------------------------------------------------- the call
 
-    ``det_img``: float32 detection image (grey, ideally divided by the learned
-    board); ``ref_img``: uint8/float32 grey at ``p.ref_factor`` times the
-    detection resolution, with ``colour`` (BGR) of the same size for the LEDs;
-    ``mask`` (bool, detection size): where robots may be; ``radius_ref``:
-    callable uv -> robot radius (refinement px) when the lens makes it vary.
-    """
-    score = template_score(det_img, p.radius)
-    u, v = find_peaks(score, p.radius, p.min_score, mask)
-    if len(u) == 0:
-        return RobotDetections.empty()
-    uv = subpixel(score, u, v)
-    s = score[v, u].astype(np.float64)
-    keep = merge_close(uv, s, 1.0 * p.radius)
-    uv, s = uv[keep], s[keep]
+
+def _sampler(ref_img, board, f):
+    """Board-relative samples on circles of the refinement image: divided by
+    the board model (detection resolution, ``f`` times coarser) sampled at
+    the same points."""
+    def sample(uv, radius, rho, angles):
+        v = _ring_samples(ref_img, uv, radius, rho, angles).astype(np.float32)
+        b = _ring_samples(board, (uv - (f - 1) / 2.0) / f, radius / f, rho, angles)
+        return v / np.maximum(b, 1e-3)
+    return sample
+
+
+def _has_dark_neighbour(rel, uv, R):
+    """Whether the board one diameter from each centre is dark somewhere (a
+    touching neighbour, maybe not yet found)."""
+    if len(uv) == 0:
+        return np.zeros(0, bool)
+    ring = _ring_samples(rel, uv, np.full(len(uv), R), np.array([2.0]), _ANG16)[..., 0]
+    return ring.min(axis=1) < 0.6
+
+
+def _painted(sample, uv_found, r_found):
+    """A sampler that reads robots already found as bare board (1)."""
+    from scipy.spatial import cKDTree
+    tree = cKDTree(uv_found)
+    rmax = float(np.max(r_found)) + 0.7
+
+    def painted(uv, radius, rho, angles):
+        v = sample(uv, radius, rho, angles)
+        ca, sa = np.cos(angles), np.sin(angles)
+        r = radius[:, None] * rho[None, :]
+        px = uv[:, 0, None, None] + ca[None, :, None] * r[:, None, :]
+        py = uv[:, 1, None, None] + sa[None, :, None] * r[:, None, :]
+        d, j = tree.query(np.stack([px.ravel(), py.ravel()], 1), distance_upper_bound=rmax)
+        hit = np.isfinite(d)
+        hit[hit] = d[hit] < r_found[j[hit]] + 0.7
+        v = v.copy()
+        v.reshape(-1)[hit] = 1.0
+        return v
+    return painted
+
+
+def _detect_round(rel, sample, p, mask, radius_ref, found):
+    """One round of votes, peaks, fits and checks; peaks next to robots of
+    earlier rounds only, and not on them."""
+    R = float(p.radius)
     f = p.ref_factor
-    uv = uv * f + (f - 1) / 2.0
-    rad = (np.full(len(uv), p.radius * f) if radius_ref is None else np.asarray(radius_ref(uv), float))
-    uv, fitted, ring, cell = refine_centres(ref_img, uv, rad, p.rays, min_rays=p.min_rays)
-    # Board beside a cluster scores on the template but has no dark ring all round.
-    keep = ring >= p.min_ring
-    uv, s, fitted, rad, cell = uv[keep], s[keep], fitted[keep], rad[keep], cell[keep]
+    score = vote(rel, R, p.radius_tolerance, p.min_edge)
+    # Inside a cluster only the arcs facing robots already painted out vote:
+    # a robot there needs less support, and must sit a diameter from one.
+    u, v = find_peaks(score, R, p.min_support * (0.4 if found else 1.0), mask)
+    if len(u) == 0:
+        return None
+    uv = np.stack([u, v], 1).astype(np.float64)
+    s = score[v, u].astype(np.float64)
+    keep = merge_close(uv, s, 1.0 * R)
+    uv, s = uv[keep] * f + (f - 1) / 2.0, s[keep]
+    if found:
+        from scipy.spatial import cKDTree
+        prev = np.concatenate([g[0] for g in found])
+        d, _ = cKDTree(prev).query(uv)
+        keep = (d > 1.4 * R * f) & (d < 2.6 * R * f)
+        uv, s = uv[keep], s[keep]
+        if len(uv) == 0:
+            return None
+    rad = (np.full(len(uv), R * f) if radius_ref is None else np.asarray(radius_ref(uv), float))
+    if found:
+        # Only robots hidden among dark neighbours are looked for in these
+        # rounds: much of the way round them is darker than board in the frame.
+        outer = sample(uv, rad, _RING_OUT, _ANG16).max(axis=2)
+        keep = (outer < 0.85).mean(axis=1) >= 0.4
+        uv, s, rad = uv[keep], s[keep], rad[keep]
+        if len(uv) == 0:
+            return None
+        sample = _painted(sample, np.concatenate([g[0] for g in found]), np.concatenate([g[3] for g in found]))
+    uv, fitted, rfit, inl = refine_centres(sample, uv, rad, p.rays, p.min_rays)
+    con = ring_contrast(sample, uv, rad)
+    keep = (con >= p.min_contrast) & fitted
+    uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
     # Two peaks that converged on the same robot.
     keep = merge_close(uv, s + fitted, 1.2 * float(np.median(rad)) if len(rad) else 1.0)
-    uv, s, fitted, rad, cell = uv[keep], s[keep], fitted[keep], rad[keep], cell[keep]
+    uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
+    if found and len(uv):
+        from scipy.spatial import cKDTree
+        d, _ = cKDTree(np.concatenate([g[0] for g in found])).query(uv)
+        keep = d > 1.4 * R * f
+        uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
+    if len(uv) == 0:
+        return None
+    return uv, s, fitted, rad, rfit, con
+
+
+def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorParams,
+                  colour: np.ndarray | None = None, mask: np.ndarray | None = None,
+                  radius_ref=None, board: np.ndarray | None = None) -> RobotDetections:
+    """Robots in one frame, at two resolutions.
+
+    Parameters
+    ----------
+    det_img : (H, W) grey, float32 or uint8
+        Detection image, robot radius ``p.radius`` px.
+    ref_img : (H f, W f) grey, uint8 or float32
+        Refinement image at ``f = p.ref_factor`` times the detection
+        resolution, where edges are fitted.
+    colour : (H f, W f, 3) uint8 BGR, optional
+        The refinement image in colour, for the LEDs.
+    mask : (H, W) bool, optional
+        Where robot centres may be.
+    radius_ref : callable, optional
+        uv (refinement px) -> robot radius (refinement px) when the lens
+        makes it vary over the image.
+    board : (H, W) float32, optional
+        The bare board at the detection resolution, in the grey levels of
+        both images (a learned board model). Without it the board is
+        estimated from the image itself (a grey closing).
+
+    Returns
+    -------
+    RobotDetections
+        Centres in refinement pixels (pixel centres at integers).
+    """
+    R = float(p.radius)
+    if board is not None:
+        rel = cv2.divide(det_img.astype(np.float32), board.astype(np.float32), dtype=cv2.CV_32F)
+    else:
+        rel = board_relative(det_img, R)
+    f = p.ref_factor
+    if board is not None:
+        board = board.astype(np.float32)
+        sample = _sampler(ref_img, board, f)
+    else:
+        ref_rel = board_relative(ref_img, R * f) if f > 1 else rel
+
+        def sample(uv_, r_, rho, angles):
+            return _ring_samples(ref_rel, uv_, r_, rho, angles)
+    found = []
+    rel_k = rel
+    for k in range(max(1, p.peel_rounds + 1)):
+        got = _detect_round(rel_k, sample, p, mask, radius_ref, found)
+        if got is None:
+            break
+        found.append(got)
+        if k == p.peel_rounds:
+            break
+        # Peel: paint the robots found as bare board. A robot packed inside a
+        # cluster shows no edge against its neighbours; once they are
+        # painted out its outline stands against "board" and votes.
+        uv_det = (got[0] - (f - 1) / 2.0) / f
+        near = _has_dark_neighbour(rel_k, uv_det, R)
+        if not near.any():
+            break
+        rel_k = rel_k.copy()
+        all_uv = np.concatenate([g[0] for g in found])
+        for (x, y) in (all_uv - (f - 1) / 2.0) / f:
+            cv2.circle(rel_k, (int(round(x * 16)), int(round(y * 16))), int(round((R + 0.7) * 16)), 1.0, -1,
+                       cv2.LINE_8, shift=4)
+    if not found:
+        return RobotDetections.empty()
+    uv, s, fitted, rad, rfit, con = (np.concatenate(a) for a in zip(*found))
+    cell = centre_level(ref_img, uv, rad)
     if p.led:
         d = led_directions(colour, uv, rad, p.led_offset, p.led_min)
         led = uv + d * (p.led_offset * rad)[:, None]
     else:
         led = np.full((len(uv), 2), np.nan)
-    return RobotDetections(uv, s, led, fitted, cell)
+    return RobotDetections(uv, s, led, fitted, cell, rfit, con)
+
+
+def _halvings(radius: float, target: float) -> int:
+    k = 0
+    while radius / 2 ** (k + 1) >= target:
+        k += 1
+    return k
+
+
+def _halve(img: np.ndarray, times: int) -> np.ndarray:
+    for _ in range(times):
+        h, w = img.shape[:2]
+        img = cv2.resize(img, (w // 2, h // 2), interpolation=cv2.INTER_LINEAR)
+    return img
+
+
+def locate(image: np.ndarray, radius_px: float, *, min_support: float = 0.35, min_contrast: float = 0.25,
+           mask: np.ndarray | None = None, led: bool = True, detect_radius_px: float = 5.0,
+           refine_radius_px: float = 12.0) -> RobotDetections:
+    """Kilobots in one image.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3) uint8
+        Grey or BGR frame.
+    radius_px : float
+        Robot radius in image pixels (half the PCB's 33 mm).
+    min_support : float
+        Fraction of the outline that must vote for a centre, 0..1.
+    min_contrast : float
+        How much darker the PCB ring must be than the board around it, 0..1.
+    mask : (H, W) bool, optional
+        Where robot centres may be (e.g. the table).
+    led : bool
+        Read headings from lit LEDs.
+    detect_radius_px, refine_radius_px : float
+        The image is halved until a robot is about this many pixels in
+        radius for finding (never below it), and for fitting edges.
+
+    Returns
+    -------
+    RobotDetections
+        ``uv`` (N, 2) centres in image pixels (pixel centres at integers,
+        x right, y down), ``led_uv`` a point towards the lit LED (NaN where
+        none is lit), ``score`` the outline support, ``radius`` the fitted
+        radius in image pixels.
+    """
+    if radius_px <= 0 or not np.isfinite(radius_px):
+        raise ValueError(f"radius_px must be positive, got {radius_px!r}")
+    colour = image if image.ndim == 3 else None
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+    ref_h = _halvings(radius_px, refine_radius_px)
+    ref_grey = _halve(grey, ref_h)
+    ref_col = _halve(colour, ref_h) if colour is not None else None
+    det_h = _halvings(radius_px / 2 ** ref_h, detect_radius_px)
+    det = _halve(ref_grey, det_h)
+    scale = 2 ** (ref_h + det_h)
+    m = None
+    if mask is not None:
+        m = cv2.resize(mask.astype(np.uint8), (det.shape[1], det.shape[0]), interpolation=cv2.INTER_NEAREST) > 0
+    p = RobotDetectorParams(radius_px / scale, ref_factor=2 ** det_h, min_support=min_support,
+                            min_contrast=min_contrast, led=led)
+    d = detect_robots(det.astype(np.float32), ref_grey, p, ref_col, m)
+    s = 2 ** ref_h
+    # Refinement pixel centres sit at s j + (s - 1) / 2 in the full image.
+    uv = d.uv * s + (s - 1) / 2.0
+    led_uv = d.led_uv * s + (s - 1) / 2.0
+    rad = d.radius * s if d.radius is not None else np.full(len(uv), np.nan)
+    return RobotDetections(uv, d.score, led_uv, d.fitted, d.cell, rad, d.contrast)

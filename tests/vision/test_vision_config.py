@@ -22,7 +22,7 @@ def test_defaults_follow_the_camera_section():
     ({"source": {"fourcc": "MJPEG"}}, "vision.source.fourcc", "4-character"),
     ({"track": {"gate": 0}}, "vision.track.gate", "must be >"),
     ({"track": {"confirm_hits": "two"}}, "vision.track.confirm_hits", "whole number"),
-    ({"robots": {"min_score": 2}}, "vision.robots.min_score", "<= 1.0"),
+    ({"robots": {"min_support": 2}}, "vision.robots.min_support", "<= 1.0"),
     ({"robots": {"radius": 0.02}}, "vision.robots.radius", "unknown key"),
     ({"tracking": {}}, "vision.tracking", "unknown key"),
 ])
