@@ -31,6 +31,8 @@ class RobotDetectConfig:
     # Height of a Kilobot's top above the table: its image centre is mapped
     # through the camera model on this plane, so parallax is exact.
     z: float = 0.034
+    # Robot radius in camera pixels; None: from robots.radius and the camera model.
+    radius_px: float | None = None
     # Candidates are found on an image halved until a robot's radius is about
     # this many pixels (never below it), edges are fitted on one halved until
     # the radius is about refine_radius_px: cost hardly depends on resolution.
@@ -67,6 +69,8 @@ class PartDetectConfig:
 
 @dataclass(frozen=True)
 class LightDetectConfig:
+    # Default: on when the config has a [light] section (a lamp or projector
+    # the arena drives), off otherwise -- a plain video reports no light.
     enabled: bool = True
     min_excess: float = 0.05    # lamp gain above the board, relative, for a cell to count
 
@@ -120,6 +124,7 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
     rs = s.sub("robots")
     robots = RobotDetectConfig(
         z=rs.float("z", d.z, min=0.0, max=1.0),
+        radius_px=rs.float("radius_px", None, min=0.5, max=2000.0),
         detect_radius_px=rs.float("detect_radius_px", d.detect_radius_px, min=3.0, max=100.0),
         refine_radius_px=rs.float("refine_radius_px", d.refine_radius_px, min=4.0, max=200.0),
         min_support=rs.float("min_support", d.min_support, min=0.05, max=1.0),
@@ -152,7 +157,7 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
     )
     ps.finish()
     ls = s.sub("light")
-    light = LightDetectConfig(enabled=ls.bool("enabled", True),
+    light = LightDetectConfig(enabled=ls.bool("enabled", "light" in cfg.raw),
                               min_excess=ls.float("min_excess", LightDetectConfig.min_excess, min=0.0, max=10.0))
     ls.finish()
     bs = s.sub("background")

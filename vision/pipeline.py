@@ -75,7 +75,10 @@ class Pipeline:
         rc = self.vcfg.robots
         W, H = int(self.camera.width), int(self.camera.height)
         self.full_map = PixelMap(self.camera, 1)
-        r_full = cfg.robots.radius * self.full_map.px_per_m((0.0, 0.0), rc.z)
+        r_nominal = cfg.robots.radius * self.full_map.px_per_m((0.0, 0.0), rc.z)
+        r_full = rc.radius_px or r_nominal
+        # A radius given in pixels scales the lens model's radius everywhere.
+        self._radius_gain = r_full / r_nominal if r_nominal > 0 else 1.0
         self.robot_radius_px = r_full
         self.ref_h = _halvings(r_full, rc.refine_radius_px)
         self.det_h = _halvings(r_full / 2 ** self.ref_h, rc.detect_radius_px)
@@ -127,7 +130,7 @@ class Pipeline:
         q = self.full_map.to_pixels(np.concatenate([xy + [d, 0], xy - [d, 0], xy + [0, d], xy - [0, d]]), z)
         n = len(xy)
         s = 0.25 * (np.linalg.norm(q[:n] - q[n:2 * n], axis=1) + np.linalg.norm(q[2 * n:3 * n] - q[3 * n:], axis=1)) / d
-        r = self.cfg.robots.radius * s / self.ref_scale
+        r = self.cfg.robots.radius * s * self._radius_gain / self.ref_scale
         r = np.where(np.isfinite(r), r, self.robot_radius_px / self.ref_scale)
         return r.reshape(len(vs), len(us)).astype(np.float32)
 

@@ -560,7 +560,7 @@ def _halve(img: np.ndarray, times: int) -> np.ndarray:
 
 def locate(image: np.ndarray, radius_px: float, *, min_support: float = 0.35, min_contrast: float = 0.25,
            mask: np.ndarray | None = None, led: bool = True, detect_radius_px: float = 5.0,
-           refine_radius_px: float = 12.0) -> RobotDetections:
+           refine_radius_px: float = 12.0, packed: bool = True) -> RobotDetections:
     """Kilobots in one image.
 
     Parameters
@@ -603,7 +603,7 @@ def locate(image: np.ndarray, radius_px: float, *, min_support: float = 0.35, mi
     if mask is not None:
         m = cv2.resize(mask.astype(np.uint8), (det.shape[1], det.shape[0]), interpolation=cv2.INTER_NEAREST) > 0
     p = RobotDetectorParams(radius_px / scale, ref_factor=2 ** det_h, min_support=min_support,
-                            min_contrast=min_contrast, led=led)
+                            min_contrast=min_contrast, led=led, peel_rounds=6 if packed else 0)
     d = detect_robots(det.astype(np.float32), ref_grey, p, ref_col, m)
     s = 2 ** ref_h
     # Refinement pixel centres sit at s j + (s - 1) / 2 in the full image.
@@ -611,3 +611,68 @@ def locate(image: np.ndarray, radius_px: float, *, min_support: float = 0.35, mi
     led_uv = d.led_uv * s + (s - 1) / 2.0
     rad = d.radius * s if d.radius is not None else np.full(len(uv), np.nan)
     return RobotDetections(uv, d.score, led_uv, d.fitted, d.cell, rad, d.contrast)
+
+
+@dataclass(frozen=True)
+class RadiusEstimate:
+    radius_px: float            # robot radius in image pixels (NaN: no robot seen)
+    robots: int                 # clear robots found at that radius (the best of the first frames)
+    searched: tuple             # (smallest, largest) radius tried, px
+    scores: dict                # radius tried -> evidence (coherent outline pixels, first frame)
+
+
+def estimate_radius(frames, min_radius_px: float = 5.0, max_radius_px: float = 80.0,
+                    step: float = 1.15) -> RadiusEstimate:
+    """The robot radius in pixels of a recording, from a few of its frames.
+
+    Robots are looked for at radii on a geometric grid from ``min_radius_px``
+    to ``max_radius_px``; at each the evidence is the summed outline support
+    of the clear robots found (support >= 0.5, ring contrast >= 0.4): many
+    round, dark bodies of one size, each with a clear outline. Specks and
+    clutter give a few weak candidates at every size; the robots give many
+    strong ones at theirs. The best radius is then refined to the median of
+    the radii fitted to those robots' outlines.
+
+    Parameters
+    ----------
+    frames : iterable of (H, W) or (H, W, 3) uint8
+        A few frames (the first seconds of a video).
+    min_radius_px, max_radius_px : float
+        Range searched, image pixels.
+    step : float
+        Ratio between radii tried.
+
+    Returns
+    -------
+    RadiusEstimate
+        ``radius_px`` NaN when no radius shows a clear robot.
+    """
+    frames = [np.asarray(f) for f in frames]
+    if not frames:
+        raise ValueError("estimate_radius needs at least one frame")
+    h, w = frames[0].shape[:2]
+    hi = max(min_radius_px, min(max_radius_px, 0.25 * min(h, w)))
+    n = max(1, int(math.floor(math.log(hi / min_radius_px) / math.log(step))) + 1)
+    radii = min_radius_px * step ** np.arange(n)
+    def evidence(f, r):
+        d = locate(f, float(r), led=False, packed=False)
+        good = (d.score >= 0.5) & (d.contrast >= 0.4)
+        # Coherent edge pixels: support x circumference, summed over robots.
+        return float(d.score[good].sum()) * 2 * math.pi * r, d.radius[good & np.isfinite(d.radius)]
+
+    scores, best = {}, (0.0, math.nan)
+    for r in radii:
+        ev, _ = evidence(frames[0], r)
+        scores[round(float(r), 1)] = round(ev, 1)
+        if ev > best[0]:
+            best = (ev, float(r))
+    if not np.isfinite(best[1]):
+        return RadiusEstimate(math.nan, 0, (float(radii[0]), float(radii[-1])), scores)
+    # Refine on every frame given: the median fitted outline, then once more there.
+    r = best[1]
+    for _ in range(2):
+        fits = np.concatenate([evidence(f, r)[1] for f in frames])
+        if len(fits):
+            r = float(np.median(fits))
+    count = max(int(np.count_nonzero(np.isfinite(evidence(f, r)[1]))) for f in frames[:3])
+    return RadiusEstimate(r, count, (float(radii[0]), float(radii[-1])), scores)

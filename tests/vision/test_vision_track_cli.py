@@ -34,7 +34,7 @@ def test_track_writes_csv_and_overlay_matching_the_twin(clip):
     rc = main(["track", str(video), "--config", str(conf), "--background", str(ref), "--csv", str(out_csv),
                "--overlay", str(out_ov), "--overlay-width", "280", "--quiet"])
     assert rc == 0
-    rows = list(csv.DictReader(open(out_csv)))
+    rows = [r for r in csv.DictReader(open(out_csv)) if r["kind"] == "robot"]
     assert {r["frame"] for r in rows} == {str(k) for k in range(len(truths))}
     err = []
     for k, t in enumerate(truths):
@@ -56,7 +56,7 @@ def test_track_without_a_reference_learns_the_board_from_the_first_frame(clip):
     video, ref, conf, truths = clip
     out_csv = video.parent / "tracks_boot.csv"
     assert main(["track", str(video), "--config", str(conf), "--csv", str(out_csv), "--no-overlay", "--quiet"]) == 0
-    rows = [r for r in csv.DictReader(open(out_csv)) if r["frame"] == "0"]
+    rows = [r for r in csv.DictReader(open(out_csv)) if r["frame"] == "0" and r["kind"] == "robot"]
     assert len(rows) == truths[0].n_robots
 
 
@@ -68,3 +68,61 @@ def test_track_rejects_a_bad_reference_image(clip, tmp_path, capsys):
                "--csv", str(tmp_path / "x.csv")])
     assert rc == 2
     assert "small.png" in capsys.readouterr().err
+
+
+def test_plain_video_without_config_gives_pixels_the_radius_and_no_light(clip, tmp_path, capsys):
+    # The clip's lamp is on, but nothing says there is one: no light is reported.
+    video, ref, conf, truths = clip
+    out_csv = tmp_path / "plain.csv"
+    assert main(["track", str(video), "--csv", str(out_csv), "--no-overlay"]) == 0
+    err = capsys.readouterr().err
+    assert "robot radius" in err
+    from arena.config import load_config
+    from vision.config import camera_model
+    cam = camera_model(load_config(conf))
+    # 1 px/mm at the table, the robot tops 34 mm nearer the lens at 1.2 m.
+    r_true = 16.5 * 1.2 / (1.2 - 0.034)
+    r_got = float(err.split("robot radius ")[1].split(" px")[0])
+    assert abs(r_got / r_true - 1) < 0.1
+    rows = list(csv.DictReader(open(out_csv)))
+    assert {r["kind"] for r in rows} == {"robot"}
+    assert all(r["x"] == "" and r["y"] == "" for r in rows)
+    last = len(truths) - 1
+    uv = np.array([[float(r["u_px"]), float(r["v_px"])] for r in rows if int(r["frame"]) == last])
+    top = cam.project(np.c_[truths[last].robot_xy, np.full(truths[last].n_robots, 0.034)])
+    d, _ = cKDTree(uv).query(top)
+    assert len(uv) == truths[last].n_robots and np.max(d) < 1.5
+
+
+def test_with_a_lamp_off_reference_the_light_is_reported(clip, tmp_path):
+    video, ref, conf, truths = clip
+    out_csv = tmp_path / "lit.csv"
+    assert main(["track", str(video), "--background", str(ref), "--csv", str(out_csv), "--no-overlay",
+                 "--quiet"]) == 0
+    kinds = [r["kind"] for r in csv.DictReader(open(out_csv))]
+    assert "light" in kinds
+
+
+def _board_video(path, frames=40, fps=15.0):
+    """A board with a cable, tape and noise, no robot."""
+    rng = np.random.default_rng(0)
+    base = np.full((360, 480, 3), 175, np.uint8)
+    cv2.ellipse(base, (300, 200), (90, 60), 20, 0, 300, (35, 35, 35), 3, cv2.LINE_AA)
+    cv2.rectangle(base, (40, 40), (160, 70), (120, 140, 160), -1)
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (480, 360))
+    for _ in range(frames):
+        wr.write(np.clip(base + rng.normal(0, 3, base.shape), 0, 255).astype(np.uint8))
+    wr.release()
+    return path
+
+
+@pytest.mark.parametrize("radius", [None, 12.0])
+def test_a_video_without_robots_says_so_and_exits_non_zero(tmp_path, capsys, radius):
+    video = _board_video(tmp_path / "board.avi")
+    extra = [] if radius is None else ["--robot-radius-px", str(radius)]
+    rc = main(["track", str(video), "--csv", str(tmp_path / "t.csv"), "--no-overlay", "--quiet"] + extra)
+    err = capsys.readouterr().err
+    assert rc == 3
+    assert "no Kilobot" in err and "radius" in err
+    if radius is not None:
+        assert "12.0 px" in err
