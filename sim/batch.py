@@ -12,13 +12,15 @@ the batch (a shared space would let the solver meet one arena's contacts in
 an order that depends on the others, and its deeper broad-phase tree made
 the solver slower per robot, not faster).
 
-Each arena keeps its own clock (``t`` is handed to the model per robot) and
-light. :meth:`TwinBatch.swap` exchanges an arena's twin for another (one just
+Each arena keeps its own clock and light; while all clocks agree the model
+gets one ``t``, else one per robot. :meth:`TwinBatch.swap` exchanges an arena's twin for another (one just
 reset by a single env), so a reset costs what a single twin's reset costs.
 
-Locomotion models work here unchanged when their state (``get_state()``) is
-a dict of arrays with one row per robot, and their ``command`` broadcasts
-over a light position and a clock given per robot (see sim/kilobots.py).
+A locomotion model works here when its class says ``batchable = True``: its
+state (``get_state()``) is a dict of arrays with one row per robot, and its
+``command`` broadcasts over a light position and a clock given per robot
+(see sim/kilobots.py). The direct and phototaxis models are; the firmware
+model is not (its programs' state lives in C).
 """
 from __future__ import annotations
 
@@ -60,6 +62,12 @@ class TwinBatch:
         self.parts: tuple[PartConfig, ...] = tuple(cfg.parts)
         self.n = cfg.robots.count                      # robots per arena
         self.model = make_model(cfg.robots, self.k * self.n, np.random.default_rng([seed, 1]))
+        # declared by the model's own class: a subclass (the firmware model)
+        # may keep state that is not one row per robot
+        if not vars(type(self.model)).get("batchable", False):
+            raise ValueError(f"the {cfg.robots.model!r} robot model cannot be batched "
+                             "(it needs per-robot state rows and a per-robot light and clock); "
+                             "use the single env")
         self.light = BatchLight(cfg.light, cfg.table.polygon, self.k, self.n)
         self._xy = np.zeros((self.k * self.n, 2))
         self._clock = np.zeros(self.k * self.n)
@@ -141,16 +149,24 @@ class TwinBatch:
         xy3 = xy.reshape(k, self.n, 2)
         # solver shortcuts taken afresh on every call (see BodyIO.stepper)
         writes = [(w, io.stepper()) for io, _r, w in self._calls]
-        # each robot's clock, as a single twin computes it: steps * dt
-        steps_r = np.repeat([tw._steps for tw in self.twins], self.n).astype(float)
+        # each robot's clock, as a single twin computes it: steps * dt; one
+        # number while every arena's episode started together
+        steps = [tw._steps for tw in self.twins]
+        same = min(steps) == max(steps)
+        steps_r = np.repeat(steps, self.n).astype(float)
+        step0 = steps[0]
         inv = 1.0 / SCALE
         read_all = self._read_all
         for _ in range(int(n)):
             light.update(dt)
             read_all()
             np.multiply(pos, inv, out=xy3)
-            np.multiply(steps_r, dt, out=clock)
-            v = model.command(clock, xy, light, dt)
+            if same:
+                v = model.command(step0 * dt, xy, light, dt)
+                step0 += 1
+            else:
+                np.multiply(steps_r, dt, out=clock)
+                v = model.command(clock, xy, light, dt)
             np.copyto(out, vel)
             np.multiply(v.reshape(k, -1, 2), SCALE, out=ctrl)
             for (fa, each, space, it, data, num), solve in writes:

@@ -27,6 +27,16 @@ the robot wanders. (Without the angular response a pivoting robot with a
 position-only reading mostly circles in place: its arcs are 13 mm wide.) Each robot's
 left and right pivot rates differ by ``motor_variation`` (relative std), as
 uncalibrated vibration motors do.
+
+A model is a class built as ``Model(cfg, n, rng)`` whose ``command(t, xy,
+light, dt)`` returns the (n, 2) velocities (m/s) the robots at ``xy`` (n, 2)
+ask for at time ``t`` (s); it reads the light through ``light.pos`` (the spot
+centre, (2,) or one row per robot), ``light.radius`` and
+``light.intensity_sq(d2)``, and keeps its state in ``get_state()`` /
+``set_state()`` dicts. ``make_model`` picks one by ``robots.model``. With
+``batchable = True`` (state rows per robot, ``t``, ``light.pos`` and
+``light.radius`` given per robot broadcast) one instance steps many arenas
+(sim/batch.py).
 """
 from __future__ import annotations
 
@@ -43,6 +53,9 @@ class DirectModel:
     """Per-robot state: the last velocity each robot moved with (its heading
     is that direction, read on demand rather than every step)."""
     name = "direct"
+    # state rows per robot, command() broadcasting over a light and a clock
+    # per robot: sim.batch can step many arenas with one model
+    batchable = True
 
     def __init__(self, cfg: RobotsConfig, n: int, rng: np.random.Generator):
         self.cfg = cfg
@@ -109,6 +122,7 @@ class PhototaxisModel:
     number, so turning is a multiplication and sensing needs no per-step
     trigonometry), ``turn``, ``best``, ``next_sense`` and ``rates``."""
     name = "phototaxis"
+    batchable = True
 
     def __init__(self, cfg: RobotsConfig, n: int, rng: np.random.Generator):
         self.cfg = cfg
