@@ -5,7 +5,7 @@ small windows around the part markers):
 
     frame -(halve)-> refinement colour + grey (robot radius ~8 px)
           -(halve)-> detection grey (radius ~5 px) / board model
-                     -> ring template, peaks -> edge fit on the refinement grey
+                     -> outline votes, peaks -> edge fit on the refinement grey
           -(halve)-> light grid: gain = grey / board -> closed-form spot fit
     markers in windows around the last poses -> parts
     table metres (camera model, exact parallax per plane) -> tracker
@@ -75,7 +75,10 @@ class Pipeline:
         rc = self.vcfg.robots
         W, H = int(self.camera.width), int(self.camera.height)
         self.full_map = PixelMap(self.camera, 1)
-        r_full = cfg.robots.radius * self.full_map.px_per_m((0.0, 0.0), rc.z)
+        r_nominal = cfg.robots.radius * self.full_map.px_per_m((0.0, 0.0), rc.z)
+        r_full = rc.radius_px or r_nominal
+        # A radius given in pixels scales the lens model's radius everywhere.
+        self._radius_gain = r_full / r_nominal if r_nominal > 0 else 1.0
         self.robot_radius_px = r_full
         self.ref_h = _halvings(r_full, rc.refine_radius_px)
         self.det_h = _halvings(r_full / 2 ** self.ref_h, rc.detect_radius_px)
@@ -91,8 +94,8 @@ class Pipeline:
         self.det_map = PixelMap(self.camera, self.det_scale)
         self.light_map = PixelMap(self.camera, self.light_scale)
         self.robot_params = RobotDetectorParams(
-            r_full / self.det_scale, ref_factor=2 ** self.det_h, min_score=rc.min_score, rays=rc.rays,
-            led=rc.led, led_min=rc.led_min, led_offset=rc.led_offset, min_ring=rc.min_ring)
+            r_full / self.det_scale, ref_factor=2 ** self.det_h, min_support=rc.min_support,
+            min_contrast=rc.min_contrast, rays=rc.rays, led=rc.led, led_min=rc.led_min, led_offset=rc.led_offset)
         lw, lh = self.light_size
         self._light_xy, _ = self.light_map.table_grid(self.light_scale, 0.0)
         self._light_xy = self._light_xy[:lh, :lw].astype(np.float32)
@@ -127,7 +130,7 @@ class Pipeline:
         q = self.full_map.to_pixels(np.concatenate([xy + [d, 0], xy - [d, 0], xy + [0, d], xy - [0, d]]), z)
         n = len(xy)
         s = 0.25 * (np.linalg.norm(q[:n] - q[n:2 * n], axis=1) + np.linalg.norm(q[2 * n:3 * n] - q[3 * n:], axis=1)) / d
-        r = self.cfg.robots.radius * s / self.ref_scale
+        r = self.cfg.robots.radius * s * self._radius_gain / self.ref_scale
         r = np.where(np.isfinite(r), r, self.robot_radius_px / self.ref_scale)
         return r.reshape(len(vs), len(us)).astype(np.float32)
 
@@ -276,7 +279,6 @@ class Pipeline:
         if not bg.ready:
             mask = self._objects_mask(image, colour, ref_grey, det)[0]
             bg.set(BackgroundModel.from_images([det], mask), "bootstrap", mask)
-        norm = bg.normalise(det)
         t = self._tick("background", t)
         parts = self.parts.detect(image, ref_grey, self.ref_scale)
         if self.outlines is not None and self.outlines.parts:
@@ -293,7 +295,8 @@ class Pipeline:
         pm = self._part_mask(parts)
         t = self._tick("parts", t)
         p = self.robot_params
-        dets = detect_robots(norm, ref_grey, p, colour, None if pm is None else pm == 0, self._radius_ref)
+        dets = detect_robots(det, ref_grey, p, colour, None if pm is None else pm == 0, self._radius_ref,
+                             board=bg.board)
         t = self._tick("robots", t)
         z = self.vcfg.robots.z
         xy = self.ref_map.to_table(self.ref_map.work_to_camera(dets.uv), z)
