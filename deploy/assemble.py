@@ -1,9 +1,10 @@
-"""An assembly plan run on the twin: twin -> state -> assembly controller -> light -> twin.
+"""An assembly plan run on the twin, on the one loop (:mod:`deploy.loop`):
+twin -> state -> assembly controller -> ``SafeLight`` -> the twin's light.
 
-Built like the demo loop (``deploy.demo``): the state is the tracker's on the
-twin's rendered frames or the twin's truth, the light goes through the same
-safety filter and dead-man as on the table, and success is judged on the
-truth: every part within its tolerance of its last waypoint.
+The twin's pieces of the loop are the demo's (:func:`deploy.demo.twin_light`,
+``twin_plant``, ``twin_tracker``): the state is the tracker's on the twin's
+rendered frames or the twin's truth, and success is judged on the truth:
+every part within its tolerance of its last waypoint.
 """
 from __future__ import annotations
 
@@ -20,17 +21,18 @@ import numpy as np
 from arena.atomic import atomic_write
 from arena.config import ArenaConfig
 from arena.geometry import wrap_angle
-from arena.light_config import light_driver_config
 from arena.shapes import outline_on_table
 from controller.assembly import AssemblyController
 from controller.movement import PolicyController, load_movement_policies
 from controller.plan import AssemblyPlan
 from controller.routed import RoutedPolicyController
-from light_driver import open_light
 from sim.world import Twin
 
-from .demo import POLICY_DIR, SHIPPED_POLICIES, _Progress, _tracking_error, _summarise_tracking
-from .overlay import MAGENTA, YELLOW, draw_overlay
+from .demo import (POLICY_DIR, SHIPPED_POLICIES, _Progress, _summarise_tracking, _tracking_error, twin_light,
+                   twin_plant, twin_tracker)
+from .loop import Loop, Observer, Tick, TruthPerception
+from .overlay import YELLOW
+from .video import OverlayVideo
 
 PLAN_DIR = Path(__file__).resolve().parent / "plans"
 GREY = (150, 150, 150)
@@ -91,108 +93,92 @@ def assembled(plan: AssemblyPlan, errors: dict[int, tuple[float, float]]) -> boo
                for p in final)
 
 
-def _draw_plan(img, cam, cfg, plan, ctrl, scale):
-    def poly(xy, colour, thick, closed=True):
-        px = cam.project(np.c_[xy, np.zeros(len(xy))]) * scale
-        cv2.polylines(img, [np.round(px * 16).astype(np.int32)], closed, colour, thick, cv2.LINE_AA, shift=4)
+def _plan_layer(cam, plan: AssemblyPlan, ctrl: AssemblyController):
+    """``OverlayVideo.decorate``: every part's place in grey, the waypoints,
+    and the A* path the light is leading the swarm along, in yellow."""
     parts = {p.id: p for p in plan.parts}
-    for pid, w in plan.final_waypoints().items():
-        poly(outline_on_table(parts[pid], w.pose), GREY, 1)
-    for w in plan.waypoints:
-        c = np.round(cam.project([[w.x, w.y, 0.0]])[0] * scale).astype(int)
-        cv2.drawMarker(img, tuple(c), GREY, cv2.MARKER_TILTED_CROSS, 10, 1, cv2.LINE_AA)
-    path = ctrl.path()
-    if path is not None and len(path) > 1:
-        poly(np.asarray(path), YELLOW, 1, closed=False)
+
+    def draw(img, scale):
+        def poly(xy, colour, thick, closed=True):
+            px = cam.project(np.c_[xy, np.zeros(len(xy))]) * scale
+            cv2.polylines(img, [np.round(px * 16).astype(np.int32)], closed, colour, thick, cv2.LINE_AA, shift=4)
+        for pid, w in plan.final_waypoints().items():
+            poly(outline_on_table(parts[pid], w.pose), GREY, 1)
+        for w in plan.waypoints:
+            c = np.round(cam.project([[w.x, w.y, 0.0]])[0] * scale).astype(int)
+            cv2.drawMarker(img, tuple(int(v) for v in c), GREY, cv2.MARKER_TILTED_CROSS, 10, 1, cv2.LINE_AA)
+        path = ctrl.path()
+        if path is not None and len(path) > 1:
+            poly(np.asarray(path), YELLOW, 1, closed=False)
+    return draw
+
+
+class _AssemblyWatch(Observer):
+    """Judges every step on the twin's truth: each part's error from its place,
+    the trace, how well the tracker did, the progress line."""
+
+    def __init__(self, plan: AssemblyPlan, ctrl: AssemblyController, progress, trace: bool):
+        self.plan, self.ctrl, self.progress, self.keep = plan, ctrl, progress, trace
+        self.ids = [p.id for p in plan.parts]
+        self.errors: dict[int, tuple[float, float]] = {}
+        self.trace: list[list] = []
+        self.track_errors: list[dict] = []
+
+    def assembled(self) -> bool:
+        return bool(self.errors) and assembled(self.plan, self.errors)
+
+    def on_tick(self, tick: Tick) -> None:
+        poses = {p.id: p.pose for p in tick.truth.parts}
+        self.errors = part_errors(self.plan, poses)
+        if tick.frame is not None:
+            self.track_errors.append(_tracking_error(tick.state, tick.truth))
+        cmd = tick.command
+        if self.keep and cmd is not None:
+            self.trace.append([tick.t, cmd.x, cmd.y, self.ctrl.k] + [float(v) for pid in self.ids for v in poses[pid]])
+        worst = max(e[0] for e in self.errors.values())
+        self.progress(tick.t, f"assemble: t = {tick.t:5.0f} s  {self.ctrl.phase}  worst part {worst * 1000:4.0f} mm")
 
 
 def run_assembly(base: ArenaConfig, plan: AssemblyPlan, opts: AssembleOptions) -> dict:
+    """Run ``plan`` on the twin on the one loop; writes report.json, trace.csv
+    and assemble.mp4 into ``opts.out_dir`` and returns the report."""
     cfg = arena_for_plan(base, plan, opts.model)
     seed = cfg.sim.seed if opts.seed is None else opts.seed
     pusher = opts.pusher or plan.pusher
     twin = Twin(cfg, seed=seed)
     ctrl = assembly_controller(cfg, plan, pusher)
-    light = open_light(light_driver_config(cfg), "twin", sink=twin, clock=lambda: twin.time,
-                       stamp_clock=lambda: twin.time)
-    steps = max(1, int(round(cfg.sim.action_period / cfg.sim.dt)))
+    light = twin_light(cfg, twin)
     opts.out_dir.mkdir(parents=True, exist_ok=True)
-    camera = writer = pipeline = None
+    camera = None
     if opts.video or opts.state == "tracker":
         from sim.camera import SyntheticCamera
 
         camera = SyntheticCamera.from_config(cfg, seed=seed)
-    if opts.state == "tracker":
-        from vision import Pipeline
-        from vision.sources import Frame
-
-        pipeline = Pipeline(cfg, camera.model)
-        twin.set_light_target(twin.light.state.x, twin.light.state.y, 0.0)
-        twin.step(1)
-        pipeline.learn_background([camera.render(twin.scene())[0]])
-    if opts.video:
-        h = int(round(camera.model.height * opts.video_width / camera.model.width))
-        video_path = opts.out_dir / "assemble.mp4"
-        writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), opts.video_fps,
-                                 (opts.video_width, h))
-        if not writer.isOpened():
-            raise RuntimeError(f"cannot open video writer for {video_path}")
+    perception = twin_tracker(cfg, twin, camera)[0] if opts.state == "tracker" else TruthPerception(twin)
     progress = _Progress(opts.quiet)
+    watch = _AssemblyWatch(plan, ctrl, progress, opts.trace)
+    observers: list[Observer] = [watch]
+    video = None
+    if opts.video:
+        def goal():
+            w = ctrl.waypoint
+            return None if w is None else (w.part, w.x, w.y, w.theta)
+
+        video = OverlayVideo(opts.out_dir / "assemble.mp4", cfg, camera.model, goal, width=opts.video_width,
+                             fps=opts.video_fps, every=opts.frame_every,
+                             text=lambda tick: [f"t = {tick.t:6.1f} s   {plan.name} ({pusher}, {cfg.robots.model})",
+                                                ctrl.phase],
+                             render=lambda: camera.render(twin.scene())[0], hold=1.0,
+                             end_text=lambda: "assembled" if watch.assembled() else "not assembled",
+                             decorate=_plan_layer(camera.model, plan, ctrl))
+        observers.append(video)
     wall0 = time.perf_counter()
-    seq, frames, next_frame = 0, 0, 0.0
-    trace, track_errors = [], []
-    success = False
-    ids = [p.id for p in plan.parts]
-    small = lines = state = cmd = None
-    try:
-        while True:
-            truth = twin.truth(seq=seq)
-            img = None
-            if pipeline is not None:
-                img, _ = camera.render(twin.scene())
-                state = pipeline.process(Frame(img, twin.time, seq, "twin"))
-                track_errors.append(_tracking_error(state, truth))
-            else:
-                state = truth
-            seq += 1
-            cmd = ctrl.decide(state)
-            poses = {p.id: p.pose for p in truth.parts}
-            errors = part_errors(plan, poses)
-            if opts.trace:
-                trace.append([twin.time, cmd.x, cmd.y, ctrl.k] + [v for pid in ids for v in poses[pid]])
-            if writer is not None and twin.time >= next_frame:
-                if img is None:
-                    img, _ = camera.render(twin.scene())
-                small = cv2.resize(img, (opts.video_width, int(round(img.shape[0] * opts.video_width / img.shape[1]))),
-                                   interpolation=cv2.INTER_AREA)
-                _draw_plan(small, camera.model, cfg, plan, ctrl, opts.video_width / camera.model.width)
-                w = ctrl.waypoint
-                goal = None if w is None else (w.part, w.x, w.y, w.theta)
-                lines = [f"t = {twin.time:6.1f} s   {plan.name} ({pusher}, {cfg.robots.model})", ctrl.phase]
-                writer.write(draw_overlay(small, camera.model, cfg, state, goal, cmd, lines))
-                frames += 1
-                next_frame += opts.frame_every
-            if ctrl.done:
-                success = assembled(plan, errors)
-                break
-            if twin.time >= plan.time_limit:
-                break
-            worst = max(e[0] for e in errors.values())
-            progress(twin.time, f"assemble: t = {twin.time:5.0f} s  {ctrl.phase}  worst part {worst * 1000:4.0f} mm")
-            light.command(cmd)
-            for _ in range(steps):
-                light.tick()
-                twin.step(1)
-    finally:
-        light.shutdown()
-    status = light.status()
-    if writer is not None:
-        if small is not None:
-            final = draw_overlay(small, camera.model, cfg, state, None, cmd,
-                                 (lines or []) + ["assembled" if success else "not assembled"])
-            for _ in range(int(opts.video_fps)):
-                writer.write(final)
-        writer.release()
+    loop = Loop(perception, ctrl, light, plant=twin_plant(cfg, twin, light), clock=lambda: twin.time,
+                observers=observers, strict=True)
+    result = loop.run(until=lambda tick: ctrl.done or tick.t >= plan.time_limit)
     progress.close()
+    success = ctrl.done and watch.assembled()
+    errors = watch.errors
     final = plan.final_waypoints()
     report = {
         "plan": plan.name,
@@ -218,15 +204,16 @@ def run_assembly(base: ArenaConfig, plan: AssemblyPlan, opts: AssembleOptions) -
                   for pid in final},
         "max_position_error_mm": round(max(e[0] for e in errors.values()) * 1000, 2),
         "max_heading_error_deg": round(max(abs(math.degrees(e[1])) for e in errors.values()), 2),
-        "video": "assemble.mp4" if writer is not None else None,
-        "video_frames": frames,
-        "light_final_state": status.state,
-        "tracking": _summarise_tracking(track_errors) if track_errors else None,
+        "video": "assemble.mp4" if video is not None else None,
+        "video_frames": video.frames if video is not None else 0,
+        "light_final_state": result.light.state if result.light is not None else None,
+        "tracking": _summarise_tracking(watch.track_errors) if watch.track_errors else None,
         "wall_time_s": round(time.perf_counter() - wall0, 2),
     }
     atomic_write(opts.out_dir / "report.json", json.dumps(report, indent=2))
     if opts.trace:
+        ids = watch.ids
         header = "time,light_x,light_y,waypoint," + ",".join(f"part{pid}_{k}" for pid in ids for k in ("x", "y", "theta"))
-        rows = "\n".join(",".join(f"{v:.5f}" if isinstance(v, float) else str(v) for v in row) for row in trace)
+        rows = "\n".join(",".join(f"{v:.5f}" if isinstance(v, float) else str(v) for v in row) for row in watch.trace)
         atomic_write(opts.out_dir / "trace.csv", header + "\n" + rows + "\n")
     return report

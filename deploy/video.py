@@ -107,18 +107,22 @@ class OverlayVideo(Observer):
 
     ``render()`` gives a camera image when the step carried no frame (the
     twin's truth); ``text(tick)`` the overlay lines; ``hold`` seconds of the
-    last picture with ``end_text()`` close the video."""
+    last picture with ``end_text()`` close the video. ``goal_pose`` may be a
+    callable (the goal of the moment); ``decorate(image, scale)`` draws extra
+    layers (a plan, a path) on the downscaled picture before the overlay."""
 
     def __init__(self, path, cfg, camera, goal_pose=None, *, width: int = 960, fps: float = 15.0,
                  every: float = 0.0, text: Callable[[Tick], list[str]] | None = None,
                  render: Callable[[], np.ndarray] | None = None, hold: float = 0.0,
-                 end_text: Callable[[], str] | None = None):
+                 end_text: Callable[[], str] | None = None,
+                 decorate: Callable[[np.ndarray, float], None] | None = None):
         self.path = Path(path)
         self.cfg, self.camera, self.goal_pose = cfg, camera, goal_pose
         self.width = _even(min(width, camera.width))
         self.height = _even(round(camera.height * self.width / camera.width))
         self.fps, self.every, self.hold = fps, every, hold
         self.text, self.render, self.end_text = text, render, end_text
+        self.decorate = decorate
         self._writer: H264Writer | None = None
         self._next = None
         self._last = None
@@ -141,9 +145,14 @@ class OverlayVideo(Observer):
         if small.ndim == 2:
             small = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)
         lines = self.text(tick) if self.text else []
+        if self.decorate is not None:
+            self.decorate(small, self.width / self.camera.width)
         self._last = (small, tick, lines)
-        self._writer.write(draw_overlay(small, self.camera, self.cfg, tick.state, self.goal_pose, tick.command,
+        self._writer.write(draw_overlay(small, self.camera, self.cfg, tick.state, self._goal(), tick.command,
                                         lines))
+
+    def _goal(self):
+        return self.goal_pose() if callable(self.goal_pose) else self.goal_pose
 
     def on_end(self, result) -> None:
         if self._writer is None:
@@ -151,7 +160,7 @@ class OverlayVideo(Observer):
         try:
             if self._last is not None and self.hold > 0:
                 small, tick, lines = self._last
-                last = draw_overlay(small, self.camera, self.cfg, tick.state, self.goal_pose, tick.command,
+                last = draw_overlay(small, self.camera, self.cfg, tick.state, self._goal(), tick.command,
                                     lines + ([self.end_text()] if self.end_text else []))
                 for _ in range(int(round(self.hold * self.fps))):
                     self._writer.write(last)

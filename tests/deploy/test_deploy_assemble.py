@@ -36,3 +36,33 @@ def test_a_short_two_waypoint_plan_finishes_and_the_placed_part_stays_put(tmp_pa
     e0 = np.hypot(after[:, 4] - (-0.06), after[:, 5] - 0.0)
     assert len(after) > 10 and e0.max() <= 0.02 * 1.5
     assert np.hypot(trace[-1, 7] - 0.045, trace[-1, 8]) <= 0.02
+
+
+@pytest.mark.slow
+def test_the_tracker_sees_every_part_of_an_assembled_layout_at_once():
+    import math
+
+    from controller.plan import load_plan
+    from deploy.assemble import arena_for_plan
+    from deploy.commands.assemble import resolve_plan
+    from deploy.demo import twin_tracker
+    from sim.camera import SyntheticCamera
+    from sim.world import Twin
+
+    plan = load_plan(resolve_plan("four-squares"))
+    cfg = arena_for_plan(load_config(DEFAULT_CONFIG), plan)
+    twin = Twin(cfg, seed=0)
+    perception, _ = twin_tracker(cfg, twin, SyntheticCamera.from_config(cfg, seed=0))
+    # The four squares pressed together into one, robots pushing at one edge.
+    for pid, w in plan.final_waypoints().items():
+        twin.place_part(pid, *w.pose)
+    twin.place_robots(twin.free_spots(cfg.robots.count, (0.0, -0.17), 0.03))
+    twin.set_light_target(0.0, -0.1, 1.0)
+    for _ in range(3):
+        sensed = perception.sense()
+        twin.step(2)
+    seen = {p.id: p for p in sensed.state.parts}
+    assert set(seen) == {p.id for p in plan.parts}
+    for p in sensed.truth.parts:
+        assert math.hypot(seen[p.id].x - p.x, seen[p.id].y - p.y) < 0.003
+        assert abs(seen[p.id].theta - p.theta) < math.radians(1.0)
