@@ -337,3 +337,15 @@ def test_lamp_from_photos_named_by_pan_and_tilt_matches_the_live_sweep(tmp_path,
     assert metrics.lamp_error_mm(live.lamp, still, table_pts) < 0.05
     assert metrics.lamp_error_mm(truth.lamp, still, table_pts) < 5.0
     assert "[light_driver.can]" in cfg_path.read_text() and 'lamp = "cal/lamp.json"' in cfg_path.read_text()
+
+
+def test_libjpeg_warnings_are_silenced_by_quiet(tmp_path, capfd):
+    from calibration.sources import read_image
+
+    ok, buf = cv2.imencode(".jpg", (np.random.default_rng(0).random((32, 32)) * 255).astype(np.uint8))
+    b = buf.tobytes()
+    (tmp_path / "odd.jpg").write_bytes(b[:-2] + b"\x00\x00\x00" + b[-2:])  # stray bytes before the end marker
+    read_image(tmp_path / "odd.jpg")
+    assert "Corrupt JPEG data" in capfd.readouterr().err
+    assert read_image(tmp_path / "odd.jpg", quiet=True).shape == (32, 32)
+    assert capfd.readouterr().err == ""
