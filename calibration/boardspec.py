@@ -36,7 +36,18 @@ def _length(spec: str, v: str, what: str) -> float:
 
 
 def parse_board(spec: str, base: BoardConfig | None = None) -> BoardConfig:
-    """A ``--board`` spec -> BoardConfig; raises ConfigError naming the part that is wrong."""
+    """A ``--board`` spec -> BoardConfig.
+
+    Parameters
+    ----------
+    spec : e.g. ``chessboard:9x6:25mm`` or ``charuco:5x7:40mm:20mm:DICT_6X6_250[:legacy]``
+    base : the board whose other fields are kept (the config's)
+
+    Returns
+    -------
+    BoardConfig
+        Lengths in metres. A bad spec raises ConfigError naming the part that is wrong.
+    """
     parts = [p.strip() for p in spec.split(":")]
     kind = parts[0].lower()
     if kind not in ("chessboard", "charuco"):

@@ -274,7 +274,21 @@ def table_markers_toml(cfg: TableCalConfig, markers: Sequence[MarkerPosition]) -
 
 def marker_sheets(cfg: TableCalConfig, markers: Sequence[MarkerPosition], table_w: float, table_h: float,
                   out_stem: str | Path, *, paper: str = "A4", dpi: int = 300) -> list[Path]:
-    """``<stem>.pdf`` (placement sketch, then the markers at exact size) and one PNG per page."""
+    """The table's marker sheets.
+
+    Parameters
+    ----------
+    cfg : dictionary and marker size (m) of ``[calibration.table]``
+    markers : ids and table positions (m) for the placement sketch and labels
+    table_w, table_h : table size, m
+    out_stem : ``<stem>.pdf`` and ``<stem>_pN.png`` are written
+    paper, dpi : paper name (or ``fit``) and the PNGs' resolution
+
+    Returns
+    -------
+    list of Path
+        The PDF (placement sketch, then the markers at exact size) and one PNG per page.
+    """
     side = cfg.marker_size * 1000.0
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, cfg.dictionary))
     cells = d.markerSize + 2
