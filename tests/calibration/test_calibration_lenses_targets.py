@@ -349,3 +349,21 @@ def test_libjpeg_warnings_are_silenced_by_quiet(tmp_path, capfd):
     assert "Corrupt JPEG data" in capfd.readouterr().err
     assert read_image(tmp_path / "odd.jpg", quiet=True).shape == (32, 32)
     assert capfd.readouterr().err == ""
+
+
+def test_a_fisheye_calibration_reaches_the_tracker_and_the_renderer(tmp_path):
+    from arena.camera_config import camera_model_from_config
+    from arena.config import load_config
+    from sim.camera import SyntheticCamera
+    from vision.config import camera_model
+
+    fish = _camera("fisheye")
+    files.save_posed_camera(tmp_path / "cal" / "camera.json", fish, {"table": fish.homography(0.0)}, {}, {})
+    cfg_path = tmp_path / "arena.toml"
+    cfg_path.write_text("[camera]\nwidth = 640\nheight = 480\n")
+    wiring.set_file(cfg_path, "camera", "calibration", tmp_path / "cal" / "camera.json")
+    cfg = load_config(cfg_path)
+    px = fish.project([[0.4, -0.3, 0.034]])
+    for cam in (camera_model_from_config(cfg), camera_model(cfg), SyntheticCamera.from_config(cfg).model):
+        assert cam.lens == "fisheye"
+        assert np.allclose(cam.pixel_to_table(px, z=0.034), [[0.4, -0.3]], atol=1e-9)
