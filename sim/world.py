@@ -25,6 +25,7 @@ from arena.config import ArenaConfig, PartConfig
 from arena.geometry import nearest_on_edges, points_in_polygon, se2_apply, wrap_angle
 from arena.messages import ArenaState, LightObs, PartState
 
+from .bodyio import BodyIO
 from .kilobots import make_model
 from .light import LightState, TwinLight
 from .parts import build_part, part_geometry
@@ -40,10 +41,12 @@ _ANG = _LAYOUT[_F.ANGLE][0]
 _POS = _LAYOUT[_F.POSITION][0]
 _VEL = _LAYOUT[_F.VELOCITY][0]
 _AVEL = _LAYOUT[_F.ANGULAR_VELOCITY][0]
-# What a step reads back: positions for the model, velocities to write back.
-_STEP_READ = _F.POSITION | _F.VELOCITY
+# What a step reads back: positions for the model, velocities to write back
+# (angles too, for a batch of arenas to read parts' poses with the same call).
+_STEP_READ = _F.ANGLE | _F.POSITION | _F.VELOCITY
 _STEP_LAYOUT = pb.get_body_layout(_STEP_READ)
 _STEP_STRIDE = _STEP_LAYOUT.float_stride
+_SANG = _STEP_LAYOUT[_F.ANGLE][0]
 _SPOS = _STEP_LAYOUT[_F.POSITION][0]
 _SVEL = _STEP_LAYOUT[_F.VELOCITY][0]
 
@@ -90,75 +93,25 @@ class Twin:
         self._build_space(xy)
 
     def _build_space(self, robot_xy: np.ndarray) -> None:
-        cfg = self.cfg
-        space = pymunk.Space()
-        space.iterations = cfg.sim.iterations
-        space.collision_slop = 0.1
-        w, h = cfg.table.width * SCALE / 2, cfg.table.height * SCALE / 2
-        r = WALL_RADIUS
-        corners = [(-w - r, -h - r), (w + r, -h - r), (w + r, h + r), (-w - r, h + r)]
-        for a, b in zip(corners, corners[1:] + corners[:1]):
-            seg = pymunk.Segment(space.static_body, a, b, r)
-            seg.friction = cfg.robots.contact_friction
-            space.add(seg)
+        space = new_space(self.cfg)
+        add_walls(space, self.cfg)
         for j, p in enumerate(self.parts):
             build_part(space, p, SCALE, j)
-        rc = cfg.robots
-        # All robot bodies, then all control bodies: each kind fills one
-        # contiguous block of batch rows, so the step reads and writes them
-        # through slices rather than gathers.
-        robots, ctrls = [], []
-        for i in range(self.n_robots):
-            body = pymunk.Body(rc.mass, math.inf)
-            body.position = (robot_xy[i, 0] * SCALE, robot_xy[i, 1] * SCALE)
-            body.kb_role = ("robot", i)
-            disc = pymunk.Circle(body, rc.radius * SCALE)
-            disc.friction = rc.contact_friction
-            space.add(body, disc)
-            robots.append(body)
-        for i, body in enumerate(robots):
-            ctrl = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            ctrl.position = body.position
-            ctrl.kb_role = ("ctrl", i)
-            space.add(ctrl)
-            ctrls.append(ctrl)
-        for body, ctrl in zip(robots, ctrls):
-            drive = pymunk.PivotJoint(ctrl, body, (0, 0), (0, 0))
-            drive.max_bias = 0.0
-            drive.max_force = rc.push_force * SCALE
-            space.add(drive)
+        add_robots(space, self.cfg.robots, robot_xy)
         self._adopt(space)
 
     def _adopt(self, space: pymunk.Space) -> None:
         """Make ``space`` the live one and map its batch rows to robots/parts."""
         self._space = space
-        ids = pb.Buffer()
-        pb.get_space_bodies(space, _F.BODY_ID, ids)
-        row_of = {int(v): k for k, v in enumerate(np.frombuffer(ids.int_buf(), dtype=np.uintp))}
-        robots = np.zeros(self.n_robots, dtype=np.intp)
-        ctrls = np.zeros(self.n_robots, dtype=np.intp)
-        parts = np.zeros(len(self.parts), dtype=np.intp)
-        self._robot_bodies = [None] * self.n_robots
-        self._ctrl_bodies = [None] * self.n_robots
-        self._part_bodies = [None] * len(self.parts)
-        for b in space.bodies:
-            role = getattr(b, "kb_role", None)
-            if role is None:
-                continue
-            kind, i = role
-            table = {"robot": (robots, self._robot_bodies), "ctrl": (ctrls, self._ctrl_bodies),
-                     "part": (parts, self._part_bodies)}[kind]
-            table[0][i] = row_of[b.id]
-            table[1][i] = b
+        m = body_rows(space, self.n_robots, len(self.parts))
+        robots, ctrls, parts = m["rows"]["robot"], m["rows"]["ctrl"], m["rows"]["part"]
+        self._robot_bodies, self._ctrl_bodies, self._part_bodies = (
+            m["bodies"]["robot"], m["bodies"]["ctrl"], m["bodies"]["part"])
         self._rows_robot, self._rows_ctrl, self._rows_part = robots, ctrls, parts
         self._sel_robot, self._sel_ctrl = _as_slice(robots), _as_slice(ctrls)
-        self._n_rows = len(row_of)
+        self._n_rows = m["n_rows"]
         self._rbuf = pb.Buffer()
-        self._sbuf = pb.Buffer()
-        self._warr = np.zeros(self._n_rows * 2)
-        self._wview = self._warr.reshape(-1, 2)
-        self._wbuf = pb.Buffer()
-        self._wbuf.set_float_buf(self._warr)
+        self._io = BodyIO(space, _STEP_READ, _F.VELOCITY)
         self._xy = np.zeros((self.n_robots, 2))
 
     # ------------------------------------------------------------ placement
@@ -169,43 +122,9 @@ class Twin:
         a circle of radius ``ring`` around it), filled outwards if too few fit.
         ``noise`` (m) blurs the ordering so the cluster edge is ragged. Parts
         are taken where they are now unless ``part_poses`` (P, 3) is given."""
-        if n == 0:
-            return np.zeros((0, 2))
-        rr = self.cfg.robots.radius
-        pitch = 2.0 * rr * 1.12
-        hw = self.cfg.table.width / 2 - rr * 1.05
-        hh = self.cfg.table.height / 2 - rr * 1.05
-        rows = np.arange(-hh, hh + 1e-12, pitch * math.sqrt(3) / 2)
-        cols = np.arange(-hw, hw + 1e-12, pitch)
-        gx, gy = np.meshgrid(cols, rows)
-        gx = gx + (np.arange(len(rows)) % 2)[:, None] * pitch / 2
-        pts = np.stack([gx.ravel(), gy.ravel()], -1)
-        pts = pts[(np.abs(pts[:, 0]) <= hw) & (np.abs(pts[:, 1]) <= hh)]
-        jitter = (pitch - 2.0 * rr) * 0.45
-        pts = pts + self.rng.uniform(-jitter, jitter, pts.shape)
-        if self.parts:
-            poses = self.part_poses() if part_poses is None else np.asarray(part_poses, dtype=float)
-            pts = pts[self._clear_of_parts(pts, rr * 1.1, poses)]
-        if len(pts) < n:
-            raise ValueError(f"{n} robots of radius {rr} m do not fit on a "
-                             f"{self.cfg.table.width} x {self.cfg.table.height} m table (room for {len(pts)})")
-        c = np.asarray(center, dtype=float)
-        d = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
-        if ring is not None:
-            d = np.abs(d - ring)
-        score = np.where(d <= spread, self.rng.random(len(pts)) * spread, d)
-        if noise > 0:
-            score = score + self.rng.normal(0.0, noise, len(pts))
-        return pts[np.argsort(score, kind="stable")[:n]]
-
-    def _clear_of_parts(self, pts: np.ndarray, margin: float, poses: np.ndarray) -> np.ndarray:
-        ok = np.ones(len(pts), dtype=bool)
-        for geo, pose in zip(self._geoms, poses):
-            for piece in geo.pieces:
-                poly = se2_apply(pose, piece)
-                inside = points_in_polygon(pts, poly)
-                ok &= ~inside & (nearest_on_edges(pts, poly)[1] > margin)
-        return ok
+        if n and self.parts and part_poses is None:
+            part_poses = self.part_poses()
+        return free_spots(self.cfg, self._geoms, self.rng, n, center, spread, ring, noise, part_poses)
 
     def place_robots(self, xy, heading=None) -> None:
         """Put every robot at ``xy`` (N, 2) at rest; heading (N,) or random."""
@@ -251,38 +170,39 @@ class Twin:
         return self._steps * self.dt
 
     def step(self, n: int = 1) -> None:
+        """``n`` physics steps. Each reads every body in one batch call, asks
+        the locomotion model for the robots' velocities and writes every
+        body's velocity back in one call: the robots' and parts' as the solver
+        left them, the control bodies' as commanded."""
         dt = self.dt
-        space, model, light = self._space, self.model, self.light
-        sel_r, sel_c, wview, xy = self._sel_robot, self._sel_ctrl, self._wview, self._xy
-        ctrl_v = wview[sel_c]
+        io, model, light, xy = self._io, self.model, self.light, self._xy
+        solve = io.stepper()
+        out = io.out
+        ctrl_v = out[self._sel_ctrl]
+        gather = not isinstance(self._sel_ctrl, slice)
         inv = 1.0 / SCALE
+        a = views = None
         for _ in range(int(n)):
             light.update(dt)
-            a = self._read_step()
-            np.multiply(a[sel_r, _SPOS:_SPOS + 2], inv, out=xy)
+            got = io.read()
+            if got is not a:            # the read buffer moved: new views on it
+                a = got
+                views = (a[self._sel_robot, _SPOS:_SPOS + 2], a[:, _SVEL:_SVEL + 2])
+            np.multiply(views[0], inv, out=xy)
             v = model.command(self._steps * dt, xy, light, dt)
-            # Every body's velocity is written back: the robots' and parts' as
-            # the solver left them, the control bodies' as commanded.
-            wview[:] = a[:, _SVEL:_SVEL + 2]
-            if isinstance(sel_c, slice):
-                np.multiply(v, SCALE, out=ctrl_v)
+            np.copyto(out, views[1])
+            if gather:
+                out[self._sel_ctrl] = v * SCALE
             else:
-                wview[sel_c] = v * SCALE
-            pb.set_space_bodies(space, _F.VELOCITY, self._wbuf)
-            space.step(dt)
+                np.multiply(v, SCALE, out=ctrl_v)
+            io.write()
+            solve(dt)
             self._steps += 1
 
     def advance(self, seconds: float) -> None:
         if not seconds >= 0.0:
             raise ValueError(f"cannot advance by {seconds} s")
         self.step(int(round(seconds / self.dt)))
-
-    def _read_step(self) -> np.ndarray:
-        """All bodies as rows [x, y, vx, vy] (pymunk units); a view valid
-        until the next read."""
-        self._sbuf.clear()
-        pb.get_space_bodies(self._space, _STEP_READ, self._sbuf)
-        return np.frombuffer(self._sbuf.float_buf(), dtype=float).reshape(-1, _STEP_STRIDE)
 
     def _read(self) -> np.ndarray:
         """All bodies as rows [angle, x, y, vx, vy, w] (pymunk units); a view
@@ -294,6 +214,15 @@ class Twin:
     # ------------------------------------------------------------ reading
     def robot_xy(self) -> np.ndarray:
         return self._read()[self._rows_robot, _POS:_POS + 2] / SCALE
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Robot positions (N, 2) and part poses (P, 3) from one batch read:
+        what robot_xy() and part_poses() give, for the price of one."""
+        a = self._io.read()
+        pr = a[self._rows_part]
+        parts = np.column_stack([pr[:, _SPOS:_SPOS + 2] / SCALE, np.asarray(wrap_angle(pr[:, _SANG])).reshape(-1)]) \
+            if self.parts else np.zeros((0, 3))
+        return a[self._rows_robot, _SPOS:_SPOS + 2] / SCALE, parts
 
     def robot_heading(self) -> np.ndarray:
         return np.asarray(wrap_angle(self.model.heading), dtype=float).reshape(-1)
@@ -390,6 +319,124 @@ class Twin:
         pb.set_space_bodies(self._space, _READ, buf)
         for b in self._part_bodies:
             self._space.reindex_shapes_for_body(b)
+
+
+def new_space(cfg: ArenaConfig) -> pymunk.Space:
+    """An empty space with the solver settings of ``cfg.sim``."""
+    space = pymunk.Space()
+    space.iterations = cfg.sim.iterations
+    space.collision_slop = 0.1
+    return space
+
+
+def add_walls(space: pymunk.Space, cfg: ArenaConfig, offset=(0.0, 0.0)) -> list:
+    """The table's four walls, just outside its edge; the table centred at
+    ``offset`` (m). Returns the wall shapes."""
+    w, h = cfg.table.width * SCALE / 2, cfg.table.height * SCALE / 2
+    ox, oy = offset[0] * SCALE, offset[1] * SCALE
+    r = WALL_RADIUS
+    corners = [(-w - r + ox, -h - r + oy), (w + r + ox, -h - r + oy), (w + r + ox, h + r + oy),
+               (-w - r + ox, h + r + oy)]
+    segs = []
+    for a, b in zip(corners, corners[1:] + corners[:1]):
+        seg = pymunk.Segment(space.static_body, a, b, r)
+        seg.friction = cfg.robots.contact_friction
+        space.add(seg)
+        segs.append(seg)
+    return segs
+
+
+def add_robots(space: pymunk.Space, rc, robot_xy: np.ndarray) -> tuple[list, list]:
+    """One disc body per row of ``robot_xy`` (M, 2) (m, space frame), each on
+    its own kinematic control body by a force-capped pivot joint. All robot
+    bodies first, then all control bodies: each kind fills one contiguous
+    block of batch rows, so a step reads and writes them through slices
+    rather than gathers. Returns (robot bodies, control bodies)."""
+    robots, ctrls = [], []
+    for i in range(len(robot_xy)):
+        body = pymunk.Body(rc.mass, math.inf)
+        body.position = (robot_xy[i, 0] * SCALE, robot_xy[i, 1] * SCALE)
+        body.kb_role = ("robot", i)
+        disc = pymunk.Circle(body, rc.radius * SCALE)
+        disc.friction = rc.contact_friction
+        space.add(body, disc)
+        robots.append(body)
+    for i, body in enumerate(robots):
+        ctrl = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        ctrl.position = body.position
+        ctrl.kb_role = ("ctrl", i)
+        space.add(ctrl)
+        ctrls.append(ctrl)
+    for body, ctrl in zip(robots, ctrls):
+        drive = pymunk.PivotJoint(ctrl, body, (0, 0), (0, 0))
+        drive.max_bias = 0.0
+        drive.max_force = rc.push_force * SCALE
+        space.add(drive)
+    return robots, ctrls
+
+
+def body_rows(space: pymunk.Space, n_robots: int, n_parts: int) -> dict:
+    """Batch rows of the space's robots, control bodies and parts (tagged
+    ``kb_role``), and the bodies themselves, each in index order."""
+    ids = pb.Buffer()
+    pb.get_space_bodies(space, _F.BODY_ID, ids)
+    row_of = {int(v): k for k, v in enumerate(np.frombuffer(ids.int_buf(), dtype=np.uintp))}
+    sizes = {"robot": n_robots, "ctrl": n_robots, "part": n_parts}
+    rows = {k: np.zeros(m, dtype=np.intp) for k, m in sizes.items()}
+    bodies = {k: [None] * m for k, m in sizes.items()}
+    for b in space.bodies:
+        role = getattr(b, "kb_role", None)
+        if role is None:
+            continue
+        kind, i = role
+        rows[kind][i] = row_of[b.id]
+        bodies[kind][i] = b
+    return {"rows": rows, "bodies": bodies, "n_rows": len(row_of)}
+
+
+def free_spots(cfg: ArenaConfig, geoms, rng: np.random.Generator, n: int, center, spread: float,
+               ring: float | None = None, noise: float = 0.0, part_poses=None) -> np.ndarray:
+    """``n`` non-overlapping robot positions (m) on the table of ``cfg``, clear
+    of the parts (``geoms`` from :func:`sim.parts.part_geometry`, at
+    ``part_poses`` (P, 3)); see :meth:`Twin.free_spots`. Draws from ``rng``
+    in a fixed order, so a seed gives the same spots in any world."""
+    if n == 0:
+        return np.zeros((0, 2))
+    rr = cfg.robots.radius
+    pitch = 2.0 * rr * 1.12
+    hw = cfg.table.width / 2 - rr * 1.05
+    hh = cfg.table.height / 2 - rr * 1.05
+    rows = np.arange(-hh, hh + 1e-12, pitch * math.sqrt(3) / 2)
+    cols = np.arange(-hw, hw + 1e-12, pitch)
+    gx, gy = np.meshgrid(cols, rows)
+    gx = gx + (np.arange(len(rows)) % 2)[:, None] * pitch / 2
+    pts = np.stack([gx.ravel(), gy.ravel()], -1)
+    pts = pts[(np.abs(pts[:, 0]) <= hw) & (np.abs(pts[:, 1]) <= hh)]
+    jitter = (pitch - 2.0 * rr) * 0.45
+    pts = pts + rng.uniform(-jitter, jitter, pts.shape)
+    if len(geoms):
+        pts = pts[_clear_of_parts(geoms, pts, rr * 1.1, np.asarray(part_poses, dtype=float))]
+    if len(pts) < n:
+        raise ValueError(f"{n} robots of radius {rr} m do not fit on a "
+                         f"{cfg.table.width} x {cfg.table.height} m table (room for {len(pts)})")
+    c = np.asarray(center, dtype=float)
+    d = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1])
+    if ring is not None:
+        d = np.abs(d - ring)
+    score = np.where(d <= spread, rng.random(len(pts)) * spread, d)
+    if noise > 0:
+        score = score + rng.normal(0.0, noise, len(pts))
+    return pts[np.argsort(score, kind="stable")[:n]]
+
+
+def _clear_of_parts(geoms, pts: np.ndarray, margin: float, poses: np.ndarray) -> np.ndarray:
+    ok = np.ones(len(pts), dtype=bool)
+    for geo, pose in zip(geoms, poses):
+        for piece in geo.pieces:
+            poly = se2_apply(pose, piece)
+            inside = points_in_polygon(pts, poly)
+            ok &= ~inside & (nearest_on_edges(pts, poly)[1] > margin)
+    return ok
 
 
 def _as_slice(rows: np.ndarray):
