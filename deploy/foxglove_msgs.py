@@ -83,8 +83,14 @@ def camera_calibration(camera, t: float) -> CameraCalibration:
     P = np.zeros((3, 4))
     P[:, :3] = K
     d = list(np.asarray(camera.dist, float).reshape(-1)[:5]) + [0.0] * max(0, 5 - len(camera.dist))
+    model = "plumb_bob"
+    # Foxglove's names for OpenCV's rational and fisheye lenses.
+    if getattr(camera, "lens", "pinhole") == "fisheye":
+        model, d = "kannala_brandt", list(np.asarray(camera.dist, float).reshape(-1)[:4])
+    elif getattr(camera, "lens", "pinhole") == "rational":
+        model, d = "rational_polynomial", list(np.asarray(camera.dist, float).reshape(-1)[:8])
     return CameraCalibration(timestamp=stamp(t), frame_id=FRAME_CAMERA, width=int(camera.width),
-                             height=int(camera.height), distortion_model="plumb_bob", D=d,
+                             height=int(camera.height), distortion_model=model, D=d,
                              K=list(K.reshape(-1)), R=list(np.eye(3).reshape(-1)), P=list(P.reshape(-1)))
 
 

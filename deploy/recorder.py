@@ -348,4 +348,5 @@ def calibration_files(cfg) -> list[str]:
 
 def camera_model_dict(camera) -> dict:
     return {"K": camera.K.tolist(), "dist": camera.dist.tolist(), "width": int(camera.width),
-            "height": int(camera.height), "rvec": camera.rvec.tolist(), "tvec": camera.tvec.tolist()}
+            "height": int(camera.height), "rvec": camera.rvec.tolist(), "tvec": camera.tvec.tolist(),
+            "lens": camera.lens}

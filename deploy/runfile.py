@@ -135,7 +135,7 @@ class RunFile:
         if data is None:
             return None
         d = json.loads(data)
-        return CameraModel(d["K"], d["dist"], d["width"], d["height"], d["rvec"], d["tvec"])
+        return CameraModel(d["K"], d["dist"], d["width"], d["height"], d["rvec"], d["tvec"], d.get("lens"))
 
     def references(self) -> list:
         """The lamp-off board frames the tracker learnt from."""
