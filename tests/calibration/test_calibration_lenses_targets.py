@@ -337,3 +337,33 @@ def test_lamp_from_photos_named_by_pan_and_tilt_matches_the_live_sweep(tmp_path,
     assert metrics.lamp_error_mm(live.lamp, still, table_pts) < 0.05
     assert metrics.lamp_error_mm(truth.lamp, still, table_pts) < 5.0
     assert "[light_driver.can]" in cfg_path.read_text() and 'lamp = "cal/lamp.json"' in cfg_path.read_text()
+
+
+def test_libjpeg_warnings_are_silenced_by_quiet(tmp_path, capfd):
+    from calibration.sources import read_image
+
+    ok, buf = cv2.imencode(".jpg", (np.random.default_rng(0).random((32, 32)) * 255).astype(np.uint8))
+    b = buf.tobytes()
+    (tmp_path / "odd.jpg").write_bytes(b[:-2] + b"\x00\x00\x00" + b[-2:])  # stray bytes before the end marker
+    read_image(tmp_path / "odd.jpg")
+    assert "Corrupt JPEG data" in capfd.readouterr().err
+    assert read_image(tmp_path / "odd.jpg", quiet=True).shape == (32, 32)
+    assert capfd.readouterr().err == ""
+
+
+def test_a_fisheye_calibration_reaches_the_tracker_and_the_renderer(tmp_path):
+    from arena.camera_config import camera_model_from_config
+    from arena.config import load_config
+    from sim.camera import SyntheticCamera
+    from vision.config import camera_model
+
+    fish = _camera("fisheye")
+    files.save_posed_camera(tmp_path / "cal" / "camera.json", fish, {"table": fish.homography(0.0)}, {}, {})
+    cfg_path = tmp_path / "arena.toml"
+    cfg_path.write_text("[camera]\nwidth = 640\nheight = 480\n")
+    wiring.set_file(cfg_path, "camera", "calibration", tmp_path / "cal" / "camera.json")
+    cfg = load_config(cfg_path)
+    px = fish.project([[0.4, -0.3, 0.034]])
+    for cam in (camera_model_from_config(cfg), camera_model(cfg), SyntheticCamera.from_config(cfg).model):
+        assert cam.lens == "fisheye"
+        assert np.allclose(cam.pixel_to_table(px, z=0.034), [[0.4, -0.3]], atol=1e-9)
