@@ -32,16 +32,18 @@ class RobotDetectConfig:
     # Height of a Kilobot's top above the table: its image centre is mapped
     # through the camera model on this plane, so parallax is exact.
     z: float = 0.034
+    # Robot radius in camera pixels; None: from robots.radius and the camera model.
+    radius_px: float | None = None
     # Candidates are found on an image halved until a robot's radius is about
     # this many pixels (never below it), edges are fitted on one halved until
     # the radius is about refine_radius_px: cost hardly depends on resolution.
     detect_radius_px: float = 5.0
     refine_radius_px: float = 8.0
-    # Ring-template contrast (coin cell vs PCB ring), 0..1.
-    min_score: float = 0.3
-    # Fraction of edge rays that must cross a dark ring.
-    min_ring: float = 0.8
-    rays: int = 24
+    # Fraction of a robot's outline whose edge pixels must vote for its centre, 0..1.
+    min_support: float = 0.35
+    # How much darker the PCB ring must be than the board around it, 0..1.
+    min_contrast: float = 0.25
+    rays: int = 32
     led: bool = True
     led_min: float = 40.0
     led_offset: float = 0.76     # LED distance from the centre in robot radii
@@ -68,6 +70,8 @@ class PartDetectConfig:
 
 @dataclass(frozen=True)
 class LightDetectConfig:
+    # Default: on when the config has a [light] section (a lamp or projector
+    # the arena drives), off otherwise -- a plain video reports no light.
     enabled: bool = True
     min_excess: float = 0.05    # lamp gain above the board, relative, for a cell to count
 
@@ -121,10 +125,11 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
     rs = s.sub("robots")
     robots = RobotDetectConfig(
         z=rs.float("z", d.z, min=0.0, max=1.0),
+        radius_px=rs.float("radius_px", None, min=0.5, max=2000.0),
         detect_radius_px=rs.float("detect_radius_px", d.detect_radius_px, min=3.0, max=100.0),
         refine_radius_px=rs.float("refine_radius_px", d.refine_radius_px, min=4.0, max=200.0),
-        min_score=rs.float("min_score", d.min_score, min=0.05, max=1.0),
-        min_ring=rs.float("min_ring", d.min_ring, min=0.0, max=1.0),
+        min_support=rs.float("min_support", d.min_support, min=0.05, max=1.0),
+        min_contrast=rs.float("min_contrast", d.min_contrast, min=0.0, max=1.0),
         rays=rs.int("rays", d.rays, min=8, max=256),
         led=rs.bool("led", d.led),
         led_min=rs.float("led_min", d.led_min, min=0.0, max=255.0),
@@ -153,7 +158,7 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
     )
     ps.finish()
     ls = s.sub("light")
-    light = LightDetectConfig(enabled=ls.bool("enabled", True),
+    light = LightDetectConfig(enabled=ls.bool("enabled", "light" in cfg.raw),
                               min_excess=ls.float("min_excess", LightDetectConfig.min_excess, min=0.0, max=10.0))
     ls.finish()
     bs = s.sub("background")
