@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from arena.camera_config import camera_model_from_config
 from arena.config import ArenaConfig, Section
 from arena.models import CameraModel
 
@@ -31,16 +32,18 @@ class RobotDetectConfig:
     # Height of a Kilobot's top above the table: its image centre is mapped
     # through the camera model on this plane, so parallax is exact.
     z: float = 0.034
+    # Robot radius in camera pixels; None: from robots.radius and the camera model.
+    radius_px: float | None = None
     # Candidates are found on an image halved until a robot's radius is about
     # this many pixels (never below it), edges are fitted on one halved until
     # the radius is about refine_radius_px: cost hardly depends on resolution.
     detect_radius_px: float = 5.0
     refine_radius_px: float = 8.0
-    # Ring-template contrast (coin cell vs PCB ring), 0..1.
-    min_score: float = 0.3
-    # Fraction of edge rays that must cross a dark ring.
-    min_ring: float = 0.8
-    rays: int = 24
+    # Fraction of a robot's outline whose edge pixels must vote for its centre, 0..1.
+    min_support: float = 0.35
+    # How much darker the PCB ring must be than the board around it, 0..1.
+    min_contrast: float = 0.25
+    rays: int = 32
     led: bool = True
     led_min: float = 40.0
     led_offset: float = 0.76     # LED distance from the centre in robot radii
@@ -67,6 +70,8 @@ class PartDetectConfig:
 
 @dataclass(frozen=True)
 class LightDetectConfig:
+    # Default: on when the config has a [light] section (a lamp or projector
+    # the arena drives), off otherwise -- a plain video reports no light.
     enabled: bool = True
     min_excess: float = 0.05    # lamp gain above the board, relative, for a cell to count
 
@@ -120,10 +125,11 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
     rs = s.sub("robots")
     robots = RobotDetectConfig(
         z=rs.float("z", d.z, min=0.0, max=1.0),
+        radius_px=rs.float("radius_px", None, min=0.5, max=2000.0),
         detect_radius_px=rs.float("detect_radius_px", d.detect_radius_px, min=3.0, max=100.0),
         refine_radius_px=rs.float("refine_radius_px", d.refine_radius_px, min=4.0, max=200.0),
-        min_score=rs.float("min_score", d.min_score, min=0.05, max=1.0),
-        min_ring=rs.float("min_ring", d.min_ring, min=0.0, max=1.0),
+        min_support=rs.float("min_support", d.min_support, min=0.05, max=1.0),
+        min_contrast=rs.float("min_contrast", d.min_contrast, min=0.0, max=1.0),
         rays=rs.int("rays", d.rays, min=8, max=256),
         led=rs.bool("led", d.led),
         led_min=rs.float("led_min", d.led_min, min=0.0, max=255.0),
@@ -152,7 +158,7 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
     )
     ps.finish()
     ls = s.sub("light")
-    light = LightDetectConfig(enabled=ls.bool("enabled", True),
+    light = LightDetectConfig(enabled=ls.bool("enabled", "light" in cfg.raw),
                               min_excess=ls.float("min_excess", LightDetectConfig.min_excess, min=0.0, max=10.0))
     ls.finish()
     bs = s.sub("background")
@@ -168,15 +174,7 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
 
 
 def camera_model(cfg: ArenaConfig) -> CameraModel:
-    """The camera model the tracker maps pixels with: the calibration file
-    when ``camera.calibration`` is set, else the nominal overhead camera."""
-    c = cfg.camera
-    if c.calibration:
-        from arena import calibfile
-        path = Path(c.calibration)
-        if cfg.file and not path.is_absolute():
-            path = Path(cfg.file).parent / path
-        return calibfile.load(path, "camera")
-    return CameraModel.overhead(cfg.table.width, cfg.table.height, c.width, c.height, height_m=c.height_m,
-                                px_per_m=None if c.px_per_mm is None else c.px_per_mm * 1000.0,
-                                dist=c.distortion)
+    """The camera model the tracker maps pixels with (:func:`arena.camera_config.camera_model_from_config`)."""
+    return camera_model_from_config(cfg)
+
+
