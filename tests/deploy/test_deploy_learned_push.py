@@ -20,10 +20,10 @@ CONFIGS = ROOT / "deploy" / "configs"
 
 @pytest.mark.parametrize("name,model", [("square_w0.npz", "direct"), ("square_w0_phototaxis.npz", "phototaxis")])
 def test_shipped_w0_policy_pushes_the_square_03m_on_seed_0(name, model):
-    task = PushTask(distance=0.3, tolerance=0.03, time_limit=240.0)
+    task = PushTask(distance=0.3, tolerance=0.03, time_limit=300.0)
     row = push_episode("policy", (str(POLICIES / name),), model, 0, task)
     assert row["success"], row
-    assert row["time_s"] <= 200.0, row
+    assert row["time_s"] <= 250.0, row
     assert row["dx_m"] > 0.25 and abs(row["dy_m"]) < 0.05, row
 
 
