@@ -24,6 +24,22 @@ LIGHT_PROFILES = PROFILES
 LIGHT_MOTIONS = ("step", "target")
 
 
+def _finite(x) -> bool:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    if isinstance(x, int):
+        return abs(x) <= 1e300
+    return math.isfinite(x)
+
+
+def _short(v) -> str:
+    """A bad value for an error line, cut to a readable length."""
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 10**20:
+        return "a huge integer"
+    text = repr(v)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 class Section:
     """Typed, named access to one TOML table; every key read is remembered so
     that unknown keys (usually typos) can be reported."""
@@ -58,7 +74,9 @@ class Section:
         if v is None:
             return v
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.error(name, f"must be a number, got {v!r}")
+            raise self.error(name, f"must be a number, got {_short(v)}")
+        if isinstance(v, int) and abs(v) > 1e300:
+            raise self.error(name, f"must be a finite number, got a {len(str(abs(v)))}-digit integer")
         v = float(v)
         if not math.isfinite(v):
             raise self.error(name, f"must be finite, got {v}")
@@ -73,7 +91,7 @@ class Section:
         if v is None:
             return v
         if isinstance(v, bool) or not isinstance(v, int):
-            raise self.error(name, f"must be a whole number, got {v!r}")
+            raise self.error(name, f"must be a whole number, got {_short(v)}")
         if min is not None and v < min:
             raise self.error(name, f"must be >= {min}, got {v}")
         if max is not None and v > max:
@@ -83,29 +101,27 @@ class Section:
     def bool(self, name, default=_MISSING) -> bool:
         v = self._get(name, default)
         if not isinstance(v, bool):
-            raise self.error(name, f"must be true or false, got {v!r}")
+            raise self.error(name, f"must be true or false, got {_short(v)}")
         return v
 
     def str(self, name, default=_MISSING) -> str:
         v = self._get(name, default)
         if v is not None and not isinstance(v, str):
-            raise self.error(name, f"must be a string, got {v!r}")
+            raise self.error(name, f"must be a string, got {_short(v)}")
         return v
 
     def choice(self, name, choices: Sequence[str], default=_MISSING) -> str:
         v = self._get(name, default)
         if v not in choices:
-            raise self.error(name, f"must be one of {', '.join(choices)}; got {v!r}")
+            raise self.error(name, f"must be one of {', '.join(choices)}; got {_short(v)}")
         return v
 
     def floats(self, name, default=_MISSING, *, length=None) -> tuple[float, ...]:
         v = self._get(name, default)
         if v is None:
             return v
-        if not isinstance(v, (list, tuple)) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v
-        ):
-            raise self.error(name, f"must be a list of numbers, got {v!r}")
+        if not isinstance(v, (list, tuple)) or not all(_finite(x) for x in v):
+            raise self.error(name, f"must be a list of finite numbers, got {_short(v)}")
         if length is not None and len(v) != length:
             raise self.error(name, f"must hold {length} numbers, got {len(v)}")
         return tuple(float(x) for x in v)
@@ -114,12 +130,16 @@ class Section:
         v = self._get(name, default)
         if v is None:
             return v
-        if not isinstance(v, list) or not all(
-            isinstance(p, list) and len(p) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in p)
-            for p in v
-        ):
+        if not isinstance(v, list) or not all(isinstance(p, list) and len(p) == 2 for p in v):
             raise self.error(name, "must be a list of [x, y] pairs")
-        return tuple((float(p[0]), float(p[1])) for p in v)
+        if not all(_finite(c) and abs(c) <= 1000.0 for p in v for c in p):
+            raise self.error(name, f"every corner must be two finite numbers within +-1000 m, got {_short(v)}")
+        pts = tuple((float(p[0]), float(p[1])) for p in v)
+        if len(pts) >= 3:
+            area = 0.5 * abs(sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(pts, pts[1:] + pts[:1])))
+            if not area > 1e-6:
+                raise self.error(name, f"the polygon encloses no area ({area:.3g} m^2)")
+        return pts
 
     def sub(self, name, required=False) -> "Section":
         self._seen.add(name)
@@ -464,16 +484,44 @@ def config_from_dict(data: dict, file: str | None = None) -> ArenaConfig:
     return cfg
 
 
+MAX_CONFIG_BYTES = 4 * 1024 * 1024
+
+
+def parse_config_bytes(data: bytes, file: str | None = None) -> dict:
+    """TOML bytes -> dict, raising only ``ConfigError`` naming ``file``.
+
+    Parameters
+    ----------
+    data : bytes
+        The file's content; must be UTF-8 and at most ``MAX_CONFIG_BYTES``.
+    file : str, optional
+        The name errors give.
+    """
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(file, None, f"{len(data)} bytes is larger than a config can be ({MAX_CONFIG_BYTES})")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(file, None, f"not UTF-8 text (byte {e.start}: 0x{data[e.start]:02x})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(file, None, f"not valid TOML: {e}") from None
+    except RecursionError:
+        raise ConfigError(file, None, "not valid TOML: nested too deep") from None
+    except (ValueError, OverflowError) as e:  # e.g. an integer of more than 4300 digits
+        raise ConfigError(file, None, f"not valid TOML: {str(e)[:80]}") from None
+
+
 def load_config(path: str | Path) -> ArenaConfig:
     path = Path(path)
     try:
-        text = path.read_text()
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_CONFIG_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(str(path), None, "no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(str(path), None, "is a folder, not a config file") from None
     except OSError as e:
         raise ConfigError(str(path), None, f"cannot read ({e.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(str(path), None, f"not valid TOML: {e}") from None
-    return config_from_dict(data, str(path))
+    return config_from_dict(parse_config_bytes(data, str(path)), str(path))

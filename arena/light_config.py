@@ -31,7 +31,8 @@ SAFE_MODES = ("dark", "park")
 DMX_PROTOCOLS = ("enttec", "open")
 PROJECTOR_PROFILES = LIGHT_PROFILES
 FIXTURE_ROLES = ("pan", "pan_fine", "tilt", "tilt_fine", "speed", "dimmer", "shutter")
-ZENOH_MODES = ("peer", "client")
+ZENOH_MODES = ("peer", "client", "router")
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1", "[::1]")
 
 
 @dataclass(frozen=True)
@@ -58,10 +59,37 @@ class WatchdogConfig:
 
 
 @dataclass(frozen=True)
+class CommandsConfig:
+    """Who may command the light and which commands count (``[light_driver.commands]``)."""
+    # Freshness by the receiver's clock: a stamp older than max_age_ms or more
+    # than max_lead_ms ahead is refused and counted.
+    max_age_ms: float = 500.0
+    max_lead_ms: float = 100.0
+    # A sequence number more than this above the last accepted one from the
+    # same source is refused while the dead-man holds.
+    max_seq_jump: int = 1000
+    # Commands per second from one source; the rest are dropped before the ring.
+    max_rate_hz: float = 200.0
+    # Names that may command the light / reset an e-stop; empty = any name.
+    sources: tuple[str, ...] = ()
+    operators: tuple[str, ...] = ()
+    # Older or out-of-window numbers from the commanding source within one
+    # second that mark two publishers under one name: the light goes dark.
+    conflict_limit: int = 5
+    # Commands decided on a stale state never light; after this long with only
+    # such commands the light goes safe (and parks when safe_mode = "park").
+    stale_timeout_ms: float = 1000.0
+
+
+@dataclass(frozen=True)
 class NodeConfig:
     tick_hz: float = 200.0
     status_hz: float = 20.0
     heartbeat_hz: float = 5.0
+    # A separate output guard process blacks the output out when the node
+    # itself is killed or frozen for longer than guard_timeout_ms.
+    guard: bool = True
+    guard_timeout_ms: float = 200.0
 
 
 @dataclass(frozen=True)
@@ -115,11 +143,35 @@ class CanConfig:
 
 
 @dataclass(frozen=True)
+class ZenohAccess:
+    """Roles the enforcing node (the light node) grants by authenticated name:
+    a user name (user/password) or a certificate's common name (mutual TLS)."""
+    enabled: bool = False
+    controllers: tuple[str, ...] = ("controller",)
+    operators: tuple[str, ...] = ("operator",)
+    observers: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class ZenohConfig:
     mode: str = "peer"
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     multicast_scouting: bool = False
+    # Endpoints other than loopback are refused unless this is true.
+    allow_remote: bool = False
+    # A zenoh configuration file (JSON5) read first; the keys here go on top.
+    config: str | None = None
+    # User/password authentication: the name this node presents and a file
+    # holding its password; users_file lists "user:password" lines it accepts.
+    user: str | None = None
+    password_file: str | None = None
+    users_file: str | None = None
+    # Mutual TLS: the CA that signs every node's certificate, and this node's own.
+    tls_ca: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
+    access: ZenohAccess = field(default_factory=ZenohAccess)
 
 
 @dataclass(frozen=True)
@@ -127,6 +179,7 @@ class LightDriverConfig:
     backend: str
     safety: SafetyConfig
     watchdog: WatchdogConfig = field(default_factory=WatchdogConfig)
+    commands: CommandsConfig = field(default_factory=CommandsConfig)
     node: NodeConfig = field(default_factory=NodeConfig)
     projector: ProjectorConfig = field(default_factory=ProjectorConfig)
     dmx: DmxConfig = field(default_factory=DmxConfig)
@@ -192,12 +245,37 @@ def _watchdog(s: Section) -> WatchdogConfig:
     return r
 
 
+def _names(s: Section, name: str) -> tuple[str, ...]:
+    v = s._get(name, [])
+    if not isinstance(v, list) or not all(isinstance(x, str) and 0 < len(x) <= 256 for x in v):
+        raise s.error(name, f"must be a list of names, e.g. [\"controller\"], got {v!r}")
+    return tuple(v)
+
+
+def _commands(s: Section) -> CommandsConfig:
+    d = CommandsConfig()
+    r = CommandsConfig(
+        max_age_ms=s.float("max_age_ms", d.max_age_ms, min=1.0, max=3.6e6),
+        max_lead_ms=s.float("max_lead_ms", d.max_lead_ms, min=0.0, max=3.6e6),
+        max_seq_jump=s.int("max_seq_jump", d.max_seq_jump, min=1, max=2**31),
+        max_rate_hz=s.float("max_rate_hz", d.max_rate_hz, min=1.0, max=100000.0),
+        sources=_names(s, "sources"),
+        operators=_names(s, "operators"),
+        conflict_limit=s.int("conflict_limit", d.conflict_limit, min=1, max=10000),
+        stale_timeout_ms=s.float("stale_timeout_ms", d.stale_timeout_ms, min=0.0, max=3.6e6),
+    )
+    s.finish()
+    return r
+
+
 def _node(s: Section) -> NodeConfig:
     d = NodeConfig()
     r = NodeConfig(
         tick_hz=s.float("tick_hz", d.tick_hz, min=10.0, max=2000.0),
         status_hz=s.float("status_hz", d.status_hz, min=0.5, max=500.0),
         heartbeat_hz=s.float("heartbeat_hz", d.heartbeat_hz, min=0.1, max=100.0),
+        guard=s.bool("guard", d.guard),
+        guard_timeout_ms=s.float("guard_timeout_ms", d.guard_timeout_ms, min=20.0, max=10000.0),
     )
     s.finish()
     return r
@@ -305,15 +383,62 @@ def _can(s: Section, base) -> CanConfig:
     return r
 
 
-def _zenoh(s: Section) -> ZenohConfig:
+def endpoint_host(endpoint: str) -> str | None:
+    """The host of a zenoh endpoint such as ``tcp/127.0.0.1:7447`` or ``tls/[::1]:7447#iface=lo``."""
+    if "/" not in endpoint:
+        return None
+    rest = endpoint.split("/", 1)[1].split("#", 1)[0].split("?", 1)[0]
+    if rest.startswith("["):
+        return rest[:rest.find("]") + 1] if "]" in rest else None
+    return rest.rsplit(":", 1)[0] if ":" in rest else rest
+
+
+def _zenoh(s: Section, base: Path | None = None) -> ZenohConfig:
     # [zenoh] is shared by every node: read only the keys a session needs.
     d = ZenohConfig()
-    return ZenohConfig(
-        mode=s.choice("mode", ZENOH_MODES, d.mode),
-        connect=_strings(s, "connect"),
-        listen=_strings(s, "listen"),
-        multicast_scouting=s.bool("multicast_scouting", d.multicast_scouting),
+    allow_remote = s.bool("allow_remote", d.allow_remote)
+    eps = {}
+    for key in ("connect", "listen"):
+        eps[key] = _strings(s, key)
+        for e in eps[key]:
+            if endpoint_host(e) is None:
+                raise s.error(key, f"{e!r} is not a zenoh endpoint like \"tcp/127.0.0.1:7447\"")
+            if not allow_remote and endpoint_host(e) not in LOOPBACK_HOSTS:
+                raise s.error(key, f"{e!r} is not a loopback address; set zenoh.allow_remote = true for a lab "
+                                   "network (with TLS and/or user/password and access control, see deploy/zenoh/)")
+    a = s.sub("access")
+    da = ZenohAccess()
+    access = ZenohAccess(
+        enabled=a.bool("enabled", da.enabled),
+        controllers=_names(a, "controllers") if a.has("controllers") else da.controllers,
+        operators=_names(a, "operators") if a.has("operators") else da.operators,
+        observers=_names(a, "observers"),
     )
+    a.finish()
+    r = ZenohConfig(
+        mode=s.choice("mode", ZENOH_MODES, d.mode),
+        connect=eps["connect"],
+        listen=eps["listen"],
+        multicast_scouting=s.bool("multicast_scouting", d.multicast_scouting),
+        allow_remote=allow_remote,
+        config=_path(s, "config", base),
+        user=s.str("user", None),
+        password_file=_path(s, "password_file", base),
+        users_file=_path(s, "users_file", base),
+        tls_ca=_path(s, "tls_ca", base),
+        tls_cert=_path(s, "tls_cert", base),
+        tls_key=_path(s, "tls_key", base),
+        access=access,
+    )
+    if (r.user is None) != (r.password_file is None):
+        raise s.error("user" if r.user is None else "password_file", "user and password_file go together")
+    if (r.tls_cert is None) != (r.tls_key is None):
+        raise s.error("tls_cert" if r.tls_cert is None else "tls_key", "tls_cert and tls_key go together")
+    if r.tls_cert is not None and r.tls_ca is None:
+        raise s.error("tls_ca", "mutual TLS needs the CA certificate that signs every node")
+    if r.multicast_scouting and not allow_remote:
+        raise s.error("multicast_scouting", "scouting reaches the whole network; it needs zenoh.allow_remote = true")
+    return r
 
 
 def light_driver_config(cfg: ArenaConfig) -> LightDriverConfig:
@@ -325,11 +450,12 @@ def light_driver_config(cfg: ArenaConfig) -> LightDriverConfig:
         backend=backend,
         safety=_safety(s.sub("safety"), cfg.table.polygon),
         watchdog=_watchdog(s.sub("watchdog")),
+        commands=_commands(s.sub("commands")),
         node=_node(s.sub("node")),
         projector=_projector(s.sub("projector"), base),
         dmx=_dmx(s.sub("dmx"), base),
         can=_can(s.sub("can"), base),
-        zenoh=_zenoh(cfg.section("zenoh")),
+        zenoh=_zenoh(cfg.section("zenoh"), base),
         arena=cfg.name,
         file=cfg.file,
     )

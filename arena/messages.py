@@ -19,11 +19,15 @@ LINK_STATES = ("up", "down", "reconnecting")
 
 @dataclass(frozen=True)
 class PartState:
+    """A part's pose. ``seen`` is False when this frame did not show the part
+    and the pose is the last one seen, ``age`` seconds ago."""
     id: int
     shape: str
     x: float
     y: float
     theta: float
+    seen: bool = True
+    age: float = 0.0
 
     @property
     def pose(self) -> np.ndarray:
@@ -100,13 +104,20 @@ class ArenaState:
 
 @dataclass(frozen=True)
 class LightCommand:
-    """Where the light should be: a target in table metres, intensity in [0, 1]."""
+    """Where the light should be: a target in table metres, intensity in [0, 1].
+
+    ``stamp`` is the capture time of the state it was decided on (the light node
+    refuses stamps outside its freshness window), ``seq`` counts per ``source``
+    (the commanding process's name), and ``stale`` says the state was stale:
+    the light never lights on such a command."""
     stamp: float
     seq: int
     x: float
     y: float
     intensity: float = 1.0
     radius: float = 0.2
+    source: str = ""
+    stale: bool = False
 
 
 @dataclass(frozen=True)
@@ -132,7 +143,9 @@ class Heartbeat:
 
 @dataclass(frozen=True)
 class EStop:
-    """engaged=True latches the light safe; engaged=False is the explicit reset."""
+    """engaged=True latches the light safe; engaged=False is the explicit reset,
+    which the light takes only with a fresh stamp and an operator's name in
+    ``source`` (counted by ``seq`` per operator)."""
     stamp: float
     seq: int
     engaged: bool

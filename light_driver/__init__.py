@@ -1,5 +1,6 @@
 """Light drivers: one ``LightDriver`` interface, four backends (projector, DMX,
-CAN, twin) selected by name from ``[light_driver]``, and ``SafeLight`` -- the
+CAN, twin) selected by name from ``[light_driver]`` and imported only when
+named, and ``SafeLight`` -- the
 safety filter, dead-man watchdog and e-stop latch in front of every one.
 
     cfg = light_driver_config(load_config("arena.toml"))
@@ -15,7 +16,6 @@ import time
 
 from arena.light_config import LightDriverConfig
 
-from . import can_lamp, dmx, projector, twin  # noqa: F401  (backends register themselves)
 from .base import LightDriver, LightOutput, backend_factory, backend_names, register_backend
 from .guard import SafeLight
 from .safety import SafetyFilter, UnsafeCommand
@@ -35,4 +35,5 @@ def open_driver(cfg: LightDriverConfig, backend: str | None = None, **kw) -> Lig
 
 def open_light(cfg: LightDriverConfig, backend: str | None = None, *, clock=time.monotonic,
                stamp_clock=time.time, **kw) -> SafeLight:
-    return SafeLight(open_driver(cfg, backend, **kw), cfg.safety, cfg.watchdog, clock=clock, stamp_clock=stamp_clock)
+    return SafeLight(open_driver(cfg, backend, **kw), cfg.safety, cfg.watchdog, clock=clock, stamp_clock=stamp_clock,
+                     commands=cfg.commands)

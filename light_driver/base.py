@@ -65,6 +65,15 @@ class LightDriver(abc.ABC):
 
 _BACKENDS: dict[str, Callable[..., LightDriver]] = {}
 
+# Backend name -> the module that registers it, imported only when the name is
+# asked for: a lamp node on CAN never imports pygame, a projector node never cantools.
+BACKEND_MODULES = {
+    "projector": "light_driver.projector",
+    "dmx": "light_driver.dmx",
+    "can": "light_driver.can_lamp",
+    "twin": "light_driver.twin",
+}
+
 
 def register_backend(name: str):
     def deco(factory):
@@ -74,10 +83,13 @@ def register_backend(name: str):
 
 
 def backend_names() -> tuple[str, ...]:
-    return tuple(sorted(_BACKENDS))
+    return tuple(sorted(set(_BACKENDS) | set(BACKEND_MODULES)))
 
 
 def backend_factory(name: str, file: str | None = None) -> Callable[..., LightDriver]:
+    if name not in _BACKENDS and name in BACKEND_MODULES:
+        import importlib
+        importlib.import_module(BACKEND_MODULES[name])
     try:
         return _BACKENDS[name]
     except KeyError:

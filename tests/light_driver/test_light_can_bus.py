@@ -29,7 +29,7 @@ def _cfg(channel, interface="virtual", **can_kw):
 
 def _drive(light, x, y, seq0=1, n=15, dt=0.01):
     for i in range(n):
-        light.command(LightCommand(0.0, seq0 + i, x, y, 1.0, 0.1))
+        light.command(LightCommand(time.time(), seq0 + i, x, y, 1.0, 0.1))
         light.tick()
         time.sleep(dt)
     return seq0 + n

@@ -25,7 +25,7 @@ def _cfg(port, **dmx):
 
 def _drive(light, x, y, seq0=1, n=15, dt=0.01, intensity=1.0):
     for i in range(n):
-        light.command(LightCommand(0.0, seq0 + i, x, y, intensity, 0.1))
+        light.command(LightCommand(time.time(), seq0 + i, x, y, intensity, 0.1))
         light.tick()
         time.sleep(dt)
     return seq0 + n
@@ -185,9 +185,9 @@ def test_twin_backend_moves_the_real_twin_light():
     twin = Twin(config_from_dict({"robots": {"count": 0}, "light": {"max_step": 1.0}}))
     clock = FakeClock()
     light = open_light(make_config({"backend": "twin", "safety": {"intensity_rate": 100.0}}), sink=twin, clock=clock)
-    light.command(LightCommand(0.0, 1, 0.2, -0.1, 0.8, 0.15))
+    light.command(LightCommand(time.time(), 1, 0.2, -0.1, 0.8, 0.15))
     clock.advance(0.1)
-    light.command(LightCommand(0.0, 2, 0.2, -0.1, 0.8, 0.15))
+    light.command(LightCommand(time.time(), 2, 0.2, -0.1, 0.8, 0.15))
     st = twin.light.get_state()
     assert (st.x, st.y, st.intensity, st.radius) == pytest.approx((0.2, -0.1, 0.8, 0.15))
     clock.advance(1.0)

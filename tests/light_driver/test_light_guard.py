@@ -10,15 +10,20 @@ from light_driver.twin import TwinDriver
 from light_testkit import FakeClock, RecordingSink, make_config
 
 
+_CLOCK = [FakeClock()]
+
+
 def _light(**light):
     cfg = make_config({"backend": "twin", **light})
     clock = FakeClock()
+    _CLOCK[0] = clock
     sink = RecordingSink()
     return open_light(cfg, sink=sink, clock=clock, stamp_clock=clock), sink, clock
 
 
-def cmd(seq, x=0.1, y=0.0, intensity=1.0, radius=0.1, stamp=0.0):
-    return LightCommand(stamp, seq, x, y, intensity, radius)
+def cmd(seq, x=0.1, y=0.0, intensity=1.0, radius=0.1, stamp=None, source="", stale=False, clock=None):
+    """A command stamped now by the light's stamp clock (the FakeClock of ``_light``)."""
+    return LightCommand(_CLOCK[0].t if stamp is None else stamp, seq, x, y, intensity, radius, source, stale)
 
 
 def test_fresh_commands_arm_and_silence_goes_safe_after_the_timeout():
@@ -93,7 +98,9 @@ def test_estop_latches_until_explicit_reset_and_then_needs_a_fresh_command():
         light.command(cmd(s))
         assert light.tick() == "estop"
     assert "e-stop engaged by gui" in light.status().detail
-    light.on_estop(EStop(0.0, 2, False, "gui"))
+    assert light.on_estop(EStop(0.0, 2, False, "gui")) == "refused"  # a reset stamped long ago
+    assert light.state == "estop"
+    assert light.on_estop(EStop(clock.t, 2, False, "gui")) == "accepted"
     assert light.state == "safe"  # reset alone does not switch the light on
     clock.advance(0.05)
     assert light.command(cmd(9)) == "repeat"

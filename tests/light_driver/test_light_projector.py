@@ -1,4 +1,6 @@
 """Projector backend: the disc lands on the projector pixel of the table target."""
+import time
+
 import numpy as np
 import pytest
 
@@ -29,9 +31,9 @@ def _centroid(img):
 @pytest.mark.parametrize("profile", ["flat", "gaussian", "cone"])
 def test_disc_centre_and_radius_follow_the_projector_map(profile):
     light, clock = _light(profile)
-    light.command(LightCommand(0.0, 1, 0.3, 0.2, 1.0, 0.05))
+    light.command(LightCommand(time.time(), 1, 0.3, 0.2, 1.0, 0.05))
     clock.advance(0.05)
-    light.command(LightCommand(0.0, 2, 0.3, 0.2, 1.0, 0.05))
+    light.command(LightCommand(time.time(), 2, 0.3, 0.2, 1.0, 0.05))
     frame = light.driver.frame
     want = PMAP.to_projector(np.array([[0.3, 0.2]]))[0]
     assert np.allclose(_centroid(frame), want, atol=0.3)
@@ -45,9 +47,9 @@ def test_disc_centre_and_radius_follow_the_projector_map(profile):
 
 def test_safe_state_is_a_black_frame():
     light, clock = _light()
-    light.command(LightCommand(0.0, 1, 0.0, 0.0, 1.0, 0.05))
+    light.command(LightCommand(time.time(), 1, 0.0, 0.0, 1.0, 0.05))
     clock.advance(0.05)
-    light.command(LightCommand(0.0, 2, 0.0, 0.0, 1.0, 0.05))
+    light.command(LightCommand(time.time(), 2, 0.0, 0.0, 1.0, 0.05))
     assert light.driver.frame.any()
     clock.advance(1.0)
     assert light.tick() == "safe"
@@ -59,9 +61,9 @@ def test_disc_clips_at_the_image_edge():
     assert img.shape[2] == 3 and x0 < 0 and y0 < 0
     assert img[..., 0].max() == 128 and img[..., 1].max() == 64 and img[..., 2].max() == 0
     light, clock = _light()
-    light.command(LightCommand(0.0, 1, 0.6, 0.45, 1.0, 0.1))  # the table corner = image corner
+    light.command(LightCommand(time.time(), 1, 0.6, 0.45, 1.0, 0.1))  # the table corner = image corner
     clock.advance(0.05)
-    light.command(LightCommand(0.0, 2, 0.6, 0.45, 1.0, 0.1))
+    light.command(LightCommand(time.time(), 2, 0.6, 0.45, 1.0, 0.1))
     assert light.driver.frame[0, -1, 0] > 0
 
 
@@ -70,9 +72,9 @@ def test_window_path_draws_the_same_frame(monkeypatch):
     import pygame
     light, clock = _light(headless=False)
     try:
-        light.command(LightCommand(0.0, 1, -0.2, 0.1, 1.0, 0.06))
+        light.command(LightCommand(time.time(), 1, -0.2, 0.1, 1.0, 0.06))
         clock.advance(0.05)
-        light.command(LightCommand(0.0, 2, -0.2, 0.1, 1.0, 0.06))
+        light.command(LightCommand(time.time(), 2, -0.2, 0.1, 1.0, 0.06))
         light.tick()
         shown = pygame.surfarray.array3d(pygame.display.get_surface()).transpose(1, 0, 2)
         assert shown.shape == light.driver.frame.shape
