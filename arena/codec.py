@@ -26,11 +26,12 @@ from .messages import (
     Heartbeat,
     LightCommand,
     LightObs,
+    LightOutput,
     LightStatus,
     PartState,
 )
 
-MESSAGE_TYPES = {c.__name__: c for c in (ArenaState, LightCommand, LightStatus, Heartbeat, EStop)}
+MESSAGE_TYPES = {c.__name__: c for c in (ArenaState, LightCommand, LightOutput, LightStatus, Heartbeat, EStop)}
 
 MAX_MESSAGE_BYTES = 4 * 1024 * 1024
 MAX_DEPTH = 6
@@ -266,6 +267,9 @@ def decode(data: bytes | str, expect: type | None = None):
         return LightCommand(r.num("stamp"), r.int("seq", lo=0), r.num("x"), r.num("y"),
                             r.num("intensity", lo=0.0, hi=1.0), r.num("radius", lo=0.0),
                             r.str("source", optional=True), r.bool("stale", optional=True))
+    if t == "LightOutput":
+        return LightOutput(r.num("stamp"), r.int("seq", lo=0), r.num("x"), r.num("y"),
+                           r.num("intensity", lo=0.0, hi=1.0), r.num("radius", lo=0.0))
     if t == "LightStatus":
         return LightStatus(r.num("stamp"), r.int("seq", lo=0), r.str("state", LIGHT_STATES),
                            r.num("target_x", nullable=True), r.num("target_y", nullable=True),

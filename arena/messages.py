@@ -121,6 +121,19 @@ class LightCommand:
 
 
 @dataclass(frozen=True)
+class LightOutput:
+    """What the light shows now, after the safety filter: sent by a light node
+    whose backend is the twin, refreshed every tick so the twin's side can go
+    dark on its own when the node stops."""
+    stamp: float
+    seq: int
+    x: float
+    y: float
+    intensity: float
+    radius: float
+
+
+@dataclass(frozen=True)
 class LightStatus:
     stamp: float
     seq: int

@@ -28,6 +28,10 @@ class Topics:
         return f"{self.root}/light/cmd"
 
     @property
+    def light_output(self) -> str:
+        return f"{self.root}/light/output"
+
+    @property
     def light_status(self) -> str:
         return f"{self.root}/light/status"
 

@@ -29,7 +29,7 @@ import zenoh
 from arena.codec import decode, encode
 from arena.errors import ConfigError, MessageError
 from arena.light_config import LightDriverConfig, ZenohConfig
-from arena.messages import EStop, Heartbeat, LightCommand
+from arena.messages import EStop, Heartbeat, LightCommand, LightOutput
 from arena.topics import Topics
 from deploy.zenoh import open_session, zenoh_config  # noqa: F401  (the node's session helpers)
 
@@ -126,10 +126,47 @@ class CommandInbox:
         return sum(v for k, v in self.counts.items() if k != "accepted")
 
 
+class RemoteTwinSink:
+    """The twin backend's sink when the twin runs in another process: every
+    output, and the last one again each tick (``beat``), goes out as
+    ``LightOutput``; the twin's side (``sim.twin_lamp``) darkens on silence."""
+
+    def __init__(self, session: zenoh.Session, topics: Topics, max_hz: float = 100.0):
+        self._pub = session.declare_publisher(topics.light_output)
+        self._last = (0.0, 0.0, 0.0, 0.0)
+        self._seq = 0
+        self._period = 1.0 / max_hz
+        self._next = 0.0
+
+    def _put(self) -> None:
+        self._seq += 1
+        x, y, i, r = self._last
+        self._pub.put(encode(LightOutput(time.time(), self._seq, x, y, i, r)))
+
+    def set_light_target(self, x, y, intensity=0.0, radius=0.0) -> None:
+        self._last = (float(x), float(y), float(intensity or 0.0), float(radius or 0.0))
+        self._put()
+        self._next = time.monotonic() + self._period
+
+    def beat(self, _safe=None) -> None:
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + self._period
+            self._put()
+
+    def close(self) -> None:
+        try:
+            self._pub.undeclare()
+        except Exception:
+            pass
+
+
 class LightNode:
-    def __init__(self, cfg: LightDriverConfig, light, session: zenoh.Session, topics: Topics | None = None):
+    def __init__(self, cfg: LightDriverConfig, light, session: zenoh.Session, topics: Topics | None = None,
+                 guard=None):
         self.cfg = cfg
         self.light = light
+        self.guard = guard
         self.session = session
         self.topics = topics or Topics(cfg.arena)
         self.bad_messages = 0
@@ -163,6 +200,8 @@ class LightNode:
         for cmd in self.inbox.take():
             self.light.command(cmd)
         self.light.tick()
+        if self.guard is not None:
+            self.guard.beat(self.light.driver.guard_safe())
 
     def run(self, stop: threading.Event) -> None:
         node = self.cfg.node
@@ -208,25 +247,36 @@ def run_light_node(cfg: LightDriverConfig, *, stop: threading.Event | None = Non
     from light_driver import open_light
 
     name = backend or cfg.backend
+    own_session = session is None
+    twin_sink = None
     if name == "twin" and "sink" not in driver_kw:
-        raise ConfigError(cfg.file, "light_driver.backend",
-                          "the twin backend runs inside the process that owns the twin (kbarena demo); "
-                          "a light node drives projector, dmx or can")
+        # the twin runs in another process: outputs go out over zenoh, and the
+        # twin's side darkens on its own when they stop (sim.twin_lamp)
+        session = session or open_session(cfg.zenoh, cfg.file, Topics(cfg.arena))
+        twin_sink = RemoteTwinSink(session, Topics(cfg.arena))
+        driver_kw["sink"] = twin_sink
+    if name == "projector":
+        # the window lives in a presenter process that goes black when this one stops
+        driver_kw.setdefault("presenter", cfg.node.guard)
     light = open_light(cfg, name, **driver_kw)
     atexit.register(light.shutdown)
+    guard = None
+    spec = light.driver.guard_spec() if cfg.node.guard else None
+    if spec is not None:
+        from light_driver.outguard import OutputGuard
+        guard = OutputGuard(spec, cfg.node.guard_timeout_ms)
     stop = stop or threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             old[sig] = signal.signal(sig, lambda *_: stop.set())
-    own_session = session is None
     try:
         try:
             session = session or open_session(cfg.zenoh, cfg.file, Topics(cfg.arena))
         except BaseException:
             light.shutdown()
             raise
-        node = LightNode(cfg, light, session)
+        node = LightNode(cfg, light, session, guard=guard or twin_sink)
         print(f"kbarena light node: backend {light.driver.name}, commands on {node.topics.light_cmd}", file=sys.stderr,
               flush=True)
         try:
@@ -237,6 +287,10 @@ def run_light_node(cfg: LightDriverConfig, *, stop: threading.Event | None = Non
                 session.close()
     finally:
         light.shutdown()
+        if guard is not None:
+            guard.close()
+        if twin_sink is not None:
+            twin_sink.close()
         for sig, h in old.items():
             signal.signal(sig, h)
     return 0
@@ -270,9 +324,79 @@ def _commander(argv) -> int:
         time.sleep(max(0.0, nxt - time.monotonic()))
 
 
+def flood_payloads(arena: str = "default") -> list[bytes]:
+    """Messages on the command topic that must all be refused: garbage, bad JSON,
+    wrong types, deep nesting, huge numbers, stamps out of the window, forged
+    sources and sequence numbers."""
+    import json as _json
+    now = time.time()
+    good = _json.loads(encode(LightCommand(now, 1, 0.3, 0.3, 1.0, 0.1, "controller")))
+    out = [b"", b"\xff\xfe garbage", b"[" * 5000, b'{"type":[]}', b'{"type":"LightCommand","v":1,"x":"left"}',
+           b'{"type":"LightCommand","v":1,"stamp":1,"seq":' + b"9" * 400 + b"}", b"null", b"1e999",
+           _json.dumps({**good, "intensity": 7}).encode(), _json.dumps({**good, "seq": -1}).encode(),
+           _json.dumps({**good, "x": None}).encode(), _json.dumps({**good, "v": 2}).encode(),
+           _json.dumps({**good, "type": "EStop"}).encode(), b'{"a":' * 50 + b"1" + b"}" * 50]
+    return out
+
+
+def _flood(argv) -> int:
+    p = argparse.ArgumentParser(prog="python -m deploy.light_node flood",
+                                description="Publish invalid light commands as fast as asked (the light bench's attacker).")
+    p.add_argument("--connect", action="append", default=[], help="zenoh endpoint to connect to")
+    p.add_argument("--arena", default="default", help="arena name (topic prefix)")
+    p.add_argument("--hz", type=float, default=10000.0, help="messages per second")
+    p.add_argument("--seconds", type=float, default=10.0, help="how long; then the achieved rate goes to stdout")
+    a = p.parse_args(argv)
+    sess = open_session(ZenohConfig(mode="peer", connect=tuple(a.connect)))
+    pub = sess.declare_publisher(Topics(a.arena).light_cmd)
+    fixed = flood_payloads(a.arena)
+    print("flood ready", flush=True)
+    n = 0
+    t0 = nxt = time.monotonic()
+    batch = max(1, int(a.hz / 1000))
+    while time.monotonic() - t0 < a.seconds:
+        for _ in range(batch):
+            k = n % (len(fixed) + 3)
+            if k < len(fixed):
+                data = fixed[k]
+            else:  # valid-looking, but stale, from the future, or a forged leap
+                stamp = time.time() + (-3600.0, 30.0, 0.0)[k - len(fixed)]
+                seq = 2**62 if k - len(fixed) == 2 else n
+                data = encode(LightCommand(stamp, seq, 0.5, 0.4, 1.0, 0.3, "intruder" if seq != 2**62 else "x" * 300))
+            pub.put(data)
+            n += 1
+        nxt += batch / a.hz
+        d = nxt - time.monotonic()
+        if d > 0:
+            time.sleep(d)
+    print(f"{n / (time.monotonic() - t0):.0f}", flush=True)
+    sess.close()
+    return 0
+
+
+def _node(argv) -> int:
+    """What ``kbarena node light --config FILE`` runs, without loading every other command first."""
+    p = argparse.ArgumentParser(prog="python -m deploy.light_node node",
+                                description="Run the light node from an arena config (as `kbarena node light`).")
+    p.add_argument("--config", required=True, help="arena config (TOML) with a [light_driver] section")
+    a = p.parse_args(argv)
+    from arena.config import load_config
+    from arena.errors import ArenaError
+    from arena.light_config import light_driver_config
+    try:
+        return run_light_node(light_driver_config(load_config(a.config)))
+    except ArenaError as e:
+        print(f"kbarena: {e}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "node":
+        sys.exit(_node(sys.argv[2:]))
     if len(sys.argv) > 1 and sys.argv[1] == "commander":
         sys.exit(_commander(sys.argv[2:]))
+    if len(sys.argv) > 1 and sys.argv[1] == "flood":
+        sys.exit(_flood(sys.argv[2:]))
     print("usage: python -m deploy.light_node commander [--connect ENDPOINT] ...; the node itself is "
           "`kbarena node light --config arena.toml`", file=sys.stderr)
     sys.exit(2)

@@ -52,6 +52,16 @@ class LightDriver(abc.ABC):
     def poll(self, now: float) -> None:
         """Called every tick from the owning loop (window events, housekeeping)."""
 
+    def guard_spec(self) -> dict | None:
+        """How a separate guard process can black this output out when the owning
+        process is killed or frozen (see ``outguard``), or None when the
+        hardware has a dead-man of its own (a CAN lamp's command timeout)."""
+        return None
+
+    def guard_safe(self) -> bytes | None:
+        """The guard's fallback output if it changed since the last call, else None."""
+        return None
+
     def close(self) -> None:
         """Go safe, make sure the safe state reached the hardware, release it."""
         self.go_safe(0.0)

@@ -99,6 +99,20 @@ class DmxDriver(LightDriver):
         except Exception:  # never raise from go_safe; fall back to the plain dark universe
             self._set(self._dark)
 
+    def guard_spec(self) -> dict:
+        self._guard_sent = self.map.darken(self.universe)
+        return {"kind": "dmx", "port": self.cfg.port, "protocol": self.cfg.protocol, "slots": self.cfg.slots,
+                "fps": self.cfg.fps, "break_us": self.cfg.break_us, "mab_us": self.cfg.mab_us,
+                "safe": bytes(self._guard_sent).hex()}
+
+    def guard_safe(self) -> bytes | None:
+        d = self.map.darken(self.universe)
+        prev = getattr(self, "_guard_sent", None)
+        if prev is not None and np.array_equal(prev, d):
+            return None
+        self._guard_sent = d
+        return bytes(d)
+
     @property
     def link(self) -> str:
         return self._link

@@ -57,6 +57,14 @@ class ChannelMap:
             u[self.slot["shutter"]] = self.fixture.shutter_open if shutter_open else self.fixture.shutter_closed
         return u
 
+    def darken(self, u: np.ndarray) -> np.ndarray:
+        """The same universe with the dimmer at 0 and the shutter closed: dark, the head where it is."""
+        d = np.array(u, dtype=np.uint8, copy=True)
+        d[self.slot["dimmer"]] = 0
+        if "shutter" in self.slot:
+            d[self.slot["shutter"]] = self.fixture.shutter_closed
+        return d
+
     def decode(self, u) -> dict:
         """Slot bytes -> pan/tilt degrees, dimmer and shutter: what a fixture would read."""
         u = np.frombuffer(u, np.uint8) if isinstance(u, (bytes, bytearray)) else np.asarray(u, np.uint8)

@@ -45,7 +45,8 @@ def disc(radius_px: float, profile: str, intensity: float, color=(1.0, 1.0, 1.0)
 class ProjectorDriver(LightDriver):
     name = "projector"
 
-    def __init__(self, cfg: ProjectorConfig, pmap: ProjectorMap, headless: bool | None = None):
+    def __init__(self, cfg: ProjectorConfig, pmap: ProjectorMap, headless: bool | None = None,
+                 presenter: bool = False, presenter_timeout_ms: float = 200.0):
         self.cfg = cfg
         self.map = pmap
         self.width, self.height = int(pmap.width), int(pmap.height)
@@ -59,7 +60,15 @@ class ProjectorDriver(LightDriver):
         self._pg = None
         self._link = LINK_UP
         self._detail = ""
-        if not self.headless:
+        self._spot = None
+        # With a presenter the window lives in a process of its own that goes
+        # black by itself when this one is killed or frozen.
+        self._presenter = None
+        if not self.headless and presenter:
+            from .presenter import PresenterLink
+            self._presenter = PresenterLink(self.width, self.height, display=cfg.display, fullscreen=cfg.fullscreen,
+                                            profile=cfg.profile, color=cfg.color, timeout_ms=presenter_timeout_ms)
+        elif not self.headless:
             self._open_window()
         self._present()
 
@@ -88,10 +97,12 @@ class ProjectorDriver(LightDriver):
 
     def _draw(self, out: LightOutput) -> None:
         self._clear_box()
+        self._spot = None
         if out.intensity <= 0.0:
             return
         px = self.map.to_projector(np.array([[out.x, out.y]]))[0]
         r_px = out.radius * self.map.pixels_per_metre((out.x, out.y))
+        self._spot = (float(px[0]), float(px[1]), float(r_px), float(out.intensity))
         sprite, (sx, sy) = disc(r_px, self.cfg.profile, out.intensity, self.cfg.color, px[0], px[1])
         h, w = sprite.shape[:2]
         y0, y1 = max(sy, 0), min(sy + h, self.height)
@@ -102,7 +113,17 @@ class ProjectorDriver(LightDriver):
         self._box = (y0, y1, x0, x1)
 
     def _present(self, old_box=None) -> None:
-        if self._screen is not None:
+        if self._presenter is not None:
+            if self._box is not None and self._spot is not None:
+                ok = self._presenter.draw(*self._spot)
+            else:
+                ok = self._presenter.black()
+            alive = self._presenter.alive
+            self._link = LINK_UP if alive else LINK_DOWN
+            self._detail = "" if alive else "projector presenter process ended"
+            if not ok and alive:
+                self._shown = None  # not delivered: send again on the next apply
+        elif self._screen is not None:
             pg = self._pg
             try:
                 # only the old and the new disc change: update just those rectangles
@@ -140,6 +161,7 @@ class ProjectorDriver(LightDriver):
     def go_safe(self, now: float) -> None:
         if self._shown == "dark":
             return
+        self._spot = None
         self._shown = "dark"
         try:
             old = self._box
@@ -149,6 +171,13 @@ class ProjectorDriver(LightDriver):
             pass
 
     def poll(self, now: float) -> None:
+        if self._presenter is not None:
+            # the heartbeat carries what should show, so a presenter that blacked
+            # out while this process was frozen shows it again when it thaws
+            if self._box is not None and self._spot is not None:
+                self._presenter.draw(*self._spot)
+            else:
+                self._presenter.black()
         if self._pg is not None:
             # keep the window responsive; closing it is not a way to stop the light
             self._pg.event.pump()
@@ -163,6 +192,9 @@ class ProjectorDriver(LightDriver):
 
     def close(self) -> None:
         self.go_safe(0.0)
+        if self._presenter is not None:
+            self._presenter.close()
+            self._presenter = None
         if self._pg is not None:
             self._pg.display.quit()
             self._pg = None
@@ -170,7 +202,8 @@ class ProjectorDriver(LightDriver):
 
 
 @register_backend("projector")
-def _make(cfg, *, projector_map: ProjectorMap | None = None, headless: bool | None = None, **_):
+def _make(cfg, *, projector_map: ProjectorMap | None = None, headless: bool | None = None, presenter: bool = False,
+          **_):
     if projector_map is None:
         from arena.calibfile import load
         from arena.errors import ConfigError
@@ -178,4 +211,5 @@ def _make(cfg, *, projector_map: ProjectorMap | None = None, headless: bool | No
             raise ConfigError(cfg.file, "light_driver.projector.map",
                               "the projector backend needs a projector calibration file (arena calibfile kind \"projector\")")
         projector_map = load(cfg.projector.map, "projector")
-    return ProjectorDriver(cfg.projector, projector_map, headless)
+    return ProjectorDriver(cfg.projector, projector_map, headless, presenter=presenter,
+                           presenter_timeout_ms=cfg.node.guard_timeout_ms)
