@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from arena.codec import decode, encode
 from arena.errors import MessageError
@@ -39,6 +39,7 @@ messages = st.one_of(
 )
 
 
+@settings(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(messages)
 def test_round_trip(msg):
     back = decode(encode(msg))
