@@ -139,6 +139,10 @@ def parse_document(data: bytes, file: str = "<calibration>", kind: str | None = 
     model = doc.get("model")
     if not isinstance(model, dict):
         raise CalibrationFileError(file, "missing or not an object", "model")
+    extra = sorted(set(model) - set(KINDS[k][1]))
+    if extra:
+        raise CalibrationFileError(file, f"unknown field; a {k} model has {', '.join(KINDS[k][1])}",
+                                   f"model.{str(extra[0])[:40]}")
     for fname, spec in KINDS[k][1].items():
         if fname not in model:
             raise CalibrationFileError(file, "missing", f"model.{fname}")
@@ -227,6 +231,8 @@ def _check_model(file, kind, m):
     if kind == "lamp":
         if np.any(np.abs(np.asarray(m["position"], float)) > 100.0):
             raise _bad(file, "position", "must lie within 100 m of the table centre")
+        if float(m["position"][2]) < 0.1:
+            raise _bad(file, "position", f"the lamp must hang at least 0.1 m above the table, got z = {m['position'][2]}")
         for key in ("yaw", "pitch", "roll"):
             _within(file, m, key, -10.0, 10.0)
         for key in ("pan_offset_deg", "tilt_offset_deg"):
@@ -237,7 +243,10 @@ def _check_model(file, kind, m):
                 raise _bad(file, key, f"must be at least 0.1 in size, got {m[key]}")
         _within(file, m, "pan_range_deg", 1.0, 720.0)
         _within(file, m, "tilt_range_deg", 1.0, 360.0)
-    model = KINDS[kind][0].from_dict(m)
+    try:
+        model = KINDS[kind][0].from_dict(m)
+    except (TypeError, ValueError) as e:
+        raise CalibrationFileError(file, f"cannot build the model ({e})", "model") from None
     _round_trip(file, kind, model)
 
 

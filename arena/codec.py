@@ -110,11 +110,11 @@ class _Reader:
         return self.d[key]
 
     def num(self, key, optional=False, lo=None, hi=None, nullable=False, default=None):
-        v = self.raw(key, optional)
+        if optional and key not in self.d:
+            return default
+        v = self.raw(key)
         if v is None:
-            if optional and key not in self.d:
-                return default
-            if optional or nullable:
+            if nullable:
                 return None
             raise self._err(key, "must be a number, got null")
         if isinstance(v, bool) or not isinstance(v, (int, float)):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -185,13 +186,59 @@ def _json_default(o):
     raise TypeError(f"cannot store {type(o).__name__} in policy metadata")
 
 
+# -- limits a policy file must keep before it is read (a zip bomb, a huge file) --
+MAX_FILE_BYTES = 256 * 1024 * 1024
+MAX_MEMBERS = 64
+MAX_UNPACKED_BYTES = 1024 * 1024 * 1024
+MAX_RATIO = 200.0
+
+
+def _check_zip(path: Path) -> None:
+    """Refuse what ``np.load`` must not unpack: too big, too many members, or
+    members that inflate far beyond their packed size."""
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise PolicyFileError(path, f"{size} bytes is larger than a policy file can be ({MAX_FILE_BYTES})")
+    try:
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError, NotImplementedError) as e:
+        raise PolicyFileError(path, f"not a policy file (npz archive): {e}") from None
+    if len(infos) > MAX_MEMBERS:
+        raise PolicyFileError(path, f"{len(infos)} entries; a policy file has at most {MAX_MEMBERS}")
+    total = 0
+    for i in infos:
+        total += i.file_size
+        if i.file_size > 1024 * 1024 and i.file_size > MAX_RATIO * max(i.compress_size, 1):
+            raise PolicyFileError(path, f"entry inflates {i.file_size / max(i.compress_size, 1):.0f}-fold "
+                                        "(a zip bomb?)", key=i.filename[:60])
+    if total > MAX_UNPACKED_BYTES:
+        raise PolicyFileError(path, f"unpacks to {total} bytes, more than {MAX_UNPACKED_BYTES}")
+
+
+def _decision_test(policy: "GPPolicy", path) -> None:
+    """One decision on a plausible state: a file that loads must also decide."""
+    n = max(1, min(int(policy.metadata.get("n_robots", 15) or 15), 200))
+    ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    robots = np.stack([-0.15 + 0.04 * np.cos(ang), 0.04 * np.sin(ang)], 1)
+    try:
+        with np.errstate(all="ignore"):
+            a = policy.act(np.array([-0.1, 0.0]), robots)
+            mean, std = policy.mean_and_std(StateBatch(np.array([[-0.1, 0.0]]), SwarmBatch.single(robots)))
+    except Exception as e:  # whatever the arrays do to the maths, the file is what is wrong
+        raise PolicyFileError(path, f"fails its first decision ({type(e).__name__}: {str(e)[:80]})") from None
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std >= 0)):
+        raise PolicyFileError(path, "its first decision is not a finite action")
+
+
 def _open(path):
     path = Path(path)
     if not path.is_file():
         raise PolicyFileError(path, "no such policy file")
+    _check_zip(path)
     try:
         npz = np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError, zlib.error) as e:
         raise PolicyFileError(path, f"not a policy file (npz archive): {e}") from None
     if not isinstance(npz, np.lib.npyio.NpzFile):
         raise PolicyFileError(path, "not a policy file: a bare .npy array, expected an .npz archive")
@@ -240,17 +287,26 @@ def read_metadata(path) -> dict:
 def load_policy(path) -> GPPolicy:
     """Read and validate a policy file; raises PolicyFileError naming the problem."""
     path, npz = _open(path)
-    with npz:
-        meta = _read_meta(path, npz)
-        arrays = {}
-        for key in npz.files:
-            if key == "metadata":
-                continue
-            try:
-                arrays[key] = npz[key]
-            except ValueError as e:
-                raise PolicyFileError(path, f"unreadable array: {e}", key=key) from None
-    return _build(arrays, meta, path)
+    try:
+        with npz:
+            meta = _read_meta(path, npz)
+            arrays = {}
+            for key in npz.files:
+                if key == "metadata":
+                    continue
+                try:
+                    arrays[key] = npz[key]
+                except ValueError as e:
+                    raise PolicyFileError(path, f"unreadable array: {e}", key=key) from None
+        policy = _build(arrays, meta, path)
+    except PolicyFileError:
+        raise
+    except (ValueError, TypeError, KeyError, IndexError, OverflowError, RecursionError, MemoryError, EOFError,
+            OSError, NotImplementedError, UnicodeDecodeError, zipfile.BadZipFile, zlib.error,
+            np.linalg.LinAlgError) as e:  # a damaged archive fails inside numpy and zipfile in many ways
+        raise PolicyFileError(path, f"not a usable policy file ({type(e).__name__}: {str(e)[:80]})") from None
+    _decision_test(policy, path)
+    return policy
 
 
 def _build(arrays: dict, meta: dict, source) -> GPPolicy:
