@@ -26,8 +26,9 @@ class PartState:
     x: float
     y: float
     theta: float
-    seen: bool = True
-    age: float = 0.0
+    # not part of equality: the same pose is the same pose, seen or remembered
+    seen: bool = field(default=True, compare=False)
+    age: float = field(default=0.0, compare=False)
 
     @property
     def pose(self) -> np.ndarray:

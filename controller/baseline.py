@@ -13,7 +13,7 @@ where the state comes from.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -137,10 +137,15 @@ class BaselineController:
     def decide(self, state: ArenaState) -> LightCommand:
         """One light command for this state.
 
-        A stale state, or one in which the goal part is not seen, holds the
-        light where it was (a fresh command, so the light stays armed)."""
+        A state in which the goal part is not seen holds the light where it
+        was (a fresh command, so the light stays armed); a stale state holds it
+        there dark, and the command says the state was stale."""
         p = self.params
-        if state.stale or all(ps.id != self.goal.part for ps in state.parts):
+        if state.stale:
+            # never a lit command on a stale state: dark where the light was, marked stale
+            cmd = self._hold(state)
+            return replace(cmd, intensity=0.0, stale=True)
+        if all(ps.id != self.goal.part for ps in state.parts):
             return self._hold(state)
         part = state.part(self.goal.part)
         c_part = np.array([part.x, part.y])

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -35,7 +35,7 @@ from .mapping import PixelMap
 from .outline import OutlineTracker
 from .parts import PartTracker
 from .robots import RobotDetections, RobotDetectorParams, detect_robots
-from .sources import Frame
+from .sources import Frame, frame_health
 from .tracking import Tracker
 
 
@@ -43,6 +43,7 @@ from .tracking import Tracker
 class PipelineStats:
     frames: int = 0
     stale: int = 0
+    unhealthy: int = 0
     errors: int = 0
     last_error: str = ""
     seconds: float = 0.0
@@ -108,6 +109,7 @@ class Pipeline:
         self.background = BackgroundModel((self.det_size[1], self.det_size[0]), self.light_h,
                                           self.vcfg.background.rate)
         self.last_state: ArenaState | None = None
+        self._part_seen_at: dict[int, float] = {}  # part id -> stamp of the frame it was last seen in
         self.last_detections: RobotDetections | None = None
         self.stats = PipelineStats()
         self._k = 0
@@ -238,7 +240,11 @@ class Pipeline:
     def process(self, frame: Frame) -> ArenaState:
         t0 = time.perf_counter()
         self.stats.frames += 1
-        if frame.frozen and self.last_state is not None:
+        # Frames from any source (or built by hand) are judged: frozen, black,
+        # saturated or noise is no view of the table, and the state says so.
+        health = frame.health if frame.health is not None else frame_health(frame.image, frame.frozen)
+        if health != "ok":
+            self.stats.unhealthy += 1
             return self._stale(frame)
         try:
             state = self._process(frame)
@@ -246,6 +252,7 @@ class Pipeline:
             self.stats.errors += 1
             self.stats.last_error = f"{type(e).__name__}: {e}"
             return self._stale(frame)
+        state = self._mark_seen(state)
         if frame.source.startswith("camera:") and time.time() - frame.stamp > self.vcfg.stale_after:
             state = ArenaState(state.stamp, state.seq, state.robot_ids, state.robot_xy, state.robot_heading,
                                state.parts, state.light, stale=True)
@@ -254,12 +261,27 @@ class Pipeline:
         self.stats.seconds += time.perf_counter() - t0
         return state
 
+    def _mark_seen(self, state: ArenaState) -> ArenaState:
+        """Parts this frame did not show keep their last pose, reported as not seen with its age."""
+        hidden = self.hidden_parts
+        parts = []
+        for p in state.parts:
+            if p.id in hidden:
+                since = self._part_seen_at.get(p.id, state.stamp)
+                parts.append(replace(p, seen=False, age=max(0.0, state.stamp - since)))
+            else:
+                self._part_seen_at[p.id] = state.stamp
+                parts.append(replace(p, seen=True, age=0.0))
+        return replace(state, parts=tuple(parts))
+
     def _stale(self, frame: Frame) -> ArenaState:
         self.stats.stale += 1
         s = self.last_state
         if s is None:
             return ArenaState(frame.stamp, frame.seq, stale=True)
-        return ArenaState(s.stamp, frame.seq, s.robot_ids, s.robot_xy, s.robot_heading, s.parts, s.light, stale=True)
+        parts = tuple(replace(p, seen=False, age=max(0.0, frame.stamp - self._part_seen_at.get(p.id, s.stamp)))
+                      for p in s.parts)
+        return ArenaState(s.stamp, frame.seq, s.robot_ids, s.robot_xy, s.robot_heading, parts, s.light, stale=True)
 
     def _tick(self, name: str, t0: float) -> float:
         t = time.perf_counter()
@@ -428,3 +450,4 @@ class Pipeline:
         if self.light is not None:
             self.light.last = None
         self.last_state = None
+        self._part_seen_at.clear()

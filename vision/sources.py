@@ -4,7 +4,10 @@ Every source hands out :class:`Frame` objects carrying the capture time and a
 sequence number. The base class checks each raw image (a corrupt frame is
 counted and skipped, never raised into a running loop), flags frozen content
 (a cheap hash of a subsample repeats) and gaps (lost sequence numbers or a
-capture interval well beyond the nominal one).
+capture interval well beyond the nominal one), and judges every frame's
+health (``frame_health``): frozen, black, saturated or structureless noise
+(a dead sensor, a capped lens, a blinded camera) is not a view of the table,
+and the tracker marks the state it makes from such a frame stale.
 """
 from __future__ import annotations
 
@@ -38,6 +41,7 @@ class Frame:
     frozen: bool = False       # same content as the previous frame
     dropped: int = 0           # frames known to be lost just before this one
     truth: object = None       # ground truth handed along by synthetic sources
+    health: str | None = None  # "ok", "frozen", "black", "saturated", "noise"; None = not judged yet
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -51,6 +55,7 @@ class SourceStats:
     frozen: int = 0
     gaps: int = 0
     dropped: int = 0
+    unhealthy: int = 0
     warnings: list = field(default_factory=list)
 
     def warn(self, text: str, keep: int = 20):
@@ -64,6 +69,50 @@ def content_hash(image: np.ndarray, step: int = 7) -> int:
     h, w = image.shape[:2]
     sy, sx = max(1, h // 64), max(1, w // 64)
     return zlib.crc32(np.ascontiguousarray(image[step % sy::sy, step % sx::sx]).data)
+
+
+HEALTH = ("ok", "frozen", "black", "saturated", "noise")
+# A frame whose 99th-percentile level is below this is black (a capped lens, a dead sensor).
+BLACK_P99 = 10
+# A frame with more than this fraction of pixels at 250 or above is saturated (a blinded camera).
+SATURATED_FRACTION = 0.9
+# Neighbouring pixels of a view of a table correlate (> 0.85 on real and rendered
+# footage); a frame below this is noise (a sensor with no picture, a broken link).
+NOISE_CORRELATION = 0.5
+
+
+def frame_health(image: np.ndarray, frozen: bool = False) -> str:
+    """What a frame is: ``ok`` or why it is not a view of the table.
+
+    Parameters
+    ----------
+    image : ndarray
+        (H, W, 3) BGR or (H, W) grey, uint8.
+    frozen : bool
+        The source saw the same content as the frame before.
+
+    Returns
+    -------
+    str
+        One of ``HEALTH``. Costs a few thousand pixels whatever the resolution.
+    """
+    if frozen:
+        return "frozen"
+    g = image if image.ndim == 2 else image[:, :, 1]
+    h, w = g.shape[:2]
+    sub = g[:: max(1, h // 64), :: max(1, w // 64)]
+    if np.percentile(sub, 99) < BLACK_P99:
+        return "black"
+    if np.count_nonzero(sub >= 250) > SATURATED_FRACTION * sub.size:
+        return "saturated"
+    rows = g[:: max(1, h // 48), : min(w, 2048)].astype(np.float32)
+    a, b = rows[:, :-1].ravel(), rows[:, 1:].ravel()
+    sa, sb = float(a.std()), float(b.std())
+    if sa > 0 and sb > 0:
+        corr = float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb))
+        if corr < NOISE_CORRELATION:
+            return "noise"
+    return "ok"
 
 
 class FrameSource(ABC):
@@ -165,8 +214,13 @@ class FrameSource(ABC):
         self._last_stamp = stamp
         if index is not None:
             self._last_index = index
+        health = frame_health(image, frozen)
+        if health != "ok":
+            self.stats.unhealthy += 1
+            if health != "frozen":
+                self.stats.warn(f"{self.name}: frame {self._seq} is {health}")
         frame = Frame(image, float(stamp), self._seq, self.name, frozen, dropped,
-                      raw[3] if len(raw) > 3 else None)
+                      raw[3] if len(raw) > 3 else None, health)
         self._seq += 1
         self.stats.frames += 1
         return frame

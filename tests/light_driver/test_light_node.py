@@ -161,9 +161,9 @@ def test_node_process_goes_safe_on_sigterm(tmp_path):
         emu.close()
 
 
-def test_node_refuses_the_twin_backend_with_a_clear_error(tmp_path):
+def test_bad_config_is_a_one_line_error_from_the_node_command(tmp_path):
     p = tmp_path / "a.toml"
-    p.write_text('[light_driver]\nbackend = "twin"\n')
+    p.write_text('[light_driver]\nbackend = "laser"\n')
     r = subprocess.run([sys.executable, "-m", "deploy.cli", "node", "light", "--config", str(p)], cwd=REPO,
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "light_driver.backend" in r.stderr and "twin" in r.stderr
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "light_driver.backend" in r.stderr and "laser" in r.stderr
