@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_write
+from .atomic import atomic_write, atomic_write_many
 from .errors import CalibrationFileError
 from .models import CameraModel, LampModel, ProjectorMap, TableHomography
 
@@ -37,9 +37,8 @@ def _kind_of(model) -> str:
     raise TypeError(f"not a calibration model: {type(model)!r}")
 
 
-def save(path: str | Path, model, residuals: dict | None = None, extra: dict | None = None) -> Path:
-    """Write one model; a table calibration may carry several heights in ``extra``."""
-    path = Path(path)
+def document_text(model, residuals: dict | None = None, extra: dict | None = None) -> str:
+    """The JSON text of one calibration file."""
     doc = {
         "kind": _kind_of(model),
         "version": CALIB_VERSION,
@@ -49,7 +48,24 @@ def save(path: str | Path, model, residuals: dict | None = None, extra: dict | N
     }
     if extra:
         doc["extra"] = extra
-    return atomic_write(path, json.dumps(doc, indent=2, allow_nan=False))
+    return json.dumps(doc, indent=2, allow_nan=False)
+
+
+def save(path: str | Path, model, residuals: dict | None = None, extra: dict | None = None) -> Path:
+    """Write one model; a table calibration may carry several heights in ``extra``."""
+    return atomic_write(Path(path), document_text(model, residuals, extra))
+
+
+def save_many(files: dict) -> list[Path]:
+    """Write calibration files that belong together (a posed camera and its table) as one:
+    ``{path: (model, residuals, extra)}``; every file's data is on disk before the first rename.
+
+    Returns
+    -------
+    list of Path
+        The paths written, in the order given.
+    """
+    return atomic_write_many({Path(p): document_text(*spec) for p, spec in files.items()})
 
 
 MAX_FILE_BYTES = 16 * 1024 * 1024

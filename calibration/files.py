@@ -52,8 +52,10 @@ def load_heights(path: str | Path) -> dict[str, TableHomography]:
     return out
 
 
+def posed_camera_extra(heights: dict[str, TableHomography], markers: dict) -> dict:
+    return {"pose": True, "heights": {k: v.to_dict() for k, v in heights.items()}, "markers": markers}
+
+
 def save_posed_camera(path, camera: CameraModel, heights: dict[str, TableHomography], residuals: dict,
                       markers: dict) -> Path:
-    return calibfile.save(path, camera, residuals=residuals,
-                          extra={"pose": True, "heights": {k: v.to_dict() for k, v in heights.items()},
-                                 "markers": markers})
+    return calibfile.save(path, camera, residuals=residuals, extra=posed_camera_extra(heights, markers))

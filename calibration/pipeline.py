@@ -71,10 +71,12 @@ def table_step(intrinsics: CameraModel, frames: Sequence[np.ndarray], markers: S
             _table_report(rep_path, e.result, table_w, table_h, f"REFUSED: {e}")
         raise
     heights = r.heights
-    f = files.save_posed_camera(out_dir / files.CAMERA, r.camera, heights, r.residuals(),
-                                {str(k): list(v) for k, v in r.marker_xy.items()})
-    calibfile.save(out_dir / files.TABLE, heights["table"], residuals=r.residuals(),
-                   extra={"robot": heights["robot"].to_dict()})
+    # the posed camera and its table are one calibration: written together, never a mismatched pair
+    f, _ = calibfile.save_many({
+        out_dir / files.CAMERA: (r.camera, r.residuals(),
+                                 files.posed_camera_extra(heights, {str(k): list(v) for k, v in r.marker_xy.items()})),
+        out_dir / files.TABLE: (heights["table"], r.residuals(), {"robot": heights["robot"].to_dict()}),
+    })
     c = r.camera.center
     summary = (f"table: {len(r.seen)} markers, residual rms {r.rms_mm:.2f} mm, max {r.max_mm:.2f} mm; "
                f"camera at ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:.3f}) m"

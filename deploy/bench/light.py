@@ -494,18 +494,21 @@ def _flood_figures(args, tmp: Path) -> dict:
         if not _wait(rig.lit, 20.0):
             raise RuntimeError("the commander never lit the lamp")
         quiet, quiet_toggles = _lit_fraction(rig, min(3.0, args.flood_s))
-        flood = subprocess.Popen([sys.executable, "-m", "deploy.light_node", "flood", "--connect", rig.endpoint,
-                                  "--arena", rig.name, "--hz", str(args.flood_hz), "--seconds", str(args.flood_s + 2)],
-                                 cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-        flood.stdout.readline()
+        # two attackers, each at half the rate: one Python publisher does not reach 10 kHz here
+        flood = [subprocess.Popen([sys.executable, "-m", "deploy.light_node", "flood", "--connect", rig.endpoint,
+                                   "--arena", rig.name, "--hz", str(args.flood_hz / 2),
+                                   "--seconds", str(args.flood_s + 2)],
+                                  cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL) for _ in range(2)]
+        for f in flood:
+            f.stdout.readline()
         time.sleep(1.0)
         frac, toggles = _lit_fraction(rig, args.flood_s)
-        rate = float(flood.stdout.readline() or 0)
+        rate = sum(float(f.stdout.readline() or 0) for f in flood)
         _log(f"flood at {rate:.0f}/s: lit {frac:.4f} ({toggles} toggles); without: {quiet:.4f}")
         return {"lit_fraction_under_flood": round(frac, 4), "flood_toggles": toggles,
                 "flood_rate_hz": round(rate), "lit_fraction_no_flood": round(quiet, 4)}
     finally:
-        for p in (flood, proc):
+        for p in (flood or []) + [proc]:
             _stop(p)
         if node is not None:
             node.send_signal(signal.SIGTERM)

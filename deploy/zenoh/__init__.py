@@ -84,7 +84,7 @@ def access_rules(topics: Topics, zc: ZenohConfig) -> dict:
              "key_exprs": [topics.estop]},
             {"id": "read", "permission": "allow", "flows": ["ingress", "egress"],
              "messages": ["declare_subscriber", "put"],
-             "key_exprs": [topics.light_status, f"{topics.root}/heartbeat/**", topics.state]},
+             "key_exprs": [topics.light_status, topics.light_output, f"{topics.root}/heartbeat/**", topics.state]},
             {"id": "hear-commands", "permission": "allow", "flows": ["egress"], "messages": ["declare_subscriber"],
              "key_exprs": [topics.light_cmd, topics.estop]},
         ],

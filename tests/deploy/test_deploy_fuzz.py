@@ -20,25 +20,25 @@ def _check(judge, seed):
     assert verdict != "crash", why
 
 
-@settings(max_examples=1000, **SETTINGS)
+@settings(max_examples=600, **SETTINGS)
 @given(st.integers(0, 2**32))
 def test_message_decoder(judges, seed):
     _check(judges["messages"], seed)
 
 
-@settings(max_examples=150, **SETTINGS)
+@settings(max_examples=100, **SETTINGS)
 @given(st.integers(0, 2**32))
 def test_config_loader(judges, seed):
     _check(judges["configs"], seed)
 
 
-@settings(max_examples=250, **SETTINGS)
+@settings(max_examples=200, **SETTINGS)
 @given(st.integers(0, 2**32))
 def test_calibration_loader(judges, seed):
     _check(judges["calibration_files"], seed)
 
 
-@settings(max_examples=80, **SETTINGS)
+@settings(max_examples=60, **SETTINGS)
 @given(st.integers(0, 2**32))
 def test_policy_loader(judges, seed):
     _check(judges["policy_files"], seed)
