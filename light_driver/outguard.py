@@ -33,7 +33,51 @@ log = logging.getLogger(__name__)
 HEARTBEAT, SAFE = b"H", b"S"
 
 
-class OutputGuard:
+class ChildPipe:
+    """A helper process of our own, started in its own session (a signal to the
+    node's process group does not reach it), fed length-prefixed records over
+    a pipe that never blocks the sender."""
+
+    def __init__(self, module: str, args: list[str]):
+        r, w = os.pipe()
+        try:
+            self.proc = subprocess.Popen([sys.executable, "-m", module, "--fd", str(r), *args],
+                                         pass_fds=(r,), stdin=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            os.close(r)
+        os.set_blocking(w, False)
+        self._w = w
+        self.dropped = 0
+
+    def _send(self, payload: bytes) -> bool:
+        if self._w is None:
+            return False
+        try:
+            os.write(self._w, struct.pack("<I", len(payload)) + payload)
+            return True
+        except BlockingIOError:  # the child is behind (or frozen): never block the node for it
+            self.dropped += 1
+            return False
+        except OSError:
+            return False
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def close(self) -> None:
+        """Close the pipe (the child darkens and exits) and wait for it."""
+        if self._w is not None:
+            os.close(self._w)
+            self._w = None
+        try:
+            self.proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+class OutputGuard(ChildPipe):
     """Start the guard process and feed it.
 
     Parameters
@@ -48,49 +92,13 @@ class OutputGuard:
     """
 
     def __init__(self, spec: dict, timeout_ms: float = 200.0, linger_s: float = 1.0):
-        r, w = os.pipe()
-        try:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "light_driver.outguard", "--fd", str(r), "--timeout-ms", str(timeout_ms),
-                 "--linger-s", str(linger_s), "--spec", json.dumps(spec)],
-                pass_fds=(r,), stdin=subprocess.DEVNULL, start_new_session=True)
-        finally:
-            os.close(r)
-        os.set_blocking(w, False)
-        self._w = w
+        super().__init__("light_driver.outguard", ["--timeout-ms", str(timeout_ms), "--linger-s", str(linger_s),
+                                                   "--spec", json.dumps(spec)])
         self.spec = spec
-        self.dropped = 0
-
-    def _send(self, payload: bytes) -> bool:
-        if self._w is None:
-            return False
-        try:
-            os.write(self._w, struct.pack("<I", len(payload)) + payload)
-            return True
-        except BlockingIOError:  # the guard is behind (or frozen): never block the node for it
-            self.dropped += 1
-            return False
-        except OSError:
-            return False
 
     def beat(self, safe: bytes | None = None) -> bool:
         """Tell the guard the node is alive (and, when given, the new safe output)."""
         return self._send(HEARTBEAT if safe is None else SAFE + bytes(safe))
-
-    @property
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def close(self) -> None:
-        """The node is going away cleanly: close the pipe (the guard darkens and exits)."""
-        if self._w is not None:
-            os.close(self._w)
-            self._w = None
-        try:
-            self.proc.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
 
 
 # -- the guard process -------------------------------------------------------------

@@ -22,45 +22,23 @@ import json
 import os
 import select
 import struct
-import subprocess
 import sys
 import time
 
-from .outguard import _records
+from .outguard import ChildPipe, _records
 
 HEARTBEAT, BLACK, DRAW = b"H", b"B", b"D"
 
 
-class PresenterLink:
-    """Node side: start the presenter and talk to it (never blocking the node)."""
+class PresenterLink(ChildPipe):
+    """Node side: start the presenter and tell it what to show (never blocking the node)."""
 
     def __init__(self, width: int, height: int, *, display: int = 0, fullscreen: bool = True,
                  profile: str = "gaussian", color=(1.0, 1.0, 1.0), timeout_ms: float = 200.0, linger_s: float = 1.0):
-        r, w = os.pipe()
         spec = {"width": int(width), "height": int(height), "display": int(display), "fullscreen": bool(fullscreen),
                 "profile": profile, "color": list(map(float, color)), "timeout_s": timeout_ms / 1000.0,
                 "linger_s": float(linger_s)}
-        try:
-            self.proc = subprocess.Popen([sys.executable, "-m", "light_driver.presenter", "--fd", str(r),
-                                          "--spec", json.dumps(spec)],
-                                         pass_fds=(r,), stdin=subprocess.DEVNULL, start_new_session=True)
-        finally:
-            os.close(r)
-        os.set_blocking(w, False)
-        self._w = w
-        self.dropped = 0
-
-    def _send(self, payload: bytes) -> bool:
-        if self._w is None:
-            return False
-        try:
-            os.write(self._w, struct.pack("<I", len(payload)) + payload)
-            return True
-        except BlockingIOError:
-            self.dropped += 1
-            return False
-        except OSError:
-            return False
+        super().__init__("light_driver.presenter", ["--spec", json.dumps(spec)])
 
     def draw(self, cx: float, cy: float, r_px: float, intensity: float) -> bool:
         return self._send(DRAW + struct.pack("<4d", cx, cy, r_px, intensity))
@@ -68,23 +46,9 @@ class PresenterLink:
     def black(self) -> bool:
         return self._send(BLACK)
 
-    def beat(self) -> bool:
-        return self._send(HEARTBEAT)
-
-    @property
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
     def close(self) -> None:
         self.black()
-        if self._w is not None:
-            os.close(self._w)
-            self._w = None
-        try:
-            self.proc.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        super().close()
 
 
 def presenter_main(fd: int, spec: dict) -> int:

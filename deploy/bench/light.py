@@ -419,6 +419,19 @@ def _stop(p):
     p.wait()
 
 
+def _end_node(node):
+    """SIGTERM (the node goes safe first), then kill if it does not leave."""
+    if node is None:
+        return
+    if node.poll() is None:
+        os.kill(node.pid, signal.SIGCONT)
+        node.send_signal(signal.SIGTERM)
+    try:
+        node.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        _stop(node)
+
+
 def _node_survival(args, tmp: Path) -> tuple[dict, dict]:
     kill, stop = {}, {}
     rng = random.Random(1)
@@ -460,12 +473,7 @@ def _node_survival(args, tmp: Path) -> tuple[dict, dict]:
             kill[backend], stop[backend] = round(max(ks), 1), round(max(ss), 1)
         finally:
             _stop(proc)
-            if node is not None:
-                node.send_signal(signal.SIGTERM)
-                try:
-                    node.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    _stop(node)
+            _end_node(node)
             rig.close()
     return kill, stop
 
@@ -510,12 +518,7 @@ def _flood_figures(args, tmp: Path) -> dict:
     finally:
         for p in (flood or []) + [proc]:
             _stop(p)
-        if node is not None:
-            node.send_signal(signal.SIGTERM)
-            try:
-                node.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                _stop(node)
+        _end_node(node)
         rig.close()
 
 
