@@ -108,7 +108,11 @@ class CommandInbox:
         with self._lock:
             now = self.clock()
             if source not in self._bucket and len(self._bucket) >= MAX_SOURCES:
-                return self._drop("too-many-sources", f"source {source[:40]!r}")
+                # forget sources idle for a second; a lab sets commands.sources so strangers never get here
+                for k in [k for k, b in self._bucket.items() if now - b[1] > 1.0]:
+                    del self._bucket[k]
+                if len(self._bucket) >= MAX_SOURCES:
+                    return self._drop("too-many-sources", f"source {source[:40]!r}")
             if not self._rate_ok(source, now):
                 return self._drop("rate", f"source {source[:40]!r} over {self.cfg.max_rate_hz:g}/s")
             self._latest[source] = cmd

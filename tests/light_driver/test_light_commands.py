@@ -105,3 +105,27 @@ def test_estop_reset_needs_a_fresh_stamp_an_operator_and_a_new_sequence_number()
     assert light.state == "safe"
     assert light.on_estop(EStop(clock.t, 8, False, "alice")) == "refused"  # the same reset again
     assert light.counts["reset-refused"] == 6
+
+
+def test_the_inbox_keeps_valid_commands_whatever_floods_in_between():
+    from arena.codec import encode
+    from deploy.light_node import CommandInbox, flood_payloads
+    light, sink, clock = _light(max_rate_hz=100)
+    inbox = CommandInbox(light, light.cfg, clock=clock)
+    bad = flood_payloads()
+    taken = []
+    for i in range(50):  # 50 Hz of valid commands, 200 invalid ones between each two
+        clock.advance(0.02)
+        assert inbox.offer(encode(cmd(clock, i + 1))) == "accepted"
+        for b in bad * 15:
+            assert inbox.offer(b) != "accepted"
+        got = inbox.take()
+        taken += got
+        for c in got:
+            light.command(c)
+        light.tick()
+    assert [c.seq for c in taken] == list(range(1, 51))
+    assert light.state == "armed" and inbox.counts["bad"] == 50 * 15 * len(bad)
+    # one source over its rate: the excess is dropped before the ring
+    verdicts = [inbox.offer(encode(cmd(clock, 100 + k))) for k in range(40)]
+    assert verdicts.count("rate") > 0 and inbox.take()[-1].seq < 139
