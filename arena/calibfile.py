@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import atomic_write, atomic_write_many
+from .atomic import atomic_write
 from .errors import CalibrationFileError
-from .models import CameraModel, LampModel, ProjectorMap, TableHomography
+from .models import LENS_COEFFS, LENSES, CameraModel, LampModel, ProjectorMap, TableHomography, lens_of
 
 CALIB_VERSION = 1
 
@@ -37,8 +37,13 @@ def _kind_of(model) -> str:
     raise TypeError(f"not a calibration model: {type(model)!r}")
 
 
-def document_text(model, residuals: dict | None = None, extra: dict | None = None) -> str:
-    """The JSON text of one calibration file."""
+def save(path: str | Path, model, residuals: dict | None = None, extra: dict | None = None) -> Path:
+    """Write one model; a table calibration may carry several heights in ``extra``."""
+    return atomic_write(Path(path), dumps(model, residuals, extra))
+
+
+def dumps(model, residuals: dict | None = None, extra: dict | None = None) -> str:
+    """The document :func:`save` writes, as text (for writing several files as one)."""
     doc = {
         "kind": _kind_of(model),
         "version": CALIB_VERSION,
@@ -49,23 +54,6 @@ def document_text(model, residuals: dict | None = None, extra: dict | None = Non
     if extra:
         doc["extra"] = extra
     return json.dumps(doc, indent=2, allow_nan=False)
-
-
-def save(path: str | Path, model, residuals: dict | None = None, extra: dict | None = None) -> Path:
-    """Write one model; a table calibration may carry several heights in ``extra``."""
-    return atomic_write(Path(path), document_text(model, residuals, extra))
-
-
-def save_many(files: dict) -> list[Path]:
-    """Write calibration files that belong together (a posed camera and its table) as one:
-    ``{path: (model, residuals, extra)}``; every file's data is on disk before the first rename.
-
-    Returns
-    -------
-    list of Path
-        The paths written, in the order given.
-    """
-    return atomic_write_many({Path(p): document_text(*spec) for p, spec in files.items()})
 
 
 MAX_FILE_BYTES = 16 * 1024 * 1024
@@ -107,6 +95,18 @@ def _check_field(file, key, v, spec):
         raise CalibrationFileError(file, f"must have shape {want}, got {'x'.join(map(str, a.shape))}", key)
     if not np.all(np.isfinite(a)):
         raise CalibrationFileError(file, "holds a non-finite number", key)
+
+
+def _check_lens(file, model: dict) -> None:
+    """``model.lens`` (optional: older files are pinhole or, with 8 coefficients, rational) and its coefficient count."""
+    lens = model.get("lens")
+    if lens is not None and lens not in LENSES:
+        raise CalibrationFileError(file, f"must be one of {', '.join(LENSES)}; got {lens!r}", "model.lens")
+    lens = lens_of(lens, len(model["dist"]))
+    n = len(model["dist"])
+    if n not in LENS_COEFFS[lens] and not (lens == "rational" and n in (12, 14)):
+        raise CalibrationFileError(file, f"a {lens} lens takes {' or '.join(map(str, LENS_COEFFS[lens]))} "
+                                         f"coefficients, got {n}", "model.dist")
 
 
 def load_document(path: str | Path, kind: str | None = None) -> dict:
@@ -155,7 +155,7 @@ def parse_document(data: bytes, file: str = "<calibration>", kind: str | None = 
     model = doc.get("model")
     if not isinstance(model, dict):
         raise CalibrationFileError(file, "missing or not an object", "model")
-    extra = sorted(set(model) - set(KINDS[k][1]))
+    extra = sorted(map(str, set(model) - set(KINDS[k][1]) - ({"lens"} if k == "camera" else set())))
     if extra:
         raise CalibrationFileError(file, f"unknown field; a {k} model has {', '.join(KINDS[k][1])}",
                                    f"model.{str(extra[0])[:40]}")
@@ -163,6 +163,8 @@ def parse_document(data: bytes, file: str = "<calibration>", kind: str | None = 
         if fname not in model:
             raise CalibrationFileError(file, "missing", f"model.{fname}")
         _check_field(file, f"model.{fname}", model[fname], spec)
+    if k == "camera":
+        _check_lens(file, model)
     if not isinstance(doc.get("residuals", {}), dict):
         raise CalibrationFileError(file, "must be an object", "residuals")
     if not isinstance(doc.get("extra", {}), dict):
