@@ -231,7 +231,9 @@ def _check_model(file, kind, m):
     """Ranges a working calibration lies in, then a round trip through the model."""
     if kind in ("table", "projector"):
         H = np.asarray(m["H"], float)
-        if abs(np.linalg.det(H)) < 1e-12 or np.linalg.cond(H) > 1e12:
+        with np.errstate(all="ignore"):
+            singular = not abs(np.linalg.det(H)) >= 1e-12 or not np.linalg.cond(H) <= 1e12
+        if singular:
             raise _bad(file, "H", "is singular (not a homography)")
     if kind == "table":
         _within(file, m, "z", -10.0, 10.0)
