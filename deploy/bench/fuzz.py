@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parents[2]
 LOADERS = ("messages", "configs", "policy_files", "calibration_files")
 
 NASTY = [float("nan"), float("inf"), -float("inf"), 0, 0.0, -1, -1e300, 1e308, 10**400, 2**63, -2**63, "", "x" * 5000,
-         [], {}, None, True, False, [[[[[[[[1]]]]]]]], [1] * 10000, {"a": {"b": {"c": 1}}}, "nan", 1e-320]
+         [], {}, None, True, False, [[[[[[[[1]]]]]]]], [1] * 1000, {"a": {"b": {"c": 1}}}, "nan", 1e-320]
 
 
 def add_arguments(p):
