@@ -13,7 +13,7 @@ With no position error the push frame is aligned with the part itself.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -161,7 +161,9 @@ class PolicyController:
         seen = next((p for p in state.parts if p.id == self.part), None)
         light = None if state.light is None else np.array([state.light.x, state.light.y])
         here = self._target if self._target is not None else light
-        if state.stale or seen is None or state.n_robots == 0:
+        if state.stale:  # never a lit command on a stale state
+            return replace(self._command(state, here if here is not None else (0.0, 0.0), 0.0), stale=True)
+        if seen is None or state.n_robots == 0:
             if here is None:
                 return self._command(state, (0.0, 0.0), 0.0)
             return self._command(state, here, self.intensity if self._target is not None else 0.0)

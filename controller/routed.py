@@ -28,7 +28,7 @@ class RoutedPolicyController:
 
     def decide(self, state: ArenaState) -> LightCommand:
         cmd = self.router.decide(state)
-        if self.router.phase != "push":
+        if state.stale or self.router.phase != "push":  # a stale state gets the router's dark, stale-marked command
             self.mover.restart()
             return cmd
         pushed = self.mover.decide(state)

@@ -118,6 +118,13 @@ def zenoh_config(zc: ZenohConfig, file: str | None = None, topics: Topics | None
     def put(key, value):
         conf.insert_json5(key, json.dumps(value))
 
+    if not zc.allow_remote:  # endpoints from command-line flags are held to the same rule as the file
+        from arena.light_config import LOOPBACK_HOSTS, endpoint_host
+        for e in zc.connect + zc.listen:
+            if endpoint_host(e) not in LOOPBACK_HOSTS:
+                raise ConfigError(file, "zenoh.allow_remote", f"{e!r} is not a loopback address; set "
+                                                             "zenoh.allow_remote = true for a lab network")
+
     put("mode", zc.mode)
     if zc.connect:
         put("connect/endpoints", list(zc.connect))

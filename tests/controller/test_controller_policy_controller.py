@@ -42,7 +42,8 @@ def test_holds_without_a_part_and_darkens_at_the_goal():
     assert held.intensity == 0.0  # nothing commanded yet: stay dark
     cmd = c.decide(_state(1.0))
     lost = c.decide(_state(2.0, stale=True))
-    assert (lost.x, lost.y, lost.intensity) == (cmd.x, cmd.y, 1.0)
+    # a stale state holds the light where it was, dark, and says so
+    assert (lost.x, lost.y, lost.intensity, lost.stale) == (cmd.x, cmd.y, 0.0, True)
     done = c.decide(_state(3.0, part=(0.29, 0.0, 0.0)))
     assert done.intensity == 0.0
 
