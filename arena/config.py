@@ -135,6 +135,9 @@ class Section:
         if not all(_finite(c) and abs(c) <= 1000.0 for p in v for c in p):
             raise self.error(name, f"every corner must be two finite numbers within +-1000 m, got {_short(v)}")
         pts = tuple((float(p[0]), float(p[1])) for p in v)
+        for k, (a, b) in enumerate(zip(pts, pts[1:] + pts[:1])):
+            if len(pts) > 1 and math.hypot(a[0] - b[0], a[1] - b[1]) < 1e-9:
+                raise self.error(name, f"corner {(k + 1) % len(pts)} repeats corner {k}: every edge needs a length")
         if len(pts) >= 3:
             area = 0.5 * abs(sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(pts, pts[1:] + pts[:1])))
             if not area > 1e-6:
