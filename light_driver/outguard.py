@@ -114,20 +114,32 @@ class _DmxOut:
         self.port = None
         self.frames = 0
 
-    def write(self, slots: bytes) -> None:
+    def open(self) -> bool:
+        """Open the port ahead of need (opening it takes time the takeover does not have)."""
         import serial
-        try:
-            if self.port is None:
+        if self.port is None:
+            try:
                 self.port = serial.Serial(self.spec["port"], baudrate=250000, bytesize=8, parity="N", stopbits=2,
                                           timeout=0, write_timeout=0.5)
-            frame = self._frame(slots)
-            if self.spec["protocol"] == "enttec":
-                self.port.write(frame)
-            else:
-                self._send_open(self.port, frame, self.spec["break_us"] * 1e-6, self.spec["mab_us"] * 1e-6)
-            self.frames += 1
-        except (serial.SerialException, OSError, ValueError):
-            self.release()
+            except (serial.SerialException, OSError, ValueError):
+                self.port = None
+        return self.port is not None
+
+    def write(self, slots: bytes) -> None:
+        import serial
+        frame = self._frame(slots)
+        for _ in range(2):  # a port held since start may be stale (the adapter came back): reopen once
+            if not self.open():
+                return
+            try:
+                if self.spec["protocol"] == "enttec":
+                    self.port.write(frame)
+                else:
+                    self._send_open(self.port, frame, self.spec["break_us"] * 1e-6, self.spec["mab_us"] * 1e-6)
+                self.frames += 1
+                return
+            except (serial.SerialException, OSError, ValueError):
+                self.release()
 
     def release(self) -> None:
         if self.port is not None:
@@ -153,6 +165,7 @@ def guard_main(fd: int, spec: dict, timeout_s: float, linger_s: float) -> int:
         print(f"output guard: unknown output kind {spec.get('kind')!r}", file=sys.stderr)
         return 2
     out = _DmxOut(spec)
+    out.open()
     safe = bytes.fromhex(spec["safe"])
     period = 1.0 / float(spec.get("fps", 40.0))
     buf = bytearray()
@@ -192,9 +205,8 @@ def guard_main(fd: int, spec: dict, timeout_s: float, linger_s: float) -> int:
             if gone_at is not None and now - gone_at >= linger_s:
                 out.release()
                 return 0
-        elif out.port is not None:
-            out.release()  # the node is back: the output is its own again
-            next_write = 0.0
+        else:
+            next_write = 0.0  # the node is back: the output is its own again (the port stays open, unused)
 
 
 def main(argv=None) -> int:
