@@ -201,22 +201,6 @@ class _Phase(Observer):
         self.watch.phase = getattr(self.ctrl, "phase", "policy")
 
 
-class _ConsoleBridge(Observer):
-    """Each step to the operator console, judged on the truth like the report."""
-
-    def __init__(self, console, cfg: ArenaConfig, watch: _DemoWatch, render):
-        self.console, self.cfg, self.watch, self.render = console, cfg, watch, render
-
-    def on_tick(self, tick: Tick) -> None:
-        g = self.cfg.goal
-        img = tick.frame.image if tick.frame is not None else self.render()
-        self.console.publish(img, tick.wall.get("start", time.time()), tick.t, tick.index, tick.state, tick.command,
-                             tick.status, {
-                                 "goals": [{"part": g.part, "x": g.x, "y": g.y, "theta": g.theta}],
-                                 "errors": {g.part: {"mm": round(self.watch.e_pos * 1000, 1),
-                                                     "deg": round(math.degrees(self.watch.e_rot), 1)}}})
-
-
 class _PacedPlant:
     """The twin's physics, then the console's pacing (real time for a watcher)."""
 
@@ -277,7 +261,13 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         observers.append(recorder)
     plant = twin_plant(cfg, twin, light)
     if console is not None:
-        observers.append(_ConsoleBridge(console, cfg, watch, lambda: camera.render(twin.scene())[0]))
+        from .console.observer import ConsoleObserver
+
+        g = cfg.goal
+        observers.append(ConsoleObserver(console, info=lambda tick: {
+            "goals": [{"part": g.part, "x": g.x, "y": g.y, "theta": g.theta}],
+            "errors": {g.part: {"mm": round(watch.e_pos * 1000, 1), "deg": round(math.degrees(watch.e_rot), 1)}}},
+            render=lambda: camera.render(twin.scene())[0]))
         plant = _PacedPlant(plant, console, twin)
     wall0 = time.perf_counter()
     loop = Loop(perception, ctrl, light, plant=plant, clock=lambda: twin.time, observers=observers, strict=True)

@@ -44,7 +44,8 @@ def _report(checks, out=sys.stderr) -> None:
 
 def run_in_process(cfg, *, camera: str | None = None, controller: str | None = None, out_dir: Path | None = None,
                    record: bool | None = None, duration: float | None = None, backend: str | None = None,
-                   background=(), stop: threading.Event | None = None, observers=(), live=None) -> dict:
+                   background=(), stop: threading.Event | None = None, observers=(), live=None,
+                   console=None) -> dict:
     """The whole loop in this process; returns a summary.
 
     Parameters
@@ -57,6 +58,9 @@ def run_in_process(cfg, *, camera: str | None = None, controller: str | None = N
         Lamp-off reference frames of the board.
     live : LiveView, optional
         A Foxglove WebSocket view of the loop (:mod:`deploy.live`).
+    console : deploy.console.session.ConsoleSession, optional
+        The operator console: it steers the controller (start, pause, stop,
+        jog, choose) and its e-stop goes straight to this loop's ``SafeLight``.
     """
     from arena.light_config import light_driver_config
     from light_driver import open_light
@@ -64,7 +68,7 @@ def run_in_process(cfg, *, camera: str | None = None, controller: str | None = N
     from vision.config import camera_model
 
     from .camera import PacedSource, is_live, open_camera
-    from .controllers import make_controller
+    from .controllers import controller_names, make_controller
     from .demo import default_out_dir
     from .lab_config import lab_config
     from .loop import Loop, RealTime, TrackerPerception
@@ -102,10 +106,26 @@ def run_in_process(cfg, *, camera: str | None = None, controller: str | None = N
         pipeline.learn_background(refs)
     if live is not None:
         obs.append(live)
+    if console is not None:
+        from .console.observer import ConsoleObserver
+
+        console.attach_light(light)
+        first = [ctrl]  # the one already made is used first; a later choice makes a fresh one
+        ctrl = console.steer({n: (lambda n=n: first.pop() if first and n == name else make_controller(n, cfg))
+                              for n in controller_names()}, name, radius=cfg.light.radius,
+                             intensity=cfg.light.intensity)
+        rec_info = {"on": recorder is not None, "file": str(recorder.path) if recorder else None}
+        obs.append(ConsoleObserver(console, info=lambda tick: {"recording": rec_info}))
     loop = Loop(TrackerPerception(source, pipeline, timeout=0.5), ctrl, light,
                 plant=RealTime(light, ld.node.tick_hz), clock=time.monotonic, observers=obs, strict=False)
     stop = stop or threading.Event()
     threading.Thread(target=lambda: (stop.wait(), loop.stop()), daemon=True).start()
+    if console is not None:
+        def watch_console():
+            while not stop.wait(0.1):
+                if console.stopped:
+                    stop.set()
+        threading.Thread(target=watch_console, daemon=True).start()
     old = {}
     if threading.current_thread() is threading.main_thread():
         old = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}

@@ -10,6 +10,8 @@ from pathlib import Path
 def register(sub):
     from deploy.logs import add_logging_args
 
+    from ._console import add_console_arguments
+
     p = sub.add_parser(
         "run", help="run the loop on the table: camera, tracker, controller, light, recorder",
         description="Runs the pre-flight checks, then the whole loop: the configured camera (or --camera, a video "
@@ -29,6 +31,7 @@ def register(sub):
                    help="lamp-off reference image of the board (repeatable; in-process only)")
     p.add_argument("--live", action="store_true",
                    help="serve the loop to Foxglove over WebSocket (lab.live_host:live_port, loopback by default)")
+    add_console_arguments(p, twin=False)
     add_logging_args(p)
     p.set_defaults(func=run)
 
@@ -44,6 +47,9 @@ def run(args) -> int:
     cfg = load_config(args.config)
     record = False if args.no_record else None
     if args.nodes:
+        if args.console:
+            raise ConfigError(None, "--console", "serves the in-process loop; run without --nodes, or watch the "
+                                                 "nodes with --live in Foxglove")
         if args.background:
             raise ConfigError(None, "--background", "with --nodes give the reference to the camera node")
         out = run_nodes(args.config, cfg, camera=args.camera, controller=args.controller, out_dir=args.out,
@@ -63,9 +69,13 @@ def run(args) -> int:
             from deploy.live import LiveView
 
             live = LiveView(cfg, host=lab.live_host, port=lab.live_port)
+        from ._console import open_console
+
         try:
-            out = run_in_process(cfg, camera=args.camera, controller=args.controller, out_dir=args.out,
-                                 record=record, duration=args.duration, background=refs, live=live)
+            with open_console(args, cfg) as console:
+                out = run_in_process(cfg, camera=args.camera, controller=args.controller, out_dir=args.out,
+                                     record=record, duration=args.duration, background=refs, live=live,
+                                     console=console)
         finally:
             if live is not None:
                 live.close()

@@ -250,3 +250,64 @@ def test_tls_with_client_certificates(cfg, tmp_path):
     with pytest.raises(ConfigError, match="console.tls_cert.*cannot load"):
         ConsoleServer(ConsoleHub(), cfg, camera_model(cfg),
                       ConsoleConfig(port=0, tls_cert=f"{d}/nope.crt", tls_key=f"{d}/nope.key")).start()
+
+
+def test_console_on_the_table_loop_with_a_recorded_video(tmp_path):
+    """``kbarena run --console`` in process: a recorded video in place of the camera, the
+    projector backend headless; a viewer sees the frames and the console's e-stop reaches the light."""
+    import threading
+
+    from arena import calibfile
+    from arena.config import load_config
+    from arena.models import ProjectorMap
+    from deploy.console.session import ConsoleSession
+    from deploy.lab import run_in_process
+    from deploy.vision_scenarios import Scenario, write_clip
+
+    scen = {"name": "lab", "table": {"width": 0.5, "height": 0.4},
+            "robots": {"count": 8, "spawn_x": -0.1, "spawn_y": 0.0, "spawn_spread": 0.05},
+            "light": {"radius": 0.08, "x": -0.1, "y": 0.0, "profile": "gaussian"},
+            "parts": [{"id": 0, "shape": "square", "size": 0.1, "x": 0.05, "y": 0.0, "marker": 2}],
+            "goal": {"part": 0, "x": 0.15, "y": 0.0},
+            "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2, "fps": 10}}
+    video, ref, conf, _ = write_clip(Scenario("lab", scen, frames=30), tmp_path, seed=5)
+    calibfile.save(conf.parent / "projector.json",
+                   ProjectorMap(np.array([[800.0, 0, 400], [0, -800.0, 300], [0, 0, 1]]), 800, 600))
+    conf.write_text(conf.read_text() + '\n[light_driver]\nbackend = "projector"\n'
+                    '[light_driver.projector]\nmap = "projector.json"\nheadless = true\n')
+    cfg = load_config(conf)
+    session = ConsoleSession(cfg, camera_model(cfg), None, ConsoleConfig(port=0, fps=30), speed=float("inf"))
+    session.start()
+    out = {}
+    th = threading.Thread(target=lambda: out.update(run_in_process(cfg, camera=str(video), record=False,
+                                                                    console=session)))
+    th.start()
+    try:
+        async def watch():
+            async with aiohttp.ClientSession() as s:
+                async with s.ws_connect(session.server.url + "ws") as ws:
+                    frames, estopped = [], False
+                    while len(frames) < 12:
+                        msg = await ws.receive(timeout=20)
+                        if msg.type == aiohttp.WSMsgType.TEXT:
+                            m = json.loads(msg.data)
+                            if m["type"] == "frame":
+                                frames.append(m)
+                        elif msg.type == aiohttp.WSMsgType.BINARY:
+                            await ws.send_str('{"type":"ack"}')
+                            if len(frames) == 6 and not estopped:
+                                await ws.send_str('{"type":"control","action":"estop","operator":"lab"}')
+                                estopped = True
+                        else:
+                            break
+                    return frames
+        frames = asyncio.run(watch())
+    finally:
+        th.join(60)
+        session.close()
+    assert not th.is_alive()
+    assert out["errors"] == 0 and out["steps"] >= 12
+    assert max(f["robots_seen"] for f in frames) >= 6
+    assert frames[0]["image"]["width"] == 560 and frames[0]["controller"] == "baseline"
+    assert frames[-1]["light_status"]["state"] == "estop"
+    assert out["light"] == "estop"
