@@ -51,6 +51,8 @@ class AssembleOptions:
     video_fps: float = 15.0
     quiet: bool = False
     trace: bool = True
+    # A live operator console (deploy.console.session.ConsoleSession), or None.
+    console: object | None = None
 
 
 def arena_for_plan(base: ArenaConfig, plan: AssemblyPlan, model: str | None = None) -> ArenaConfig:
@@ -139,6 +141,20 @@ class _AssemblyWatch(Observer):
         self.progress(tick.t, f"assemble: t = {tick.t:5.0f} s  {self.ctrl.phase}  worst part {worst * 1000:4.0f} mm")
 
 
+def _console_info(plan: AssemblyPlan, ctrl: AssemblyController, watch: _AssemblyWatch) -> dict:
+    """The plan's waypoints (the current one marked), the A* path and each part's error, for the console."""
+    now = ctrl.waypoint
+    path = ctrl.path()
+    finals = list(plan.final_waypoints().values())
+    goals = [{"part": w.part, "x": w.x, "y": w.y, "theta": w.theta, "current": w == now} for w in finals]
+    if now is not None and now not in finals:
+        goals.append({"part": now.part, "x": now.x, "y": now.y, "theta": now.theta, "current": True})
+    return {"goals": goals,
+            "path": [] if path is None else [[float(p[0]), float(p[1])] for p in path],
+            "errors": {pid: {"mm": round(e[0] * 1000, 1), "deg": round(math.degrees(e[1]), 1)}
+                       for pid, e in watch.errors.items()}}
+
+
 def run_assembly(base: ArenaConfig, plan: AssemblyPlan, opts: AssembleOptions) -> dict:
     """Run ``plan`` on the twin on the one loop; writes report.json, trace.csv
     and assemble.mp4 into ``opts.out_dir`` and returns the report."""
@@ -148,9 +164,16 @@ def run_assembly(base: ArenaConfig, plan: AssemblyPlan, opts: AssembleOptions) -
     twin = Twin(cfg, seed=seed)
     ctrl = assembly_controller(cfg, plan, pusher)
     light = twin_light(cfg, twin)
+    console = opts.console
+    steered = ctrl
+    if console is not None:
+        console.use_config(cfg)
+        console.attach_light(light)
+        steered = console.steer({pusher: lambda: ctrl}, pusher, radius=cfg.light.radius,
+                                intensity=cfg.light.intensity)
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     camera = None
-    if opts.video or opts.state == "tracker":
+    if opts.video or opts.state == "tracker" or console is not None:
         from sim.camera import SyntheticCamera
 
         camera = SyntheticCamera.from_config(cfg, seed=seed)
@@ -172,10 +195,19 @@ def run_assembly(base: ArenaConfig, plan: AssemblyPlan, opts: AssembleOptions) -
                              end_text=lambda: "assembled" if watch.assembled() else "not assembled",
                              decorate=_plan_layer(camera.model, plan, ctrl))
         observers.append(video)
+    plant = twin_plant(cfg, twin, light)
+    if console is not None:
+        from .console.observer import ConsoleObserver
+        from .demo import _PacedPlant
+
+        observers.append(ConsoleObserver(console, info=lambda tick: _console_info(plan, ctrl, watch),
+                                         render=lambda: camera.render(twin.scene())[0]))
+        plant = _PacedPlant(plant, console, twin)
     wall0 = time.perf_counter()
-    loop = Loop(perception, ctrl, light, plant=twin_plant(cfg, twin, light), clock=lambda: twin.time,
+    loop = Loop(perception, steered, light, plant=plant, clock=lambda: twin.time,
                 observers=observers, strict=True)
-    result = loop.run(until=lambda tick: ctrl.done or tick.t >= plan.time_limit)
+    result = loop.run(until=lambda tick: ctrl.done or tick.t >= plan.time_limit
+                      or (console is not None and console.stopped))
     progress.close()
     success = ctrl.done and watch.assembled()
     errors = watch.errors

@@ -7,6 +7,8 @@ from pathlib import Path
 from arena.config import load_config
 from arena.errors import ConfigError
 
+from ._console import add_console_arguments, open_console
+
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "demo.toml"
 PLAN_DIR = Path(__file__).resolve().parent.parent / "plans"
 
@@ -45,6 +47,7 @@ def register(sub):
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<timestamp>)")
     p.add_argument("--no-video", action="store_true", help="skip rendering the video")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_console_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -56,8 +59,10 @@ def run(args) -> int:
     cfg = load_config(args.config)
     plan = load_plan(resolve_plan(args.plan), cfg.table)
     out = args.out or default_out_dir()
-    r = run_assembly(cfg, plan, AssembleOptions(out_dir=out, seed=args.seed, model=args.model, pusher=args.pusher,
-                                                state=args.state, video=not args.no_video, quiet=args.quiet))
+    with open_console(args, cfg) as console:
+        r = run_assembly(cfg, plan, AssembleOptions(out_dir=out, seed=args.seed, model=args.model,
+                                                    pusher=args.pusher, state=args.state, video=not args.no_video,
+                                                    quiet=args.quiet, console=console))
     verdict = f"assembled in {r['time_s']:.0f} s" if r["success"] else f"NOT assembled after {r['sim_time_s']:.0f} s"
     print(f"assemble: {r['plan']} with {r['robots']} robots ({r['robot_model']}, {r['pusher']} pusher) {verdict} "
           f"of arena time; worst part {r['max_position_error_mm']:.0f} mm, {r['max_heading_error_deg']:.1f} deg; "

@@ -48,6 +48,11 @@ class ConsoleSession:
         self._paused_at: float | None = None
         self.robots = _ohc_agent(cfg, self.hub)
 
+    def use_config(self, cfg: ArenaConfig) -> None:
+        """The arena the run really uses (an assembly plan brings its own parts)."""
+        self.cfg = cfg
+        self.server.cfg = cfg
+
     def attach_light(self, light) -> None:
         """The running ``SafeLight``: the e-stop button calls its ``estop`` directly."""
         self.light = light
