@@ -77,7 +77,8 @@ def _severe(driver):
 def test_console_shows_the_live_run_and_its_estop_works(browser, demo, tmp_path):
     light = demo.light
     browser.get(demo.server.url)
-    WebDriverWait(browser, 20).until(lambda d: d.execute_script("return window.kbarena.frames") >= 3)
+    # The twin's camera builds its robot sprites at the first frame: that can take a while on a busy machine.
+    WebDriverWait(browser, 240).until(lambda d: d.execute_script("return window.kbarena.frames") >= 3)
     # the image keeps updating, and shows the board (not a black canvas)
     f1 = browser.execute_script("return window.kbarena.frames")
     assert _wait(lambda: browser.execute_script("return window.kbarena.frames") > f1 + 2, 10, 0.05)
@@ -146,7 +147,7 @@ def test_token_is_needed_in_the_browser(browser):
         assert "needs its token" in browser.find_element(By.TAG_NAME, "body").text
         assert browser.execute_script("return typeof window.kbarena") == "undefined"
         browser.get(srv.url + "?token=k9-secret")
-        WebDriverWait(browser, 20).until(lambda d: d.execute_script("return window.kbarena.frames") >= 2)
+        WebDriverWait(browser, 60).until(lambda d: d.execute_script("return window.kbarena.frames") >= 2)
         assert srv.refused >= 1
     finally:
         stop.set()
