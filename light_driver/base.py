@@ -52,6 +52,16 @@ class LightDriver(abc.ABC):
     def poll(self, now: float) -> None:
         """Called every tick from the owning loop (window events, housekeeping)."""
 
+    def guard_spec(self) -> dict | None:
+        """How a separate guard process can black this output out when the owning
+        process is killed or frozen (see ``outguard``), or None when the
+        hardware has a dead-man of its own (a CAN lamp's command timeout)."""
+        return None
+
+    def guard_safe(self) -> bytes | None:
+        """The guard's fallback output if it changed since the last call, else None."""
+        return None
+
     def close(self) -> None:
         """Go safe, make sure the safe state reached the hardware, release it."""
         self.go_safe(0.0)
@@ -65,6 +75,15 @@ class LightDriver(abc.ABC):
 
 _BACKENDS: dict[str, Callable[..., LightDriver]] = {}
 
+# Backend name -> the module that registers it, imported only when the name is
+# asked for: a lamp node on CAN never imports pygame, a projector node never cantools.
+BACKEND_MODULES = {
+    "projector": "light_driver.projector",
+    "dmx": "light_driver.dmx",
+    "can": "light_driver.can_lamp",
+    "twin": "light_driver.twin",
+}
+
 
 def register_backend(name: str):
     def deco(factory):
@@ -74,10 +93,13 @@ def register_backend(name: str):
 
 
 def backend_names() -> tuple[str, ...]:
-    return tuple(sorted(_BACKENDS))
+    return tuple(sorted(set(_BACKENDS) | set(BACKEND_MODULES)))
 
 
 def backend_factory(name: str, file: str | None = None) -> Callable[..., LightDriver]:
+    if name not in _BACKENDS and name in BACKEND_MODULES:
+        import importlib
+        importlib.import_module(BACKEND_MODULES[name])
     try:
         return _BACKENDS[name]
     except KeyError:
