@@ -20,8 +20,9 @@ leaving the controller (``to_command``) and to the backend applying it
 - ``recorder`` (JPEG frames) and ``recorder_raw`` (raw pixels): 1920x1080
   frames and states fed at 30 fps for ``--recorder-seconds``: frames
   dropped, the writer's largest backlog, the per-frame cost in the loop's
-  thread (JPEG encode + decode, or nothing for raw), and whether it kept up
-  (nothing dropped, fed in real time).
+  thread (JPEG encode + decode, or nothing for raw), how long the writer
+  took to drain after the last frame (``drain_s``), and whether it kept up
+  (nothing dropped, fed in real time, drained within a second).
 """
 from __future__ import annotations
 
@@ -286,12 +287,16 @@ def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg"):
         cost.append(dt * 1000)
         late += dt > 1 / 30.0
     t_fed = time.monotonic() - t0
+    c0 = time.monotonic()
     rec.close()
+    drain = time.monotonic() - c0
     size = (Path(tmp.name) / "run.mcap").stat().st_size
     tmp.cleanup()
     return {"mode": mode, "fps": 30, "frames": n, "dropped": rec.dropped, "max_backlog": rec.max_backlog,
             "frame_cost_ms": _stats(cost), "frames_over_33ms": int(late),
-            "kept_up": rec.dropped == 0 and t_fed <= seconds + 0.5, "mb_per_s": round(size / 1e6 / seconds, 1)}
+            "drain_s": round(drain, 2),
+            "kept_up": rec.dropped == 0 and t_fed <= seconds + 0.5 and drain <= 1.0,
+            "mb_per_s": round(size / 1e6 / seconds, 1)}
 
 
 def run(args) -> dict:
