@@ -209,8 +209,9 @@ def encode_jpeg(image: np.ndarray, quality: int = 90) -> bytes:
 
 
 def decode_image(msg) -> np.ndarray:
-    """A RawImage or CompressedImage back to the BGR (or grey) array."""
-    if isinstance(msg, RawImage):
+    """A RawImage or CompressedImage back to the BGR (or grey) array (also the
+    classes a reader builds from the file's own schema)."""
+    if msg.DESCRIPTOR.full_name == "foxglove.RawImage":
         ch = 1 if msg.encoding == "mono8" else 3
         a = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.step)[:, :msg.width * ch]
         return a.reshape(msg.height, msg.width, ch) if ch == 3 else a.reshape(msg.height, msg.width)

@@ -29,7 +29,9 @@ front of the tracker (:meth:`RunRecorder.wrap`): each frame is JPEG-encoded for
 the file and the tracker is handed the *decoded* JPEG -- what an MJPEG camera
 delivers -- so replay decodes the same bytes to the same pixels and gets the
 same states. ``frames="raw"`` records the pixels themselves (exact, about 6 MB
-a 1080p frame). Chunks are not compressed further: JPEG does not shrink and
+a 1080p frame). ``frames="jpeg_async"`` leaves the loop's path alone: the
+tracker gets the raw frame and the writer thread encodes the JPEG, so the
+recording is small and costs the loop nothing, but a replay only comes close. Chunks are not compressed further: JPEG does not shrink and
 camera noise defeats lz4/zstd on raw pixels.
 
 **Surviving a kill.** The file is written by one thread that finishes the
@@ -58,7 +60,7 @@ from .loop import Observer, Tick
 
 log = logging.getLogger("kbarena.recorder")
 
-FRAME_MODES = ("jpeg", "raw")
+FRAME_MODES = ("jpeg", "raw", "jpeg_async")
 JSON_TOPICS = {"/arena/state": "ArenaState", "/light/command": "LightCommand", "/light/status": "LightStatus",
                "/estop": "EStop", "/heartbeat": "Heartbeat"}
 PROFILE = "kbarena"
@@ -116,7 +118,7 @@ class RunRecorder(Observer):
     camera : CameraModel, optional
         The tracker's camera model: attached exactly, and used to draw the
         annotations over the image.
-    frames : {"jpeg", "raw"}
+    frames : {"jpeg", "raw", "jpeg_async"}
     meta : dict
         Extra ``run`` metadata (controller name, state source ...).
     flush_every : float
@@ -257,6 +259,13 @@ class RunRecorder(Observer):
             msg = fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality), ts)
             self._put(self._proto, topic, t, msg, frame=True)
             return fm.decode_image(msg)
+        if self.frames_mode == "jpeg_async":
+            # Encoded by the writer thread (OpenCV releases the GIL): nothing
+            # in the loop's path, but the tracker saw the raw pixels, so a
+            # replay is close to the run rather than identical.
+            self._put(lambda: self._proto(topic, t, fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality),
+                                                                        ts)), frame=True)
+            return image
         self._put(lambda: self._proto(topic, t, fm.raw_image(image, ts)), frame=True)
         return image
 

@@ -17,7 +17,8 @@ leaving the controller (``to_command``) and to the backend applying it
   command reaches a subscriber here (an upper bound of its leaving), and
   ``to_backend`` when the light node's ``SafeLight`` has handed it to the
   backend.
-- ``recorder`` (JPEG frames) and ``recorder_raw`` (raw pixels): 1920x1080
+- ``recorder`` (JPEG frames), ``recorder_raw`` (raw pixels) and
+  ``recorder_jpeg_async`` (JPEG encoded by the writer thread): 1920x1080
   frames and states fed at 30 fps for ``--recorder-seconds``: frames
   dropped, the writer's largest backlog, the per-frame cost in the loop's
   thread (JPEG encode + decode, or nothing for raw), how long the writer
@@ -325,6 +326,8 @@ def run(args) -> dict:
     out["recorder"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg")
     _say(f"recorder, raw frames: {args.recorder_seconds:g} s of 30 fps frames")
     out["recorder_raw"] = _recorder(cfg, camera, frames, args.recorder_seconds, "raw")
+    _say(f"recorder, JPEG in the writer thread: {args.recorder_seconds:g} s of 30 fps frames")
+    out["recorder_jpeg_async"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg_async")
     out["goals"] = {"in_process_p99_ms": 20, "nodes_p99_ms": 30}
     out["machine"] = "shared: 2 cores, other jobs running"
     return out

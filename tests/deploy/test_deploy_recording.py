@@ -188,3 +188,27 @@ def test_a_recording_whose_writer_was_killed_reads_back(tmp_path):
     assert topics.count("/camera/image") >= flushed[-1] // 2 - 1
     states = [m for t, _, m in msgs if t == "/arena/state"]
     assert [s.seq for s in states] == list(range(len(states)))
+
+
+@pytest.mark.parametrize("mode", ["raw", "jpeg", "jpeg_async"])
+def test_each_frame_mode_records_what_the_tracker_saw(tmp_path, mode):
+    from arena.config import ArenaConfig
+    from deploy.recorder import RunRecorder
+
+    rng = np.random.default_rng(1)
+    ramp = np.add.outer(np.arange(60), np.arange(80))[..., None] * np.array([1.0, 1.5, 2.0]) + 20
+    base = np.clip(ramp + rng.normal(0, 2, (60, 80, 3)), 0, 255).astype(np.uint8)
+    rec = RunRecorder(tmp_path / "f.mcap", ArenaConfig(), frames=mode)
+    handed = [rec.frame(base, k * 100_000_000) for k in range(3)]
+    rec.close()
+    assert validate_mcap(tmp_path / "f.mcap")["/camera/image"] == 3
+    from deploy.runfile import McapFrameSource
+
+    back = [f.image for f in McapFrameSource(tmp_path / "f.mcap", check_frozen=False)]
+    assert len(back) == 3
+    for h, b in zip(handed, back):
+        if mode == "jpeg_async":
+            # The tracker saw the raw frame; the file holds its JPEG.
+            assert h is base and np.abs(b.astype(int) - base).mean() < 4
+        else:
+            np.testing.assert_array_equal(h, b)
