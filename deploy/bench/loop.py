@@ -301,9 +301,7 @@ def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg"):
 
 
 def run(args) -> dict:
-    import cv2
-
-    cv2.setNumThreads(1)
+    # OpenCV keeps its default threads in every case, as the nodes do.
     n = int(args.frames)
     _say(f"rendering {min(n, 30)} frames, 1920x1080, {args.robots} robots")
     cfg, camera, reference, frames = _scene(args.robots, args.seed, min(n, 30))
