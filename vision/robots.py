@@ -234,27 +234,27 @@ _RHO = np.arange(0.55, 1.5, 1.0 / 20.0).astype(np.float32)   # ray samples, in r
 def _fit_circle(e, valid, cos, sin, r0, free_radius):
     """Least squares on e_k = r + dx cos_k + dy sin_k (r fixed to r0 unless free)."""
     w = valid.astype(np.float64)
+    ew = np.where(valid, e, 0.0)
+    c = np.broadcast_to(cos, w.shape)
+    s_ = np.broadcast_to(sin, w.shape)
+    wc, ws = w * c, w * s_
+    S1, Sc, Ss = w.sum(1), wc.sum(1), ws.sum(1)
+    Scc, Scs, Sss = (wc * c).sum(1), (wc * s_).sum(1), (ws * s_).sum(1)
+    be, bc, bs = ew.sum(1), (ew * c).sum(1), (ew * s_).sum(1)
     if free_radius:
-        A = np.stack([np.ones_like(cos * w), np.broadcast_to(cos, w.shape), np.broadcast_to(sin, w.shape)], -1)
-        Aw = A * w[..., None]
-        M = np.einsum("nki,nkj->nij", Aw, A)
-        b = np.einsum("nki,nk->ni", Aw, np.where(valid, e, 0.0))
+        M = np.stack([np.stack([S1, Sc, Ss], -1), np.stack([Sc, Scc, Scs], -1), np.stack([Ss, Scs, Sss], -1)], -2)
         det = np.linalg.det(M)
-        good = det > 1e-6 * np.maximum(w.sum(1), 1) ** 3
+        good = det > 1e-6 * np.maximum(S1, 1) ** 3
         M[~good] = np.eye(3)
-        x = np.linalg.solve(M, b[..., None])[..., 0]
+        x = np.linalg.solve(M, np.stack([be, bc, bs], -1)[..., None])[..., 0]
         return x[:, 1], x[:, 2], np.where(good, x[:, 0], r0), good
-    res = np.where(valid, e - r0[:, None], 0.0)
-    a11 = (w * cos * cos).sum(1)
-    a12 = (w * cos * sin).sum(1)
-    a22 = (w * sin * sin).sum(1)
-    b1 = (w * res * cos).sum(1)
-    b2 = (w * res * sin).sum(1)
-    det = a11 * a22 - a12 * a12
-    good = det > 0.05 * np.maximum(w.sum(1), 1) ** 2 / 4
+    b1 = bc - r0 * Sc
+    b2 = bs - r0 * Ss
+    det = Scc * Sss - Scs * Scs
+    good = det > 0.05 * np.maximum(S1, 1) ** 2 / 4
     with np.errstate(divide="ignore", invalid="ignore"):
-        dx = np.where(good, (a22 * b1 - a12 * b2) / det, 0.0)
-        dy = np.where(good, (a11 * b2 - a12 * b1) / det, 0.0)
+        dx = np.where(good, (Sss * b1 - Scs * b2) / det, 0.0)
+        dy = np.where(good, (Scc * b2 - Scs * b1) / det, 0.0)
     return dx, dy, r0.copy(), good
 
 
@@ -267,7 +267,7 @@ def edge_points(sample, uv: np.ndarray, radius: np.ndarray, rays: int):
     # Above the board level is a lit LED, glare or a glossy battery: clipped,
     # so only the step from the dark PCB up to the board counts (the board
     # itself may be brighter under the lamp).
-    top = np.maximum(np.percentile(P[..., _RHO >= 1.2], 75, axis=(1, 2)), 1.0)
+    top = np.maximum(P[..., _RHO >= 1.2].mean(axis=(1, 2)), 1.0)
     P = np.minimum(P, 1.05 * top[:, None, None])
     # Smooth along the ray a little, then the step over two samples.
     d = P[..., 2:] - P[..., :-2]                                           # centred at j + 1
@@ -300,13 +300,14 @@ def refine_centres(sample, uv: np.ndarray, radius: np.ndarray, rays: int = 32, m
     for it in range(iters):
         e, h, cos, sin = edge_points(sample, uv, radius, rays)
         # Rays into a touching neighbour or its shadow show a weak step, or none.
-        hmax = np.percentile(h, 75, axis=1, keepdims=True)
+        q = (3 * h.shape[1]) // 4
+        hmax = np.partition(h, q, axis=1)[:, q:q + 1]
         valid = h > 0.35 * hmax
         r0 = radius.astype(np.float64)
         # Iteratively reweighted: rays whose step is an LED's glow, a clip or
         # a neighbour drop out as the tolerance tightens.
         use = valid
-        for tol in (0.3, 0.15, 0.08):
+        for tol in ((0.3, 0.15, 0.08) if it == 0 else (0.15, 0.08)):
             dx, dy, rr, good = _fit_circle(e, use, cos, sin, r0, free_radius=True)
             rr = np.clip(rr, 0.75 * r0, 1.25 * r0)
             res = e - (rr[:, None] + dx[:, None] * cos + dy[:, None] * sin)
@@ -418,19 +419,27 @@ def _painted(sample, uv_found, r_found):
     return painted
 
 
-def _detect_round(rel, sample, p, mask, radius_ref, found):
+def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None):
     """One round of votes, peaks, fits and checks; peaks next to robots of
-    earlier rounds only, and not on them."""
+    earlier rounds only, and not on them. ``roi`` (x0, y0, x1, y1): vote
+    only there (detection pixels)."""
     R = float(p.radius)
     f = p.ref_factor
+    x0, y0 = 0, 0
+    if roi is not None:
+        x0, y0, x1, y1 = roi
+        rel = rel[y0:y1, x0:x1]
+        mask = None if mask is None else mask[y0:y1, x0:x1]
     score = vote(rel, R, p.radius_tolerance, p.min_edge)
     # Inside a cluster only the arcs facing robots already painted out vote:
     # a robot there needs less support, and must sit a diameter from one.
     u, v = find_peaks(score, R, p.min_support * (0.4 if found else 1.0), mask)
     if len(u) == 0:
         return None
+    s0 = score[v, u]
+    u, v = u + x0, v + y0
     uv = np.stack([u, v], 1).astype(np.float64)
-    s = score[v, u].astype(np.float64)
+    s = s0.astype(np.float64)
     keep = merge_close(uv, s, 1.0 * R)
     uv, s = uv[keep] * f + (f - 1) / 2.0, s[keep]
     if found:
@@ -513,8 +522,10 @@ def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorPara
             return _ring_samples(ref_rel, uv_, r_, rho, angles)
     found = []
     rel_k = rel
+    roi = None
+    H, W = rel.shape
     for k in range(max(1, p.peel_rounds + 1)):
-        got = _detect_round(rel_k, sample, p, mask, radius_ref, found)
+        got = _detect_round(rel_k, sample, p, mask, radius_ref, found, roi)
         if got is None:
             break
         found.append(got)
@@ -522,14 +533,18 @@ def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorPara
             break
         # Peel: paint the robots found as bare board. A robot packed inside a
         # cluster shows no edge against its neighbours; once they are
-        # painted out its outline stands against "board" and votes.
+        # painted out its outline stands against "board" and votes -- in a
+        # box around the robots with a dark neighbour only.
         uv_det = (got[0] - (f - 1) / 2.0) / f
         near = _has_dark_neighbour(rel_k, uv_det, R)
         if not near.any():
             break
-        rel_k = rel_k.copy()
-        all_uv = np.concatenate([g[0] for g in found])
-        for (x, y) in (all_uv - (f - 1) / 2.0) / f:
+        lo = np.floor(uv_det[near].min(0) - 3.5 * R).astype(int)
+        hi = np.ceil(uv_det[near].max(0) + 3.5 * R).astype(int) + 1
+        roi = (max(lo[0], 0), max(lo[1], 0), min(hi[0], W), min(hi[1], H))
+        if k == 0:
+            rel_k = rel_k.copy()
+        for (x, y) in uv_det:
             cv2.circle(rel_k, (int(round(x * 16)), int(round(y * 16))), int(round((R + 0.7) * 16)), 1.0, -1,
                        cv2.LINE_8, shift=4)
     if not found:
