@@ -1,0 +1,7 @@
+"""Suite-wide test settings."""
+from hypothesis import settings
+
+# Hypothesis' per-example deadline is a wall-clock limit: on a busy machine it
+# fails tests whose logic is fine. Property tests here check results, not time.
+settings.register_profile("kbarena", deadline=None)
+settings.load_profile("kbarena")
