@@ -82,7 +82,8 @@ def test_baseline_holds_the_light_when_the_part_is_not_seen():
 @pytest.mark.slow
 def test_demo_loop_on_the_tracker_reaches_goal(tmp_path):
     cfg = load_config(DEFAULT_CONFIG)
-    report = run_demo(cfg, DemoOptions(out_dir=tmp_path, video=False, quiet=True, state="tracker"))
+    report = run_demo(cfg, DemoOptions(out_dir=tmp_path, video=False, quiet=True, state="tracker",
+                                       record=False))  # recording is tested on its own; here it would only cost time
     assert report["success"], report
     tr = report["tracking"]
     assert tr["frames_without_part"] == 0
