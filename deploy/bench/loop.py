@@ -17,11 +17,13 @@ leaving the controller (``to_command``) and to the backend applying it
   command reaches a subscriber here (an upper bound of its leaving), and
   ``to_backend`` when the light node's ``SafeLight`` has handed it to the
   backend.
-- ``recorder`` (JPEG frames) and ``recorder_raw`` (raw pixels): 1920x1080
+- ``recorder`` (JPEG frames), ``recorder_raw`` (raw pixels) and
+  ``recorder_jpeg_async`` (JPEG encoded by the writer thread): 1920x1080
   frames and states fed at 30 fps for ``--recorder-seconds``: frames
   dropped, the writer's largest backlog, the per-frame cost in the loop's
-  thread (JPEG encode + decode, or nothing for raw), and whether it kept up
-  (nothing dropped, fed in real time).
+  thread (JPEG encode + decode, or nothing for raw), how long the writer
+  took to drain after the last frame (``drain_s``), and whether it kept up
+  (nothing dropped, fed in real time, drained within a second).
 """
 from __future__ import annotations
 
@@ -286,18 +288,20 @@ def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg"):
         cost.append(dt * 1000)
         late += dt > 1 / 30.0
     t_fed = time.monotonic() - t0
+    c0 = time.monotonic()
     rec.close()
+    drain = time.monotonic() - c0
     size = (Path(tmp.name) / "run.mcap").stat().st_size
     tmp.cleanup()
     return {"mode": mode, "fps": 30, "frames": n, "dropped": rec.dropped, "max_backlog": rec.max_backlog,
             "frame_cost_ms": _stats(cost), "frames_over_33ms": int(late),
-            "kept_up": rec.dropped == 0 and t_fed <= seconds + 0.5, "mb_per_s": round(size / 1e6 / seconds, 1)}
+            "drain_s": round(drain, 2),
+            "kept_up": rec.dropped == 0 and t_fed <= seconds + 0.5 and drain <= 1.0,
+            "mb_per_s": round(size / 1e6 / seconds, 1)}
 
 
 def run(args) -> dict:
-    import cv2
-
-    cv2.setNumThreads(1)
+    # OpenCV keeps its default threads in every case, as the nodes do.
     n = int(args.frames)
     _say(f"rendering {min(n, 30)} frames, 1920x1080, {args.robots} robots")
     cfg, camera, reference, frames = _scene(args.robots, args.seed, min(n, 30))
@@ -320,6 +324,8 @@ def run(args) -> dict:
     out["recorder"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg")
     _say(f"recorder, raw frames: {args.recorder_seconds:g} s of 30 fps frames")
     out["recorder_raw"] = _recorder(cfg, camera, frames, args.recorder_seconds, "raw")
+    _say(f"recorder, JPEG in the writer thread: {args.recorder_seconds:g} s of 30 fps frames")
+    out["recorder_jpeg_async"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg_async")
     out["goals"] = {"in_process_p99_ms": 20, "nodes_p99_ms": 30}
     out["machine"] = "shared: 2 cores, other jobs running"
     return out
