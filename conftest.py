@@ -1,4 +1,8 @@
-"""Suite-wide test settings."""
+"""Suite-wide test settings.
+
+At the repository root, not in tests/: a conftest in tests/ would put tests/ on
+sys.path, where tests/vision, tests/light_driver ... shadow the real packages.
+"""
 from hypothesis import settings
 
 # Hypothesis' per-example deadline is a wall-clock limit: on a busy machine it
