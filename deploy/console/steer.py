@@ -98,17 +98,20 @@ class SteeredController:
                 elif choice not in self.choices:
                     self.hub.event(f"no controller called {choice!r}", "arena")
 
-    def _cmd(self, state: ArenaState, x: float, y: float, intensity: float, radius: float) -> LightCommand:
+    def _cmd(self, state: ArenaState, x: float, y: float, intensity: float, radius: float,
+             source: str = "", stale: bool = False) -> LightCommand:
+        # A stale state marks every command, hold and jog included: the light never lights on one.
         self.seq += 1
         return LightCommand(stamp=float(state.stamp), seq=self.seq, x=float(x), y=float(y),
-                            intensity=float(intensity), radius=float(radius))
+                            intensity=float(intensity), radius=float(radius), source=source,
+                            stale=bool(stale or state.stale))
 
     def decide(self, state: ArenaState) -> LightCommand:
         self._apply()
         last = self._last
         if self.mode == "running":
             inner = self.inner.decide(state)
-            cmd = self._cmd(state, inner.x, inner.y, inner.intensity, inner.radius)
+            cmd = self._cmd(state, inner.x, inner.y, inner.intensity, inner.radius, inner.source, inner.stale)
         elif self.mode == "jog" and self._jog is not None:
             cmd = self._cmd(state, *self._jog, self.intensity, self.radius)
         elif self.mode == "paused" and last is not None:

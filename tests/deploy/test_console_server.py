@@ -311,3 +311,18 @@ def test_console_on_the_table_loop_with_a_recorded_video(tmp_path):
     assert frames[0]["image"]["width"] == 560 and frames[0]["controller"] == "baseline"
     assert frames[-1]["light_status"]["state"] == "estop"
     assert out["light"] == "estop"
+
+
+def test_steering_marks_commands_on_a_stale_state():
+    hub = ConsoleHub()
+
+    class Inner:
+        def decide(self, state):
+            return LightCommand(state.stamp, 1, 0.3, 0.2, 0.0, 0.2, source="ctl", stale=state.stale)
+
+    ctrl = SteeredController(hub, {"a": Inner}, "a")
+    c = ctrl.decide(_state(0.1, stale=True))
+    assert c.stale and c.source == "ctl"
+    hub.control("jog", "op", x=0.0, y=0.0)
+    assert ctrl.decide(_state(0.2, stale=True)).stale
+    assert not ctrl.decide(_state(0.3)).stale
