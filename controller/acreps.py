@@ -122,7 +122,7 @@ def learn_policy(pool: Transitions, behaviour: GPPolicy, cfg: TrainConfig, rng: 
     phi = np.exp(-0.5 * (ow * (d_light + other_distances(pool.actions, c_actions, bw.action)) + sw * d_sw))
     d_sw_next = swarm_distances(pool.next_states, c_states, bw, spec)
     d_light_next = other_distances(pool.next_states.light, c_states.light, bw.light)
-    next_actions = behaviour.sample_actions(pool.next_states, ac.next_actions, rng)
+    next_actions = behaviour.sample_actions(pool.next_states, ac.next_actions, rng, clip=False)
     phi_next = np.zeros_like(phi)
     for a in next_actions:  # the swarm distance is shared by all sampled actions
         phi_next += np.exp(-0.5 * (ow * (d_light_next + other_distances(a, c_actions, bw.action))

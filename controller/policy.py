@@ -28,7 +28,7 @@ from controller.prior import PushPrior, prior_from_dict
 from controller.sparse_gp import SparseGP
 from controller.value import ValueFunction
 
-__all__ = ["PolicyFileError", "GPPolicy", "save_policy", "load_policy", "read_metadata",
+__all__ = ["PolicyFileError", "GPPolicy", "clip_norm", "save_policy", "load_policy", "read_metadata",
            "FORMAT", "VERSION"]
 
 FORMAT = "kbarena-policy"
@@ -42,7 +42,8 @@ class PolicyFileError(ArenaError, ValueError):
         super().__init__(f"{file}" + (f", key '{key}'" if key else "") + f": {message}")
 
 
-def _clip_norm(a: np.ndarray, max_norm: float) -> np.ndarray:
+def clip_norm(a: np.ndarray, max_norm: float) -> np.ndarray:
+    """Row vectors ``a`` (..., 2) with their norm capped at ``max_norm``."""
     n = np.linalg.norm(a, axis=-1, keepdims=True)
     return a * np.minimum(1.0, max_norm / np.maximum(n, 1e-300))
 
@@ -122,13 +123,19 @@ class GPPolicy:
             mean, std = self.gp.mean(k), self.gp.std(k)
         return mean * self.action_scale + self.prior_actions(states), std * self.action_scale
 
-    def act_batch(self, states: StateBatch, rngs=None) -> np.ndarray:
-        """Actions (B, 2); ``rngs`` one Generator per state to sample, None for the mean."""
+    def act_batch(self, states: StateBatch, rngs=None, *, clip: bool = True) -> np.ndarray:
+        """Actions (B, 2), metres; ``rngs`` one Generator per state to sample, None for the mean.
+
+        ``clip=False`` returns the sample before its norm is capped at
+        ``max_action``: training stores that, so that the GP is fit to the
+        distribution it sampled from (the capped samples are shorter on average
+        than the mean wherever the mean is near the cap, and a GP fit to them
+        would shrink its steps iteration by iteration)."""
         mean, std = self.mean_and_std(states)
         if rngs is not None:
             noise = np.stack([r.standard_normal(2) for r in rngs]) if len(states) else np.zeros((0, 2))
             mean = mean + std[:, None] * noise
-        return _clip_norm(mean, self.max_action)
+        return clip_norm(mean, self.max_action) if clip else mean
 
     def act(self, light, robots, rng: np.random.Generator | None = None) -> np.ndarray:
         """One decision from a part-centred state: light (2,), robots (N, 2)."""
@@ -138,11 +145,14 @@ class GPPolicy:
         states = StateBatch(np.asarray(light, dtype=np.float64).reshape(1, 2), SwarmBatch.single(robots))
         return self.act_batch(states, None if rng is None else [rng])[0]
 
-    def sample_actions(self, states: StateBatch, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` actions per state (n, B, 2), sharing one kernel evaluation."""
+    def sample_actions(self, states: StateBatch, n: int, rng: np.random.Generator, *,
+                       clip: bool = True) -> np.ndarray:
+        """``n`` actions per state (n, B, 2), metres, sharing one kernel evaluation;
+        ``clip=False`` leaves their norm uncapped (as training stores them)."""
         mean, std = self.mean_and_std(states)
         noise = rng.standard_normal((n, len(states), 2))
-        return _clip_norm(mean[None] + std[None, :, None] * noise, self.max_action)
+        a = mean[None] + std[None, :, None] * noise
+        return clip_norm(a, self.max_action) if clip else a
 
     # -- arrays for files and worker processes --------------------------------
     def to_arrays(self, *, include_value: bool = True) -> tuple[dict, dict]:

@@ -30,7 +30,7 @@ from threadpoolctl import threadpool_limits
 
 from controller.embedding import SwarmBatch
 from controller.kernels import StateBatch
-from controller.policy import GPPolicy
+from controller.policy import GPPolicy, clip_norm
 
 __all__ = ["EnvFactory", "EpisodeSpec", "Transitions", "parse_observation", "run_chunk",
            "RolloutRunner", "episode_specs"]
@@ -200,10 +200,12 @@ def _run_chunk(factory: EnvFactory, policy_payload, specs, n_steps: int, mean_ac
             break
         states = StateBatch.from_observations(
             [{"light": lights[i][-1], "robots": robots[i][-1]} for i in active])
-        acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in active])
+        # The env gets the capped step; training stores the uncapped sample (see GPPolicy.act_batch).
+        acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in active], clip=False)
+        moves = clip_norm(acts, policy.max_action)
         still = []
-        for i, a in zip(active, acts):
-            obs, rew, term, trunc, info = envs[i].step(_turn(a, heading[i]) if part_frame else a)
+        for i, a, move in zip(active, acts, moves):
+            obs, rew, term, trunc, info = envs[i].step(_turn(move, heading[i]) if part_frame else move)
             l, r = parse_observation(obs)
             if part_frame:
                 heading[i] = _heading(info)

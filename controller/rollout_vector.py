@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from controller.kernels import StateBatch
+from controller.policy import clip_norm
 
 
 def run_vector_chunk(factory, env, policy, specs, n_steps: int, mean_action: bool, env_pool) -> list[dict]:
@@ -25,6 +26,9 @@ def run_vector_chunk(factory, env, policy, specs, n_steps: int, mean_action: boo
     Returns one dict of arrays per episode, as ``controller.rollout`` does."""
     from controller.rollout import parse_observation
 
+    if policy.metadata.get("frame") == "part":
+        raise ValueError("a policy in the part's frame needs the one-env-per-episode rollout "
+                         "(the batched env does not turn the state by the part's heading)")
     k = len(specs)
     if env.num_envs != k:
         factory = replace(factory, kwargs={**factory.kwargs, "num_envs": k})
@@ -44,10 +48,11 @@ def run_vector_chunk(factory, env, policy, specs, n_steps: int, mean_action: boo
         if not active:
             break
         states = StateBatch.from_observations([{"light": lights[i][-1], "robots": robots[i][-1]} for i in active])
-        acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in active])
+        # The env gets the capped step; training stores the uncapped sample (see GPPolicy.act_batch).
+        acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in active], clip=False)
         act[:] = 0.0
-        for i, a in zip(active, acts):
-            act[i] = a
+        for i, move in zip(active, clip_norm(acts, policy.max_action)):
+            act[i] = move
         obs, rew, term, trunc, _ = env.step(act)
         still = []
         for i, a in zip(active, acts):
