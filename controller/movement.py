@@ -25,13 +25,28 @@ from arena.geometry import at_goal as pose_at_goal
 from arena.geometry import rot2, wrap_angle
 from arena.messages import ArenaState, LightCommand
 from controller.policy import GPPolicy, load_policy
+from controller.prior import PushPrior
 
 __all__ = ["desired_w", "PushFrame", "MovementStep", "MovementPolicies", "load_movement_policies",
            "PolicyController"]
 
 ROT_WEIGHT = 0.05
-# Position error (m) above which a turning policy picks the face to push by it.
-FACE_SWITCH = 0.01
+# A turning policy pushes the face the swarm is nearest to while the position
+# error is within this fraction of the goal's position tolerance (or within
+# FACE_RESELECT metres when the tolerance is not known); beyond it, the face
+# whose push closes the position error.
+FACE_RESELECT_FRACTION = 0.67
+FACE_RESELECT = 0.02
+# The swarm must be this much nearer (rad, seen from the part) to another
+# face's spot before that face is pushed instead.
+FACE_NEAREST = 0.3
+# Hysteresis of the choice of policy by w_des.
+W_HYSTERESIS = 0.0
+# Within this many position tolerances of the goal, a heading still out of
+# tolerance is turned by the turning policy (largest w) alone; 0: off.
+IN_PLACE = 0.0
+# Largest turn of a world-axes push frame per decision (rad); 0: none.
+FRAME_TURN_RATE = 0.0
 
 
 def desired_w(e_pos, e_rot) -> float:
@@ -91,21 +106,77 @@ class MovementPolicies:
         # Which face a turning policy pushes (quarter turns of the frame), kept
         # while the position error is too small to choose by.
         self._face: int | None = None
+        # The goal's tolerances (m, rad), when known (PolicyController sets them).
+        self.position_tolerance: float | None = None
+        self.angle_tolerance: float | None = None
+        self._idx: int | None = None          # the policy in use
+        self._frame: PushFrame | None = None  # the last push frame of a world-axes policy
 
-    def _turn_frame(self, e_pos, e_rot, part_theta: float) -> PushFrame:
-        """A frame on the part's heading for a turning policy; of the four quarter
-        turns, the one whose push (policy +y) also closes the position error."""
+    def reset(self) -> None:
+        """Forget the face, policy and frame in use (a new push)."""
+        self._face = None
+        self._idx = None
+        self._frame = None
+
+    def _turn_frame(self, policy: GPPolicy, e_pos, e_rot, part_theta: float, swarm_rel) -> PushFrame:
+        """A frame on the part's heading for a turning policy: one of its four quarter turns.
+
+        Each quarter turn pushes another face (policy +y turned into the world),
+        near the end that turns the part the wanted way.  Every push translates
+        the part as well as turning it, and moving the swarm to another face is
+        a walk round the part that turns nothing.  So while the position error
+        is small the policy pushes the face the swarm is nearest to (as the
+        hand-coded pusher does), and once the error leaves that radius the face
+        whose push closes it.
+        """
         mirror = bool(e_rot < 0)
-        pushes = [PushFrame(part_theta + k * math.pi / 2, mirror).to_world(np.array([0.0, 1.0]))
-                  for k in range(4)]
-        along = [float(np.dot(d, e_pos)) for d in pushes]
-        if self._face is None or float(np.linalg.norm(e_pos)) > FACE_SWITCH:
+        frames = [PushFrame(part_theta + k * math.pi / 2, mirror) for k in range(4)]
+        spot = _swarm_spot(policy, len(swarm_rel))
+        centre = np.mean(swarm_rel, axis=0)
+        a_swarm = math.atan2(centre[1], centre[0])
+        gap = np.array([abs(wrap_angle(math.atan2(*f.to_world(spot)[::-1]) - a_swarm)) for f in frames])
+        tol = self.position_tolerance
+        reselect = FACE_RESELECT if tol is None else FACE_RESELECT_FRACTION * tol
+        if float(np.linalg.norm(e_pos)) > reselect:
+            along = [float(np.dot(f.to_world(np.array([0.0, 1.0])), e_pos)) for f in frames]
             self._face = int(np.argmax(along))
-        return PushFrame(part_theta + self._face * math.pi / 2, mirror)
+        else:
+            best = int(np.argmin(gap))
+            if self._face is None or gap[best] < gap[self._face] - FACE_NEAREST:
+                self._face = best
+        return frames[self._face]
 
     def select(self, e_pos, e_rot) -> tuple[int, float]:
+        """The policy whose ``w`` is nearest to w_des; the one in use is kept
+        until another is nearer by ``W_HYSTERESIS`` (w_des hovering halfway
+        between two would otherwise swap frames, and the swarm's spot, each step)."""
         w = desired_w(e_pos, e_rot)
-        return int(np.argmin(np.abs(self.ws - w))), w
+        gap = np.abs(self.ws - w)
+        idx = int(np.argmin(gap))
+        if self._idx is not None and idx != self._idx and gap[idx] + W_HYSTERESIS > gap[self._idx]:
+            idx = self._idx
+        if (IN_PLACE > 0 and self.position_tolerance is not None and self.angle_tolerance is not None
+                and float(np.linalg.norm(e_pos)) <= IN_PLACE * self.position_tolerance
+                and abs(float(e_rot)) > self.angle_tolerance):
+            # Close to the goal position only the turner turns: a translating
+            # policy pushes the part off the spot it has to turn on.
+            idx = int(np.argmax(self.ws))
+        self._idx = idx
+        return idx, w
+
+    def _push_frame(self, e_pos, e_rot, part_theta: float) -> PushFrame:
+        """The push frame of a policy in world axes: +x along the position error.
+
+        The frame turns towards a new direction of the error by at most
+        ``FRAME_TURN_RATE`` per decision: close to the goal the error's direction
+        swings with every small move of the part, and each swing would send the
+        swarm on a walk round the part to a new spot behind it."""
+        target = PushFrame.for_errors(e_pos, e_rot, part_theta)
+        prev = self._frame
+        if prev is not None and FRAME_TURN_RATE > 0 and prev.mirror == target.mirror:
+            d = float(wrap_angle(target.angle - prev.angle))
+            target = PushFrame(prev.angle + float(np.clip(d, -FRAME_TURN_RATE, FRAME_TURN_RATE)), target.mirror)
+        return target
 
     def act(self, part_pose, target_pose, light_xy, robots_xy, rng: np.random.Generator | None = None
             ) -> MovementStep:
@@ -115,16 +186,24 @@ class MovementPolicies:
         e_pos = target_pose[:2] - part_pose[:2]
         e_rot = float(wrap_angle(target_pose[2] - part_pose[2]))
         idx, w = self.select(e_pos, e_rot)
-        if _turns_in_part_frame(self.policies[idx]):
-            frame = self._turn_frame(e_pos, e_rot, float(part_pose[2]))
-        else:
-            frame = PushFrame.for_errors(e_pos, e_rot, part_pose[2])
         light = np.asarray(light_xy, dtype=np.float64).reshape(2)
         robots = np.asarray(robots_xy, dtype=np.float64).reshape(-1, 2)
+        if _turns_in_part_frame(self.policies[idx]):
+            frame = self._turn_frame(self.policies[idx], e_pos, e_rot, float(part_pose[2]), robots - part_pose[:2])
+        else:
+            frame = self._frame = self._push_frame(e_pos, e_rot, float(part_pose[2]))
         a_local = self.policies[idx].act(frame.to_policy(light - part_pose[:2]),
                                          frame.to_policy(robots - part_pose[:2]), rng)
         action = frame.to_world(a_local)
         return MovementStep(action, light + action, w, float(self.ws[idx]), idx, frame)
+
+
+def _swarm_spot(policy: GPPolicy, n_robots: int) -> np.ndarray:
+    """Where a turning policy gathers the swarm before it pushes, policy frame (m)."""
+    prior = policy.prior_mean
+    if prior is None:
+        prior = PushPrior(w=1.0)
+    return prior.swarm_spot(max(1, n_robots))
 
 
 def _turns_in_part_frame(policy: GPPolicy) -> bool:
@@ -153,6 +232,8 @@ class PolicyController:
                  decision_period: float = 1.0, intensity: float = 1.0, radius: float = 0.2,
                  rng: np.random.Generator | None = None):
         self.policies = policies
+        policies.position_tolerance = float(position_tolerance)
+        policies.angle_tolerance = float(angle_tolerance)
         self.part = int(part)
         self.goal = np.array([float(goal_xy[0]), float(goal_xy[1]), float(goal_theta)])
         self.position_tolerance = float(position_tolerance)
@@ -168,6 +249,7 @@ class PolicyController:
 
     def reset(self) -> None:
         self.restart()
+        self.policies.reset()
         self.last_step = None
         self.seq = 0
 

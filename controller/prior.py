@@ -87,6 +87,13 @@ class PushPrior:
         route = self._route(centre, goal, packed)
         return _from_axis(np.where((frac >= self.behind_min)[:, None], push, route), rot)
 
+    def swarm_spot(self, n_robots: int) -> np.ndarray:
+        """Where the field gathers a swarm of ``n_robots`` before it pushes, (2,), policy frame (m)."""
+        rot = self.w >= 1.0
+        face = self.part_radius * (math.sqrt(0.5) if rot else 1.0)
+        back = face + self.robot_radius + self.standoff + self.robot_radius * math.sqrt(n_robots / 0.85)
+        return _from_axis(np.array([-back, -self.w * self.turn_fraction * self.part_radius]), rot)
+
     def _route(self, centre, goal, packed) -> np.ndarray:
         """A point ``lead`` ahead of the swarm on its way to ``goal``, round the part."""
         clear = self.part_radius + self.robot_radius + 1.3 * np.maximum(packed, 0.03) + 0.02
