@@ -5,6 +5,7 @@ with others: average reward per step per size (the paper's Fig. 3), PNG + CSV.
 ``eval push``: push the square +x by a distance from the same start states
 with the policy (and with ``--baseline`` the hand-coded controller), for each
 robot model: distance per minute and success rate, JSON + CSV.
+``eval demo``: the twin demo (``kbarena demo``) on many seeds: success rate.
 """
 from __future__ import annotations
 
@@ -63,6 +64,20 @@ def register(subparsers):
     q.add_argument("--out", default="push_eval.json", help="JSON to write (per-episode CSV next to it)")
     q.add_argument("--quiet", action="store_true", help="no progress on stderr")
     q.set_defaults(func=run_push)
+
+    d = sub.add_parser("demo", help="the twin demo on many seeds: success rate of a controller",
+                       description="Run `kbarena demo` (no video, no recording) on seeds 0..N-1 and report "
+                                   "the success rate, time to goal and final errors; JSON on stdout and in --out.")
+    d.add_argument("--config", default=None, help="arena config (default: deploy/configs/demo.toml)")
+    d.add_argument("--controller", choices=("baseline", "policy"), default="policy",
+                   help="the shipped learned movement policies (default) or the hand-coded baseline")
+    d.add_argument("--state", choices=("truth", "tracker"), default="truth",
+                   help="what the controller acts on (default truth; tracker renders every frame, much slower)")
+    d.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 (default 20)")
+    d.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    d.add_argument("--out", default="demo_eval.json", help="JSON to write")
+    d.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    d.set_defaults(func=run_demo_eval)
 
 
 def _sizes(text: str) -> list[int]:
@@ -134,9 +149,73 @@ def run_push(args) -> int:
                                                       "robot_model": m.get("robot_model")}
                                                   for p, m in metas.items()},
               "summary": summary}
-    out.write_text(json.dumps(report, indent=2))
+    from arena.atomic import atomic_write
+
+    atomic_write(out, json.dumps(report, indent=2))
     write_rows_csv(out.with_suffix(".csv"), rows)
     json.dump(summary, sys.stdout, indent=2)
     sys.stdout.write("\n")
     print(f"wrote {out} and {out.with_suffix('.csv')}", file=sys.stderr)
+    return 0
+
+
+def _demo_episode(config: str, controller: str, state: str, seed: int) -> dict:
+    import tempfile
+
+    from arena.config import load_config
+    from deploy.demo import DemoOptions, run_demo
+
+    cfg = load_config(config)
+    with tempfile.TemporaryDirectory() as tmp:
+        r = run_demo(cfg, DemoOptions(out_dir=Path(tmp), seed=seed, video=False, record=False, quiet=True,
+                                      state=state, controller=controller))
+    return {k: r[k] for k in ("seed", "success", "time_to_goal_s", "sim_time_s", "final_position_error_mm",
+                              "final_heading_error_deg")}
+
+
+def run_demo_eval(args) -> int:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from arena.config import load_config
+    from arena.atomic import atomic_write
+    from deploy.commands.demo import DEFAULT_CONFIG
+
+    _positive("--seeds", args.seeds)
+    _positive("--workers", args.workers)
+    out = Path(args.out)
+    if out.suffix.lower() != ".json":
+        raise ConfigError(None, "--out", f"must be a .json file, got {args.out!r}")
+    config = str(args.config or DEFAULT_CONFIG)
+    cfg = load_config(config)  # a bad config fails here, before any work
+    jobs = [(config, args.controller, args.state, s) for s in range(args.seeds)]
+    rows = []
+    bar = tqdm(total=len(jobs), desc="demo runs", unit="run", file=sys.stderr, disable=args.quiet)
+    try:
+        if args.workers <= 1:
+            for j in jobs:
+                rows.append(_demo_episode(*j))
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("forkserver")) as pool:
+                for fut in as_completed([pool.submit(_demo_episode, *j) for j in jobs]):
+                    rows.append(fut.result())
+                    bar.update(1)
+    finally:
+        bar.close()
+    rows.sort(key=lambda r: r["seed"])
+    done = [r["time_to_goal_s"] for r in rows if r["success"]]
+    summary = {"controller": args.controller, "state": args.state, "robot_model": cfg.robots.model,
+               "seeds": len(rows), "successes": len(done), "success_rate": round(len(done) / len(rows), 3),
+               "median_time_to_goal_s": round(float(np.median(done)), 1) if done else None,
+               "time_limit_s": cfg.goal.time_limit,
+               "failed": [{"seed": r["seed"], "position_error_mm": r["final_position_error_mm"],
+                           "heading_error_deg": r["final_heading_error_deg"]} for r in rows if not r["success"]]}
+    atomic_write(out, json.dumps({"config": config, "summary": summary, "runs": rows}, indent=2))
+    json.dump(summary, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+    print(f"wrote {out}", file=sys.stderr)
     return 0
