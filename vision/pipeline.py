@@ -34,7 +34,7 @@ from .light import LightDetector
 from .mapping import PixelMap
 from .outline import OutlineTracker
 from .parts import PartTracker
-from .robots import RobotDetections, RobotDetectorParams, detect_robots
+from .robots import RobotDetections, RobotDetectorParams, black_level, detect_robots
 from .sources import Frame, frame_health
 from .tracking import Tracker
 
@@ -153,7 +153,9 @@ class Pipeline:
     def _levels(self, image: np.ndarray):
         ref = halve(image, self.ref_h) if self.ref_h else image
         if ref.ndim == 3:
-            ref_grey = cv2.cvtColor(ref, cv2.COLOR_BGR2GRAY)
+            # The brightest channel, not luminance: in it only black things
+            # (the PCB, marker squares) are dark, not ink or coloured light.
+            ref_grey = black_level(ref)
             colour = ref
         else:
             ref_grey, colour = ref, None

@@ -202,7 +202,7 @@ def _ring_samples(img, uv, radius, rho, angles):
     k = len(angles) * len(rho)
     # One row per robot: cv2.remap takes fewer than 32767 rows and columns.
     out = cv2.remap(img, mx.reshape(n, k), my.reshape(n, k), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(n, len(angles), len(rho))
+    return out.reshape(n, len(angles), len(rho), *img.shape[2:])
 
 
 _ANG16 = np.arange(16) * (2 * np.pi / 16)
@@ -226,6 +226,28 @@ def ring_contrast(sample, uv: np.ndarray, radius: np.ndarray) -> np.ndarray:
     # the board, and never less than the board estimate itself (1).
     board = np.maximum(np.percentile(outer, 75, axis=1), 1.0)
     return 1.0 - ring / np.maximum(board, 1e-3)
+
+
+def black_contrast(colour: np.ndarray | None, uv: np.ndarray, radius: np.ndarray) -> np.ndarray | None:
+    """:func:`ring_contrast` on the brightest colour channel: 1 - (PCB annulus
+    / board around it). The PCB is black, dark in every channel; a drawn
+    digit, a coloured mark or a saturated pattern on the board is dark in
+    grey but bright in one channel, and scores near 0 or below. None
+    without a colour image.
+
+    Parameters
+    ----------
+    colour : (H, W, 3) uint8 BGR or None
+        The image the centres ``uv`` (pixels) and ``radius`` (pixels) are in.
+    """
+    if colour is None or colour.ndim != 3:
+        return None
+    if len(uv) == 0:
+        return np.zeros(0)
+    inner = _ring_samples(colour, uv, radius, _RING_IN, _ANG16).max(axis=3).min(axis=2).astype(np.float32)
+    outer = _ring_samples(colour, uv, radius, _RING_OUT, _ANG16).max(axis=3).max(axis=2).astype(np.float32)
+    board = np.maximum(np.percentile(outer, 75, axis=1), 1.0)
+    return 1.0 - np.median(inner, axis=1) / board
 
 
 _RHO = np.arange(0.55, 1.5, 1.0 / 20.0).astype(np.float32)   # ray samples, in robot radii
@@ -316,7 +338,10 @@ def refine_centres(sample, uv: np.ndarray, radius: np.ndarray, rays: int = 32, m
         dx, dy, rr, good = _fit_circle(e, valid, cos, sin, r0, free_radius=True)
         inl = valid.mean(1)
         good &= valid.sum(1) >= min_rays
-        lim = 0.35 * radius
+        # A vote peak can sit well off the centre when part of the outline
+        # lies against something dark (a wall, a neighbour): the first fit
+        # may move further than the second.
+        lim = (0.75 if it == 0 else 0.35) * radius
         good &= (np.abs(dx) < lim) & (np.abs(dy) < lim) & (np.abs(rr - r0) < 0.25 * r0)
         uv[good, 0] += dx[good]
         uv[good, 1] += dy[good]
@@ -419,7 +444,7 @@ def _painted(sample, uv_found, r_found):
     return painted
 
 
-def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None):
+def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None):
     """One round of votes, peaks, fits and checks; peaks next to robots of
     earlier rounds only, and not on them. ``roi`` (x0, y0, x1, y1): vote
     only there (detection pixels)."""
@@ -462,6 +487,9 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None):
         sample = _painted(sample, np.concatenate([g[0] for g in found]), np.concatenate([g[3] for g in found]))
     uv, fitted, rfit, inl = refine_centres(sample, uv, rad, p.rays, p.min_rays)
     con = ring_contrast(sample, uv, rad)
+    black = black_contrast(colour, uv, rad)
+    if black is not None:
+        con = np.minimum(con, black)
     keep = (con >= p.min_contrast) & fitted
     uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
     # Two peaks that converged on the same robot.
@@ -525,7 +553,7 @@ def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorPara
     roi = None
     H, W = rel.shape
     for k in range(max(1, p.peel_rounds + 1)):
-        got = _detect_round(rel_k, sample, p, mask, radius_ref, found, roi)
+        got = _detect_round(rel_k, sample, p, mask, radius_ref, found, roi, colour)
         if got is None:
             break
         found.append(got)
@@ -573,6 +601,15 @@ def _halve(img: np.ndarray, times: int) -> np.ndarray:
     return img
 
 
+def black_level(image: np.ndarray) -> np.ndarray:
+    """The brightest channel of a BGR image (grey stays grey). The PCB is
+    dark in every channel; ink, coloured marks and saturated light are not,
+    so in this image only black things are dark."""
+    if image.ndim != 3:
+        return image
+    return cv2.max(cv2.max(image[..., 0], image[..., 1]), image[..., 2])
+
+
 def locate(image: np.ndarray, radius_px: float, *, min_support: float = 0.35, min_contrast: float = 0.25,
            mask: np.ndarray | None = None, led: bool = True, detect_radius_px: float = 5.0,
            refine_radius_px: float = 12.0, packed: bool = True) -> RobotDetections:
@@ -607,7 +644,7 @@ def locate(image: np.ndarray, radius_px: float, *, min_support: float = 0.35, mi
     if radius_px <= 0 or not np.isfinite(radius_px):
         raise ValueError(f"radius_px must be positive, got {radius_px!r}")
     colour = image if image.ndim == 3 else None
-    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+    grey = black_level(image)
     ref_h = _halvings(radius_px, refine_radius_px)
     ref_grey = _halve(grey, ref_h)
     ref_col = _halve(colour, ref_h) if colour is not None else None
