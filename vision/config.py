@@ -47,6 +47,10 @@ class RobotDetectConfig:
     led: bool = True
     led_min: float = 40.0
     led_offset: float = 0.76     # LED distance from the centre in robot radii
+    # The image robots are found in: "grey" (luminance) or "max" (the
+    # brightest channel, where only black things are dark: for footage with
+    # coloured ink, overlays or saturated coloured light on the board).
+    channel: str = "grey"
 
 
 @dataclass(frozen=True)
@@ -134,6 +138,7 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
         led=rs.bool("led", d.led),
         led_min=rs.float("led_min", d.led_min, min=0.0, max=255.0),
         led_offset=rs.float("led_offset", d.led_offset, min=0.0, max=1.0),
+        channel=rs.choice("channel", ("grey", "max"), d.channel),
     )
     rs.finish()
     t = TrackConfig()

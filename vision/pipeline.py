@@ -153,9 +153,10 @@ class Pipeline:
     def _levels(self, image: np.ndarray):
         ref = halve(image, self.ref_h) if self.ref_h else image
         if ref.ndim == 3:
-            # The brightest channel, not luminance: in it only black things
-            # (the PCB, marker squares) are dark, not ink or coloured light.
-            ref_grey = black_level(ref)
+            # "max": the brightest channel, where only black things (the PCB,
+            # marker squares) are dark, not ink or coloured light.
+            ref_grey = (black_level(ref) if self.vcfg.robots.channel == "max"
+                        else cv2.cvtColor(ref, cv2.COLOR_BGR2GRAY))
             colour = ref
         else:
             ref_grey, colour = ref, None

@@ -7,7 +7,9 @@ to point elsewhere). Per image: recall and precision (a detection counts
 when it lies within half a robot radius of a label; one detection per
 label), median and 95th-percentile centre error in pixels. Labels marked
 ``unsure`` (robots cut by the image edge) are never counted as missed, and a
-detection on one is no false one. Goals: recall >= 0.99, precision >= 0.99,
+detection on one is no false one. ``track``: the same figures for what
+``kbarena track`` finds on a plain video of the image (radius estimated,
+no calibration). Goals: recall >= 0.99, precision >= 0.99,
 median <= 1.5 px on every image, never below Hough's recall.
 """
 from __future__ import annotations
@@ -26,6 +28,9 @@ def add_arguments(parser):
                         help="folder of real images (NAME.png + NAME.csv); default: <repo>/../shared/reference/real")
     parser.add_argument("--estimate-radius", action="store_true",
                         help="let the project's detector estimate the robot radius itself (Hough keeps the labels')")
+    parser.add_argument("--no-track", action="store_true",
+                        help="skip the 'track' figures: what `kbarena track` on a plain video of the image finds, "
+                             "with the radius it estimates")
 
 
 @dataclass
@@ -141,6 +146,29 @@ def project(image: np.ndarray, radius_px: float | None) -> np.ndarray:
     return locate(image, radius_px).uv
 
 
+def track(image: np.ndarray) -> tuple[np.ndarray, float]:
+    """What ``kbarena track`` on a plain video of this still finds: the robot
+    radius estimated from the frames, then the tracker (no calibration) over
+    three frames. Centres (N, 2) of the last frame, pixel centres at
+    integers, and the estimated radius in pixels."""
+    from vision.robots import estimate_radius
+    from vision.sources import Frame
+
+    from ..commands.track import video_pipeline
+    h, w = image.shape[:2]
+    r = estimate_radius([image] * 3).radius_px
+    if not np.isfinite(r):
+        return np.zeros((0, 2)), r
+    _, pipe = video_pipeline(None, w, h, r)
+    for k in range(3):
+        pipe.process(Frame(image, k / 15.0, k))
+    d = pipe.last_detections
+    if d is None or not len(d):
+        return np.zeros((0, 2)), r
+    s = pipe.ref_scale
+    return d.uv * s + (s - 1) / 2.0, r
+
+
 def run(args) -> dict:
     import cv2
     cv2.setNumThreads(1)
@@ -154,5 +182,9 @@ def run(args) -> dict:
         sys.stderr.write(f"bench real: {im.name}\n")
         img = im.image()
         r = None if args.estimate_radius else im.radius_px
-        out["images"][im.name] = {"project": score(project(img, r), im), "hough": score(hough(img, im.radius_px), im)}
+        entry = {"project": score(project(img, r), im), "hough": score(hough(img, im.radius_px), im)}
+        if not args.no_track:
+            uv, rad = track(img)
+            entry["track"] = {**score(uv, im), "radius_px": round(float(rad), 2)}
+        out["images"][im.name] = entry
     return out

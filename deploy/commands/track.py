@@ -69,6 +69,27 @@ def _plain_config(w: int, h: int, radius_px: float, fps: float | None):
     }, "(no config)")
 
 
+def video_pipeline(cfg, w: int, h: int, radius_px: float, fps: float | None = None, light: bool = False):
+    """The tracker ``kbarena track`` runs on a video: with ``cfg`` None, a
+    plain one (no calibration, table = image, robots found in the brightest
+    channel). Returns (config, Pipeline)."""
+    from vision.config import vision_config
+    from vision.pipeline import Pipeline
+
+    plain = cfg is None
+    if plain:
+        cfg = _plain_config(w, h, radius_px, fps)
+    vcfg = vision_config(cfg)
+    rob = replace(vcfg.robots, radius_px=radius_px)
+    if plain:
+        # Footage of unknown provenance often carries drawn marks or
+        # captions in colour: find robots where only black is dark.
+        rob = replace(rob, channel="max")
+    lc = replace(vcfg.light, enabled=True) if light else vcfg.light
+    vcfg = replace(vcfg, robots=rob, light=lc)
+    return cfg, Pipeline(cfg, vcfg=vcfg)
+
+
 def _draw_ids(img, cam, state, scale):
     if not state.n_robots:
         return
@@ -155,15 +176,9 @@ def run(args) -> int:
     else:
         _say(args, f"track: robot radius {radius_px:.1f} px (--robot-radius-px)")
     table = args.config is not None
-    if not table:
-        cfg = _plain_config(w, h, radius_px, getattr(source, "fps", None))
-    vcfg = vision_config(cfg)
-    rob = replace(vcfg.robots, radius_px=radius_px)
-    light = vcfg.light
-    if args.background:
-        light = replace(light, enabled=True)
-    vcfg = replace(vcfg, robots=rob, light=light)
-    pipe = Pipeline(cfg, vcfg=vcfg)
+    cfg, pipe = video_pipeline(cfg if table else None, w, h, radius_px, getattr(source, "fps", None),
+                               light=bool(args.background))
+    vcfg = pipe.vcfg
     if (w, h) != (pipe.camera.width, pipe.camera.height):
         raise ConfigError(cfg.file, "camera.width",
                           f"the video is {w}x{h} but the camera model is {pipe.camera.width}x{pipe.camera.height}")

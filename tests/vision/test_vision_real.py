@@ -9,7 +9,7 @@ import pytest
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from deploy.bench.real import hough, load_set, real_dir, score
+from deploy.bench.real import hough, load_set, real_dir, score, track
 from vision.robots import estimate_radius, locate
 
 FOLDER = real_dir()
@@ -32,8 +32,8 @@ def test_the_real_set_is_there():
 def test_real_image_recall_precision_and_accuracy_above_the_floor(name, found):
     im = IMAGES[NAMES.index(name)]
     s = score(found[name].uv, im)
-    assert s["recall"] >= 0.95, s
-    assert s["precision"] >= 0.9, s
+    assert s["recall"] >= 0.98, s
+    assert s["precision"] >= 0.98, s
     assert s["median_px"] <= 1.5, s
 
 
@@ -76,3 +76,16 @@ def test_robot_radius_is_estimated_from_the_image_alone(name):
     # Within a quarter: the detector tolerates that much (the radius it fits
     # to each outline does the rest).
     assert abs(est.radius_px / im.radius_px - 1) < 0.25, est
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_a_plain_video_of_the_image_is_tracked_with_the_radius_it_estimates(name):
+    # What `kbarena track` on footage without a config finds: drawn ink and
+    # coloured marks (one image has numbers and rings drawn over the robots)
+    # are not robots, every robot is.
+    im = IMAGES[NAMES.index(name)]
+    uv, radius = track(im.image())
+    s = score(uv, im)
+    assert s["recall"] >= 0.97 and s["precision"] >= 0.98, (s, radius)
+    assert s["median_px"] <= 1.5, s
