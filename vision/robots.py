@@ -123,6 +123,17 @@ def board_relative(img: np.ndarray, radius: float) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------- stage 2
 
 
+def _nonzero_uv(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column and row (int64) of the nonzero pixels of a uint8 or bool
+    image, in row-major order (cv2.findNonZero: several times faster than
+    np.nonzero on a sparse image)."""
+    pts = cv2.findNonZero(mask.view(np.uint8) if mask.dtype == bool else mask)
+    if pts is None:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    pts = pts.reshape(-1, 2).astype(np.int64)
+    return pts[:, 0], pts[:, 1]
+
+
 def _edges(rel: np.ndarray, radius: float, min_edge: float):
     """Edge pixels of the board-relative image and their unit gradients."""
     s = max(0.5, 0.12 * radius)
@@ -134,7 +145,7 @@ def _edges(rel: np.ndarray, radius: float, min_edge: float):
     u8 = np.clip(sm * 200.0, 0, 255).astype(np.uint8)
     # Canny on the scaled image only for its thin, non-maximum-suppressed edges.
     e = cv2.Canny(u8, 200.0 * lo * 8 * 0.5, 200.0 * lo * 8, L2gradient=True)
-    v, u = np.nonzero(e)
+    u, v = _nonzero_uv(e)
     dx, dy = gx[v, u], gy[v, u]
     mag = np.hypot(dx, dy)
     ok = mag > lo
@@ -169,8 +180,7 @@ def find_peaks(score: np.ndarray, radius: float, min_score: float, mask: np.ndar
     peaks = (score >= m) & (score >= min_score)
     if mask is not None:
         peaks &= mask
-    v, u = np.nonzero(peaks)
-    return u.astype(np.int64), v.astype(np.int64)
+    return _nonzero_uv(peaks)
 
 
 def merge_close(uv: np.ndarray, score: np.ndarray, min_dist: float) -> np.ndarray:
