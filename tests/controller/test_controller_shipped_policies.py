@@ -10,9 +10,9 @@ from controller.train_config import load_train_config
 
 POLICIES = Path(__file__).resolve().parents[2] / "deploy" / "policies"
 CONFIGS = POLICIES.parent / "configs"
-TAGS = {"w0": 0.0, "w05": 0.5, "w1": 1.0}
+TAGS = {"w0": 0.0, "w025": 0.25, "w05": 0.5, "w075": 0.75, "w1": 1.0}
 SHIPPED = {f"square_{t}.npz": w for t, w in TAGS.items()}
-SHIPPED.update({f"square_{t}_phototaxis.npz": w for t, w in TAGS.items() if t != "w05"})
+SHIPPED.update({f"square_{t}_phototaxis.npz": w for t, w in TAGS.items()})
 MODELS = {n: "phototaxis" if "phototaxis" in n else "direct" for n in SHIPPED}
 
 
@@ -43,6 +43,13 @@ def test_shipped_policy_loads_and_acts(name):
         np.testing.assert_array_equal(a, p.act(light, robots))  # mean action is deterministic
     sampled = p.act(light, robots, np.random.default_rng(1))
     assert not np.allclose(sampled, p.act(light, robots))
+
+
+def test_every_shipped_policy_has_its_learning_curve():
+    for name in SHIPPED:
+        stem = name.removesuffix(".npz")
+        for ext in ("csv", "png"):
+            assert (POLICIES / f"{stem}_curve.{ext}").is_file(), f"{stem}_curve.{ext}"
 
 
 def test_shipped_set_picks_by_w():

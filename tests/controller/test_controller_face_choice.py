@@ -1,0 +1,108 @@
+"""How the movement policies choose a turning face, a policy and a push frame.
+
+Every face push translates the part as well as turning it, and moving the
+swarm to another face is a walk round the part: the choices are made so that
+the swarm is not sent on a walk for every small change of the errors.
+"""
+import math
+
+import numpy as np
+
+import controller.movement as mv
+from controller.movement import MovementPolicies, PushFrame
+from controller.policy import GPPolicy
+from controller.prior import PushPrior
+
+TURN = {"w": 1.0, "part": "square", "n_robots": 15, "frame": "part"}
+
+
+def _turner() -> MovementPolicies:
+    return MovementPolicies([GPPolicy.prior(metadata=TURN, prior_mean=PushPrior(w=1.0))])
+
+
+def _blob(centre, n=15, seed=0):
+    return np.asarray(centre, float) + np.random.default_rng(seed).normal(0, 0.01, (n, 2))
+
+
+def _spot(face: int, mirror: bool = False) -> np.ndarray:
+    """Where the swarm gathers to push ``face`` of a part at the origin, heading 0."""
+    return PushFrame(face * math.pi / 2, mirror).to_world(PushPrior(w=1.0).swarm_spot(15))
+
+
+def test_first_face_is_the_one_the_swarm_is_nearest_to():
+    for face in range(4):
+        mp = _turner()
+        robots = _blob(_spot(face) * 1.2)
+        step = mp.act((0.0, 0.0, 0.0), (0.0, 0.0, 1.5), robots.mean(0), robots)
+        assert mp._face == face
+        np.testing.assert_allclose(step.frame.angle, face * math.pi / 2)
+
+
+def test_turning_face_follows_the_swarm_and_keeps_the_position_error_in_check():
+    mp = _turner()
+    mp.position_tolerance = 0.03
+    reselect = mv.FACE_RESELECT_FRACTION * 0.03
+    robots = _blob(_spot(0) * 1.2)
+    mp.act((0.0, 0.0, 0.0), (0.0, 0.0, 1.5), robots.mean(0), robots)
+    assert mp._face == 0
+    # A small position error against the push does not send the swarm round the part...
+    small = (0.0, -0.5 * reselect)
+    mp.act((0.0, 0.0, 0.0), (small[0], small[1], 1.5), robots.mean(0), robots)
+    assert mp._face == 0
+    # ... but once the swarm has slid round to another face, that one is pushed,
+    robots2 = _blob(_spot(1) * 1.2)
+    mp.act((0.0, 0.0, 0.0), (small[0], small[1], 1.5), robots2.mean(0), robots2)
+    assert mp._face == 1
+    # and beyond the reselect radius the face whose push closes the error wins, wherever the swarm is.
+    far = (0.0, -1.5 * reselect)
+    step = mp.act((0.0, 0.0, 0.0), (far[0], far[1], 1.5), robots2.mean(0), robots2)
+    push = step.frame.to_world(np.array([0.0, 1.0]))
+    assert np.dot(push, far) > 0.99 * np.linalg.norm(far)
+
+
+def test_policy_choice_has_hysteresis_between_two_ws(monkeypatch):
+    monkeypatch.setattr(mv, "W_HYSTERESIS", 0.15)
+    meta = lambda w: {"w": w, "part": "square", "n_robots": 15, "frame": "part" if w == 1.0 else "world"}
+    mp = MovementPolicies([GPPolicy.prior(metadata=meta(w), prior_mean=PushPrior(w=w)) for w in (0.5, 1.0)])
+    robots = _blob((-0.2, 0.0))
+    # w_des = 0.05 e / (|e_pos| + 0.05 e): pick e_pos for a wanted w_des at e_rot = 0.5 rad.
+    e_pos_for = lambda w: 0.025 * (1 - w) / w
+    mp.act((0, 0, 0), (e_pos_for(0.9), 0.0, 0.5), robots.mean(0), robots)
+    assert mp.ws[mp._idx] == 1.0
+    just_past = 0.75 - 0.25 * mv.W_HYSTERESIS
+    mp.act((0, 0, 0), (e_pos_for(just_past), 0.0, 0.5), robots.mean(0), robots)
+    assert mp.ws[mp._idx] == 1.0  # within the hysteresis: kept
+    mp.act((0, 0, 0), (e_pos_for(0.55), 0.0, 0.5), robots.mean(0), robots)
+    assert mp.ws[mp._idx] == 0.5
+
+
+def test_push_frame_turns_by_at_most_the_turn_rate_per_decision(monkeypatch):
+    monkeypatch.setattr(mv, "FRAME_TURN_RATE", 0.05)
+    meta = {"w": 0.0, "part": "square", "n_robots": 15, "frame": "world"}
+    mp = MovementPolicies([GPPolicy.prior(metadata=meta, prior_mean=PushPrior(w=0.0))])
+    robots = _blob((-0.2, 0.0))
+    first = mp.act((0, 0, 0), (0.05, 0.0, 0.0), robots.mean(0), robots).frame
+    assert first.angle == 0.0
+    # The goal jumps behind the part: the frame swings round step by step, not at once.
+    angles = [mp.act((0, 0, 0), (-0.05, 0.001, 0.0), robots.mean(0), robots).frame.angle for _ in range(5)]
+    steps = np.abs(np.diff([first.angle] + angles))
+    np.testing.assert_allclose(steps, mv.FRAME_TURN_RATE, rtol=1e-9)
+    mp.reset()
+    assert mp.act((0, 0, 0), (-0.05, 0.001, 0.0), robots.mean(0), robots).frame.angle > 3.0
+
+
+def test_close_to_the_goal_only_the_turner_turns(monkeypatch):
+    monkeypatch.setattr(mv, "IN_PLACE", 2.0)
+    meta = lambda w: {"w": w, "part": "square", "n_robots": 15, "frame": "part" if w == 1.0 else "world"}
+    mp = MovementPolicies([GPPolicy.prior(metadata=meta(w), prior_mean=PushPrior(w=w)) for w in (0.0, 0.5, 1.0)])
+    mp.position_tolerance, mp.angle_tolerance = 0.02, math.radians(8.0)
+    robots = _blob((-0.2, 0.0))
+    # 0.03 m off and 20 deg to turn: w_des is 0.37, but within two tolerances the turner turns.
+    mp.act((0, 0, 0), (0.03, 0.0, math.radians(20.0)), robots.mean(0), robots)
+    assert mp.ws[mp._idx] == 1.0
+    # With the heading in tolerance, the position is closed by translation.
+    mp.act((0, 0, 0), (0.03, 0.0, math.radians(5.0)), robots.mean(0), robots)
+    assert mp.ws[mp._idx] == 0.0
+    # Far from the goal, the paper's w_des chooses.
+    mp.act((0, 0, 0), (0.3, 0.0, math.radians(20.0)), robots.mean(0), robots)
+    assert mp.ws[mp._idx] == 0.0
