@@ -82,6 +82,7 @@ class RobotDetectorParams:
     led_min: float = 40.0      # LED chroma (max - min over BGR) above the ring's median
     led_offset: float = 0.76   # LED distance from the centre, in robot radii (12.5 mm of 16.5 mm)
     peel_rounds: int = 6       # rounds of painting found robots out to reach those packed inside clusters
+    polish: bool = True        # refit packed robots once more with all their neighbours painted out
 
 
 # ---------------------------------------------------------------------------------------------- stage 1
@@ -433,11 +434,15 @@ def _has_dark_neighbour(rel, uv, R):
     return ring.min(axis=1) < 0.6
 
 
-def _painted(sample, uv_found, r_found):
-    """A sampler that reads robots already found as bare board (1)."""
+def _painted(sample, uv_found, r_found, own=None):
+    """A sampler that reads robots already found as bare board (1).
+    ``own`` (N,): for each robot the sampler will be asked about, in order,
+    its own index among those found (it is not painted over itself), -1
+    for none."""
     from scipy.spatial import cKDTree
     tree = cKDTree(uv_found)
     rmax = float(np.max(r_found)) + 0.7
+    k = 1 if own is None else 2
 
     def painted(uv, radius, rho, angles):
         v = sample(uv, radius, rho, angles)
@@ -445,7 +450,13 @@ def _painted(sample, uv_found, r_found):
         r = radius[:, None] * rho[None, :]
         px = uv[:, 0, None, None] + ca[None, :, None] * r[:, None, :]
         py = uv[:, 1, None, None] + sa[None, :, None] * r[:, None, :]
-        d, j = tree.query(np.stack([px.ravel(), py.ravel()], 1), distance_upper_bound=rmax)
+        d, j = tree.query(np.stack([px.ravel(), py.ravel()], 1), k=k, distance_upper_bound=rmax)
+        if own is not None:
+            # The nearest robot that is not the one sampled.
+            me = np.repeat(np.asarray(own), px[0].size)
+            first_is_me = j[:, 0] == me
+            d = np.where(first_is_me, d[:, 1], d[:, 0])
+            j = np.where(first_is_me, j[:, 1], j[:, 0])
         hit = np.isfinite(d)
         hit[hit] = d[hit] < r_found[j[hit]] + 0.7
         v = v.copy()
@@ -513,6 +524,27 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
     if len(uv) == 0:
         return None
     return uv, s, fitted, rad, rfit, con
+
+
+def _polish_packed(sample, uv, rad, rfit, rel, f, R, p):
+    """Refit every robot with a dark neighbour once more, with all the
+    others painted out: a robot packed on all sides was found against
+    neighbours that were still unrefined or unfound, and its first fit
+    carries their errors."""
+    uv_det = (uv - (f - 1) / 2.0) / f
+    near = np.flatnonzero(_has_dark_neighbour(rel, uv_det, R))
+    if len(near) == 0:
+        return uv, rfit
+    r_paint = np.where(np.isfinite(rfit), rfit, rad)
+    sampler = _painted(sample, uv, r_paint, own=near)
+    new, ok, rf, _ = refine_centres(sampler, uv[near], rad[near], p.rays, p.min_rays, iters=1)
+    # Only small corrections: a packed robot cannot move far.
+    ok &= np.hypot(*(new - uv[near]).T) < 0.3 * rad[near]
+    uv = uv.copy()
+    rfit = rfit.copy()
+    uv[near[ok]] = new[ok]
+    rfit[near[ok]] = rf[ok]
+    return uv, rfit
 
 
 def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorParams,
@@ -588,6 +620,11 @@ def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorPara
     if not found:
         return RobotDetections.empty()
     uv, s, fitted, rad, rfit, con = (np.concatenate(a) for a in zip(*found))
+    if len(found) > 1 and p.polish:
+        uv, rfit = _polish_packed(sample, uv, rad, rfit, rel, f, R, p)
+        # Two robots refitted onto one.
+        keep = merge_close(uv, s + fitted, 1.2 * float(np.median(rad)))
+        uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
     cell = centre_level(ref_img, uv, rad)
     if p.led:
         d = led_directions(colour, uv, rad, p.led_offset, p.led_min)
