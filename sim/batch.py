@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 import pymunk.batch as pb
+from pymunk._chipmunk import lib
 
 from arena.config import ArenaConfig, PartConfig
 from arena.geometry import wrap_angle
@@ -147,8 +148,15 @@ class TwinBatch:
         out = self._write
         ctrl = out[:, sel_c]
         xy3 = xy.reshape(k, self.n, 2)
-        # solver shortcuts taken afresh on every call (see BodyIO.stepper)
-        writes = [(w, io.stepper()) for io, _r, w in self._calls]
+        # one pass over the arenas per step: write, solve, read back. The
+        # solver is called straight when nothing is queued for pymunk's
+        # wrapper (BodyIO.stepper), and each arena's calls sit in one tuple
+        each = lib.cpSpaceEachBody
+        arenas = []
+        for io, (rfa, _e, space, get, rdata), (wfa, _f, _s, put, wdata, wnum) in self._calls:
+            straight = io.plain()
+            arenas.append((rfa, get, rdata, wfa, put, wdata, wnum, space,
+                           lib.cpSpaceStep if straight else None, None if straight else io.space.step))
         # each robot's clock, as a single twin computes it: steps * dt; one
         # number while every arena's episode started together
         steps = [tw._steps for tw in self.twins]
@@ -156,25 +164,32 @@ class TwinBatch:
         steps_r = np.repeat(steps, self.n).astype(float)
         step0 = steps[0]
         inv = 1.0 / SCALE
-        read_all = self._read_all
+        multiply, copyto = np.multiply, np.copyto
+        command = model.command
+        vk = (k, -1, 2)
+        self._read_all()
         for _ in range(int(n)):
             light.update(dt)
-            read_all()
-            np.multiply(pos, inv, out=xy3)
+            multiply(pos, inv, out=xy3)
             if same:
-                v = model.command(step0 * dt, xy, light, dt)
+                v = command(step0 * dt, xy, light, dt)
                 step0 += 1
             else:
-                np.multiply(steps_r, dt, out=clock)
-                v = model.command(clock, xy, light, dt)
-            np.copyto(out, vel)
-            np.multiply(v.reshape(k, -1, 2), SCALE, out=ctrl)
-            for (fa, each, space, it, data, num), solve in writes:
-                fa.num = 0
-                each(space, it, data)
-                fa.num = num
-                solve(dt)
-            steps_r += 1.0
+                multiply(steps_r, dt, out=clock)
+                v = command(clock, xy, light, dt)
+                steps_r += 1.0
+            copyto(out, vel)
+            multiply(v.reshape(vk), SCALE, out=ctrl)
+            for rfa, get, rdata, wfa, put, wdata, wnum, space, c_step, py_step in arenas:
+                wfa.num = 0
+                each(space, put, wdata)
+                wfa.num = wnum
+                if c_step is None:
+                    py_step(dt)
+                else:
+                    c_step(space, dt)
+                rfa.num = 0
+                each(space, get, rdata)
         for tw in self.twins:
             tw._steps += int(n)
 

@@ -47,6 +47,9 @@ import numpy as np
 from arena.config import RobotsConfig
 
 ADC_LEVELS = 1023.0
+# bound once: a module global is one lookup, np.subtract two
+_subtract, _multiply, _add, _sqrt, _maximum, _divide = (np.subtract, np.multiply, np.add, np.sqrt,
+                                                       np.maximum, np.divide)
 
 
 class DirectModel:
@@ -62,6 +65,11 @@ class DirectModel:
         self.n = n
         self.heading = rng.uniform(-math.pi, math.pi, n)
         self._buf = None
+        self._spare = None
+        # read once: the per-step path looks up nothing it can keep
+        self._ms = float(cfg.max_speed)
+        self._radius_only = bool(cfg.light_radius_only)
+        self._watch = self._radius_only or self._ms <= 2e-6
 
     @property
     def heading(self) -> np.ndarray:
@@ -74,37 +82,53 @@ class DirectModel:
 
     def _buffers(self, n: int) -> tuple:
         if self._buf is None or len(self._buf[0]) != n:
-            d, v, sq = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+            d, sq = np.empty((n, 2)), np.empty((n, 2))
             dist, scale, tmp = np.empty(n), np.empty(n), np.empty(n)
             moving = np.empty(n, dtype=bool)
-            self._buf = (d, v, sq, dist, scale, tmp, moving, scale[:, None], moving[:, None])
+            self._buf = (d, sq, dist, scale, tmp, moving, scale[:, None], moving[:, None])
+            self._spare = None
         return self._buf
 
     def command(self, t: float, xy: np.ndarray, light, dt: float) -> np.ndarray:
-        # In place on buffers kept between steps: at 15 robots the allocations
-        # of the plain expressions cost more than the arithmetic. The returned
-        # array is overwritten by the next call.
-        d, v, sq, dist, scale, tmp, moving, scale_col, moving_col = self._buffers(len(xy))
-        np.subtract(light.pos, xy, out=d)
-        np.multiply(d, d, out=sq)
-        np.add(sq[:, 0], sq[:, 1], out=dist)          # the same sums as einsum("ij,ij->i")
-        np.sqrt(dist, out=dist)
-        # velocity = d / 1 s, capped at max_speed
-        np.maximum(dist, 1e-12, out=tmp)
-        np.divide(self.cfg.max_speed, tmp, out=tmp)
-        np.minimum(1.0, tmp, out=scale)
-        if self.cfg.light_radius_only:
+        # In place on buffers kept between steps: at 15 robots the numpy
+        # calls, not the arithmetic, are the cost, so every call saved counts.
+        # The returned array may be overwritten by the next call.
+        buf = self._buf
+        if buf is None or len(buf[0]) != len(xy):
+            buf = self._buffers(len(xy))
+        d, sq, dist, scale, tmp, moving, scale_col, moving_col = buf
+        # the velocity goes into a spare array, which becomes the heading
+        # directions when every robot moves (no copy); never the live one
+        v = self._spare
+        if v is None or v is self.dir or v.shape != xy.shape:
+            v = self._spare = np.empty(xy.shape)
+        ms = self._ms
+        _subtract(light.pos, xy, out=d)
+        _multiply(d, d, out=sq)
+        _add(sq[:, 0], sq[:, 1], out=dist)          # the same sums as einsum("ij,ij->i")
+        _sqrt(dist, out=dist)
+        # velocity = d / 1 s, capped at max_speed: scale = min(1, ms / max(dist,
+        # 1e-12)), which is ms / max(dist, ms) to the bit (x / x is exactly 1)
+        # when ms >= 1e-12, in two calls instead of three
+        if ms >= 1e-12:
+            _maximum(dist, ms, out=tmp)
+            _divide(ms, tmp, out=scale)
+        else:
+            _maximum(dist, 1e-12, out=tmp)
+            _divide(ms, tmp, out=tmp)
+            np.minimum(1.0, tmp, out=scale)
+        if self._radius_only:
             scale[dist > light.radius] = 0.0
-        np.multiply(d, scale_col, out=v)
+        _multiply(d, scale_col, out=v)
         # a robot moves (and turns its heading) when |v| = dist * scale >
         # 1e-6; |v| >= min(dist, max_speed) up to rounding, so when every
         # robot is farther than 2e-6 m and not held still all of them move
-        if len(dist) and (self.cfg.light_radius_only or self.cfg.max_speed <= 2e-6 or dist.min() <= 2e-6):
-            np.multiply(dist, scale, out=tmp)
+        if len(dist) and (self._watch or dist.min() <= 2e-6):
+            _multiply(dist, scale, out=tmp)
             np.greater(tmp, 1e-6, out=moving)
             np.copyto(self.dir, v, where=moving_col)
         else:
-            np.copyto(self.dir, v)
+            self._spare, self.dir = self.dir, v
         return v
 
     def get_state(self) -> dict:

@@ -111,7 +111,14 @@ class Twin:
         self._sel_robot, self._sel_ctrl = _as_slice(robots), _as_slice(ctrls)
         self._n_rows = m["n_rows"]
         self._rbuf = pb.Buffer()
-        self._io = BodyIO(space, _STEP_READ, _F.VELOCITY)
+        # reads land in an array of the twin's own (one spare row: see
+        # BodyIO), so the views a step takes on it stay valid for good
+        reads = np.zeros((self._n_rows + 1, _STEP_STRIDE))
+        self._io = BodyIO(space, _STEP_READ, _F.VELOCITY, read_into=reads)
+        a = reads[:self._n_rows]
+        out = self._io.out
+        ctrl = out[self._sel_ctrl] if isinstance(self._sel_ctrl, slice) else None
+        self._views = (a[self._sel_robot, _SPOS:_SPOS + 2], a[:, _SVEL:_SVEL + 2], out, ctrl)
         self._xy = np.zeros((self.n_robots, 2))
 
     # ------------------------------------------------------------ placement
@@ -175,29 +182,31 @@ class Twin:
         body's velocity back in one call: the robots' and parts' as the solver
         left them, the control bodies' as commanded."""
         dt = self.dt
-        io, model, light, xy = self._io, self.model, self.light, self._xy
-        solve = io.stepper()
-        out = io.out
-        ctrl_v = out[self._sel_ctrl]
-        gather = not isinstance(self._sel_ctrl, slice)
+        model, light, xy = self.model, self.light, self._xy
+        command, update = model.command, light.update
+        (rfa, each, space, get, rdata), (wfa, _, _, put, wdata, wnum) = self._io.calls()
+        solve = self._io.stepper()
+        pos, vel, out, ctrl_v = self._views
+        multiply, copyto = np.multiply, np.copyto
         inv = 1.0 / SCALE
-        a = views = None
+        steps = self._steps
         for _ in range(int(n)):
-            light.update(dt)
-            got = io.read()
-            if got is not a:            # the read buffer moved: new views on it
-                a = got
-                views = (a[self._sel_robot, _SPOS:_SPOS + 2], a[:, _SVEL:_SVEL + 2])
-            np.multiply(views[0], inv, out=xy)
-            v = model.command(self._steps * dt, xy, light, dt)
-            np.copyto(out, views[1])
-            if gather:
+            update(dt)
+            rfa.num = 0
+            each(space, get, rdata)
+            multiply(pos, inv, out=xy)
+            v = command(steps * dt, xy, light, dt)
+            copyto(out, vel)
+            if ctrl_v is None:
                 out[self._sel_ctrl] = v * SCALE
             else:
-                np.multiply(v, SCALE, out=ctrl_v)
-            io.write()
+                multiply(v, SCALE, out=ctrl_v)
+            wfa.num = 0
+            each(space, put, wdata)
+            wfa.num = wnum
             solve(dt)
-            self._steps += 1
+            steps += 1
+            self._steps = steps
 
     def advance(self, seconds: float) -> None:
         if not seconds >= 0.0:

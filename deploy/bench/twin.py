@@ -20,9 +20,13 @@ Each measurement runs ``--warmup`` untimed simulated seconds, then
 
 ``steps_per_s``: push-env steps (actions) per second at 15 robots, of the
 single env and of the batched env with ``--batch-sizes`` sub-environments
-(summed over them), ``batched_speedup`` their ratio; ``fixed_cost``: one
-physics step of an empty arena (no robots, no parts), what a step costs
-whatever the swarm. ``rtf*`` are
+(summed over them), both running the same episodes (``same_episodes``
+checks that they came out bit for bit the same), ``batched_speedup`` their
+ratio (``cpu_*`` the same over CPU time), ``solver_us_per_arena_step`` what
+the pymunk solver alone costs per arena and physics step (what batching
+cannot share); ``fixed_cost``: one physics step of an empty arena (no
+robots, no parts), what a step costs whatever the swarm. ``--env-only``
+measures just these. ``rtf*`` are
 simulated over wall-clock seconds; the machine may be shared, so ``cpu_rtf``
 gives the same over process CPU time. ``contacts_per_robot`` is the mean
 number of other robots each robot touches (within 1 mm) at the end of the
@@ -67,8 +71,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-render", action="store_true", help="skip the renderer timing")
     parser.add_argument("--batch-sizes", default="1,8,32",
                         help="sub-environments of the batched push env to time (default %(default)s; '' skips it)")
-    parser.add_argument("--env-steps", type=int, default=100,
+    parser.add_argument("--env-steps", type=int, default=60,
                         help="timed steps of every episode for steps_per_s (default %(default)s)")
+    parser.add_argument("--env-rounds", type=int, default=2,
+                        help="rounds of the steps_per_s runs, the best of them reported (default %(default)s)")
+    parser.add_argument("--env-only", action="store_true",
+                        help="only steps_per_s and the fixed cost: no real-time factors, no renderer timing")
 
 
 def table_side(n: int) -> tuple[float, float]:
@@ -150,10 +158,8 @@ def _render_timing() -> dict:
     return {"render_ms": render_measure()}
 
 
-def _env_throughput(args) -> dict:
-    """steps_per_s of the push env, single and batched, and the fixed step cost."""
-    from deploy.bench._twin_batch import ROBOTS, empty_step_us, env_steps_per_s
-
+def _batch_sizes(args) -> list[int]:
+    """The checked ``--batch-sizes`` (and ``--env-steps``, ``--env-rounds``)."""
     try:
         sizes = [int(k) for k in str(args.batch_sizes).split(",") if k.strip()]
     except ValueError:
@@ -162,23 +168,42 @@ def _env_throughput(args) -> dict:
         raise ConfigError(None, "--batch-sizes", f"need sub-environment counts >= 1, got {args.batch_sizes!r}")
     if args.env_steps < 1:
         raise ConfigError(None, "--env-steps", f"must be >= 1, got {args.env_steps}")
+    if args.env_rounds < 1:
+        raise ConfigError(None, "--env-rounds", f"must be >= 1, got {args.env_rounds}")
+    return sizes
+
+
+def _env_throughput(args) -> dict:
+    """steps_per_s of the push env, single and batched, and the fixed step cost."""
+    from deploy.bench._twin_batch import ROBOTS, empty_step_us, env_throughput
+
+    sizes = _batch_sizes(args)
     out: dict = {"fixed_cost": empty_step_us()}
-    print(f"twin bench: empty arena: {out['fixed_cost']['fixed_step_us']} us per physics step "
-          f"({out['fixed_cost']['fixed_solver_us']} us of it in the solver)", file=sys.stderr)
+    fc = out["fixed_cost"]
+    print(f"twin bench: empty arena: {fc['fixed_step_us']} us per physics step, {fc['fixed_step_cpu_us']} us "
+          f"of CPU ({fc['fixed_solver_cpu_us']} us of it in the solver)", file=sys.stderr)
     if not sizes:
         return out
-    single = env_steps_per_s(None, args.env_steps)
-    batched = {str(k): env_steps_per_s(k, args.env_steps) for k in sizes}
-    for k, r in batched.items():
-        print(f"twin bench: push env, {ROBOTS} robots, batch of {k}: {r['steps_per_s']} steps/s "
-              f"(single env {single['steps_per_s']})", file=sys.stderr)
-    out["steps_per_s"] = {"single": single["steps_per_s"], "batched": {k: r["steps_per_s"] for k, r in batched.items()}}
-    out["cpu_steps_per_s"] = {"single": single["cpu_steps_per_s"],
-                              "batched": {k: r["cpu_steps_per_s"] for k, r in batched.items()}}
-    out["batched_speedup"] = {k: round(r["steps_per_s"] / single["steps_per_s"], 2) for k, r in batched.items()}
-    out["steps_per_s_note"] = (f"push env steps (one 1 s action each, summed over sub-environments) per second, "
-                               f"{ROBOTS} robots, direct model, square part, default arena, random actions; "
-                               "fixed_cost: one physics step of an arena with no robots and no parts")
+    print(f"twin bench: push env, {ROBOTS} robots, {max(sizes)} episodes x {args.env_steps} steps "
+          f"single and batched ({args.env_rounds} rounds)", file=sys.stderr)
+    r = env_throughput(sizes, args.env_steps, rounds=args.env_rounds)
+    ps, cps = r["steps_per_s"], r["cpu_steps_per_s"]
+    for k in map(str, sizes):
+        print(f"twin bench: push env, {ROBOTS} robots, batch of {k}: {ps[k]} steps/s, {cps[k]} per CPU second "
+              f"(single env {ps['single']}, {cps['single']})", file=sys.stderr)
+    out["steps_per_s"] = {"single": ps["single"], "batched": {k: ps[k] for k in map(str, sizes)}}
+    out["cpu_steps_per_s"] = {"single": cps["single"], "batched": {k: cps[k] for k in map(str, sizes)}}
+    out["batched_speedup"] = {k: round(ps[k] / ps["single"], 2) for k in map(str, sizes)}
+    out["cpu_batched_speedup"] = {k: round(cps[k] / cps["single"], 2) for k in map(str, sizes)}
+    out["same_episodes"] = r["same_episodes"]
+    out["solver_us_per_arena_step"] = r["solver_us_per_arena_step"]
+    out["steps_per_s_note"] = (
+        f"push env steps (one 1 s action = 10 physics steps each, summed over sub-environments) per second, "
+        f"{ROBOTS} robots, direct model, square part, default arena, random actions; single and batched run "
+        f"the same {r['episodes']} episodes x {r['steps_per_episode']} steps (same_episodes: their final states "
+        f"agree bit for bit), resets not timed, best of {r['rounds']} rounds; solver_us_per_arena_step: CPU time of "
+        "one pymunk solver call per arena at the end, the floor of a batched physics step; fixed_cost: one "
+        "physics step of an arena with no robots and no parts")
     return out
 
 
@@ -197,6 +222,9 @@ def run(args) -> dict:
         raise ConfigError(None, "--dt", f"must be within (0, 1] s, got {args.dt}")
     if args.iterations is not None and args.iterations < 1:
         raise ConfigError(None, "--iterations", f"must be >= 1, got {args.iterations}")
+    _batch_sizes(args)              # bad input fails before minutes of measuring
+    if args.env_only:
+        return _env_throughput(args)
     scenarios = SCENARIOS if args.scenario == "both" else (args.scenario,)
     out: dict = {}
     cpu: dict = {}

@@ -320,12 +320,16 @@ def test_bench_scenarios_and_output(capsys):
     p = argparse.ArgumentParser()
     bench.add_arguments(p)
     out = bench.run(p.parse_args(["--counts", "5", "--seconds", "2", "--warmup", "1", "--no-render",
-                                  "--iterations", "4"]))
+                                  "--iterations", "4", "--batch-sizes", "1,2", "--env-steps", "2",
+                                  "--env-rounds", "1"]))
     for key in ("rtf", "rtf_realistic", "rtf_gathered", "rtf_realistic_gathered"):
         assert out[key]["5"] > 0 and out["cpu_rtf"][key]["5"] > 0 and out["contacts_per_robot"][key]["5"] >= 0
     assert out["iterations"] == 4 and out["dt"] == 0.1 and out["tables_m"]["5"] == [1.2, 1.2]
     assert "spread" in out["scenario"]
-    for bad in (["--counts", "x"], ["--seconds", "0"], ["--iterations", "0"], ["--dt", "-1"]):
+    assert set(out["steps_per_s"]["batched"]) == {"1", "2"} and out["same_episodes"] is True
+    assert out["fixed_cost"]["fixed_step_cpu_us"] > 0
+    for bad in (["--counts", "x"], ["--seconds", "0"], ["--iterations", "0"], ["--dt", "-1"],
+                ["--batch-sizes", "0"], ["--env-rounds", "0"]):
         with pytest.raises(ConfigError):
             bench.run(p.parse_args(bad))
 
