@@ -26,16 +26,31 @@ def open_camera(cfg, camera: str | None = None, *, fps: float | None = None):
 
     try:
         if camera is None:
-            return source_from_config(cfg)
+            from vision.config import vision_config
+
+            s = vision_config(cfg).source
+            mjpeg = _mjpeg_source(s.path, None) if s.kind == "video" and s.path else None
+            return mjpeg if mjpeg is not None else source_from_config(cfg)
         if str(camera).endswith(".mcap"):
             from .runfile import McapFrameSource
 
             return McapFrameSource(camera)
         if str(camera).isdigit() and not os.path.exists(str(camera)):
             return open_source("camera", int(camera), fps=fps)
-        return source_from_config(cfg, str(camera), fps=fps)
+        mjpeg = _mjpeg_source(str(camera), fps)
+        return mjpeg if mjpeg is not None else source_from_config(cfg, str(camera), fps=fps)
     except SourceError as e:
         raise ConfigError(str(camera) if camera else cfg.file, None if camera else "vision.source", str(e)) from None
+
+
+def _mjpeg_source(path: str, fps: float | None):
+    """A Motion-JPEG file read as its JPEGs (:class:`deploy.frames.MjpegFileSource`:
+    recorded without encoding, replayed exactly), or None for any other path."""
+    from .frames import MjpegFileSource, is_mjpeg
+
+    if os.path.isfile(path) and not path.endswith(".mcap") and is_mjpeg(path):
+        return MjpegFileSource(path, fps=fps)
+    return None
 
 
 class PacedSource:

@@ -239,8 +239,10 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     if opts.record:
         from .recorder import RunRecorder
 
+        # The twin's frames are born raw and its clock waits for the loop: the
+        # JPEG round trip in the loop's thread costs nothing and makes replay exact.
         recorder = RunRecorder(opts.out_dir / "run.mcap", cfg, camera=camera.model if camera is not None else None,
-                               meta={"controller": opts.controller, "state": opts.state, "seed": seed,
+                               frames="jpeg", meta={"controller": opts.controller, "state": opts.state, "seed": seed,
                                      "source": "twin"})
     if opts.state == "tracker":
         perception, _ = twin_tracker(cfg, twin, camera, recorder)

@@ -5,7 +5,7 @@ run the loop on the table.
     controller = "baseline"          # any name deploy.controllers knows
     record = true                    # runs/<timestamp>/run.mcap
     runs = "runs"                    # folder for the recordings (relative: to the working folder)
-    frames = "jpeg"                  # jpeg | raw | jpeg_async (see deploy.recorder)
+    frames = "jpeg_async"            # jpeg_async | jpeg | raw (see deploy.recorder)
     max_calibration_age_days = 90    # kbarena check fails on older calibration files
     lost_input_s = 0.5               # a node says it lost its input after this long
     live = false                     # serve the loop to Foxglove over WebSocket
@@ -24,7 +24,7 @@ class LabConfig:
     controller: str = "baseline"
     record: bool = True
     runs: str = "runs"
-    frames: str = "jpeg"
+    frames: str = "jpeg_async"
     max_calibration_age_days: float = 90.0
     lost_input_s: float = 0.5
     live: bool = False

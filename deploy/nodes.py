@@ -46,6 +46,7 @@ from arena.messages import ArenaState, EStop, Heartbeat, LightCommand, LightStat
 from arena.topics import Topics
 
 from . import foxglove_msgs as fm
+from .frames import jpeg_of
 from .loop import Loop, NoPlant, Observer, Sensed
 
 log = logging.getLogger("kbarena.nodes")
@@ -145,16 +146,23 @@ class CameraNode(NodeShell):
 
     def step(self, frame) -> ArenaState:
         """One frame: JPEG for the wire, the decoded JPEG to the tracker (so a
-        recording of the wire replays exactly), publish. Without frames on the
-        wire the tracker gets the frame itself."""
+        recording of the wire replays exactly), publish. A frame that came as
+        JPEG (an MJPEG file, a recorded run) goes on the wire as it came, with
+        nothing encoded. Without frames on the wire the tracker gets the frame
+        itself."""
         if not self.publish_frames:
             state = self.pipeline.process(frame)
             self._state.put(encode(state))
             self.frames += 1
             return state
         ns = int(round(frame.stamp * 1e9))
-        msg = fm.compressed_image(fm.encode_jpeg(frame.image, self.jpeg_quality), fm.stamp_ns(ns))
-        frame = replace(frame, image=fm.decode_image(msg), stamp=ns / 1e9)
+        jpeg = jpeg_of(frame)
+        if jpeg is not None:
+            msg = fm.compressed_image(jpeg, fm.stamp_ns(ns))
+            frame = replace(frame, stamp=ns / 1e9)
+        else:
+            msg = fm.compressed_image(fm.encode_jpeg(frame.image, self.jpeg_quality), fm.stamp_ns(ns))
+            frame = replace(frame, image=fm.decode_image(msg), stamp=ns / 1e9)
         state = self.pipeline.process(frame)
         self._image.put(msg.SerializeToString())
         self._state.put(encode(state))

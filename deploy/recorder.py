@@ -24,15 +24,27 @@ names (at its path relative to the config), and ``camera_model.json`` (the
 exact camera model the tracker mapped pixels with). Metadata ``run``: the
 controller, the state source, the frame encoding, the clock's epoch.
 
-**Frames and exact replay.** With ``frames="jpeg"`` the recorder sits in
-front of the tracker (:meth:`RunRecorder.wrap`): each frame is JPEG-encoded for
-the file and the tracker is handed the *decoded* JPEG -- what an MJPEG camera
-delivers -- so replay decodes the same bytes to the same pixels and gets the
-same states. ``frames="raw"`` records the pixels themselves (exact, about 6 MB
-a 1080p frame). ``frames="jpeg_async"`` leaves the loop's path alone: the
-tracker gets the raw frame and the writer thread encodes the JPEG, so the
-recording is small and costs the loop nothing, but a replay only comes close. Chunks are not compressed further: JPEG does not shrink and
-camera noise defeats lz4/zstd on raw pixels.
+**Frames and exact replay.** A replay is exact when the file holds the very
+pixels the tracker saw. Frames that arrive as JPEG -- an MJPEG camera or video
+file, a recorded run (:class:`deploy.frames.JpegFrame`) -- are recorded as the
+bytes they came in, in every JPEG mode: the tracker saw their decoding, replay
+decodes the same bytes, nothing is encoded. For frames born raw (the twin's
+renderer, a raw-pixel camera) the mode decides:
+
+- ``frames="jpeg_async"`` (the default, the table's): the writer thread
+  encodes the JPEG (OpenCV releases the GIL), the loop's thread does nothing --
+  but the tracker saw the raw pixels, so a replay of those frames comes close
+  (within the JPEG's error) rather than bit for bit. The run's ``frames``
+  metadata counts the frames recorded as seen and those encoded after, and
+  :func:`deploy.replay.replay` reports it.
+- ``frames="jpeg"``: each frame is JPEG-encoded in the loop's thread and the
+  tracker is handed the *decoded* JPEG -- what an MJPEG camera delivers -- so
+  replay is exact at the price of an encode and a decode per frame (tens of
+  ms at 1080p; the twin's runs use it: their clock does not wait).
+- ``frames="raw"``: the pixels themselves (exact, about 6 MB a 1080p frame).
+
+Chunks are not compressed further: JPEG does not shrink and camera noise
+defeats lz4/zstd on raw pixels.
 
 **Surviving a kill.** The file is written by one thread that finishes the
 current chunk and flushes it to the OS at least every ``flush_every`` seconds
@@ -56,6 +68,7 @@ from mcap_protobuf.schema import register_schema
 from arena.codec import encode
 
 from . import foxglove_msgs as fm
+from .frames import jpeg_of
 from .loop import Observer, Tick
 
 log = logging.getLogger("kbarena.recorder")
@@ -98,7 +111,7 @@ class RecordedSource:
         # The stamp travels as integer nanoseconds; the tracker gets it as
         # replay will read it back, so states match to the last bit.
         ns = int(round(frame.stamp * 1e9))
-        image = self.recorder.frame(frame.image, ns, "/camera/image")
+        image = self.recorder.frame(frame.image, ns, "/camera/image", jpeg=jpeg_of(frame))
         return replace(frame, image=image, stamp=ns / 1e9)
 
     def close(self):
@@ -128,7 +141,7 @@ class RunRecorder(Observer):
         (counted in ``dropped``); the loop never waits on the disk.
     """
 
-    def __init__(self, path, cfg, *, camera=None, frames: str = "jpeg", jpeg_quality: int = 90,
+    def __init__(self, path, cfg, *, camera=None, frames: str = "jpeg_async", jpeg_quality: int = 90,
                  meta: dict | None = None, flush_every: float = 1.0, chunk_size: int = 4 << 20,
                  max_queue: int = 512):
         if frames not in FRAME_MODES:
@@ -144,6 +157,8 @@ class RunRecorder(Observer):
         self.annotator = fm.Annotator(cfg, camera)
         self.epoch: float | None = None
         self.dropped = 0
+        self.frames_as_seen = 0       # recorded as the tracker saw them (exact replay)
+        self.frames_encoded_after = 0  # raw frames JPEG-encoded by the writer (replay comes close)
         self.written = 0
         self.flushes = 0
         self.flushed_messages = 0
@@ -248,14 +263,39 @@ class RunRecorder(Observer):
             self.epoch = 0.0 if t > 1e8 else time.time() - t
             self._put(lambda: self._w.add_metadata("clock", {"epoch_s": repr(self.epoch)}))
 
-    def frame(self, image, ns: int, topic: str = "/camera/image"):
+    def frame(self, image, ns: int, topic: str = "/camera/image", *, jpeg: bytes | None = None,
+              exact: bool = False):
         """Record one camera image captured at ``ns`` (integer nanoseconds of
-        the loop clock); returns the image the tracker should use (the decoded
-        JPEG in ``jpeg`` mode, ``image`` itself in ``raw``)."""
+        the loop clock).
+
+        Parameters
+        ----------
+        image : ndarray
+            The frame's pixels.
+        ns : int
+            Capture time, ns of the loop clock.
+        topic : str
+        jpeg : bytes, optional
+            The JPEG ``image`` was decoded from: recorded as is (JPEG modes).
+        exact : bool
+            Encode in this thread whatever the mode (reference frames: rare,
+            and the tracker learns from them).
+
+        Returns
+        -------
+        ndarray
+            The image the tracker should use: ``image`` itself, or the decoded
+            JPEG in ``jpeg`` mode (and with ``exact``) for a frame born raw.
+        """
         t = ns / 1e9
         self._set_epoch(t)
         ts = fm.stamp_ns(ns)
-        if self.frames_mode == "jpeg":
+        if jpeg is not None and self.frames_mode != "raw":
+            self.frames_as_seen += 1
+            self._put(lambda: self._proto(topic, t, fm.compressed_image(jpeg, ts)), frame=True)
+            return image
+        if self.frames_mode == "jpeg" or (exact and self.frames_mode == "jpeg_async"):
+            self.frames_as_seen += 1
             msg = fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality), ts)
             self._put(self._proto, topic, t, msg, frame=True)
             return fm.decode_image(msg)
@@ -263,15 +303,17 @@ class RunRecorder(Observer):
             # Encoded by the writer thread (OpenCV releases the GIL): nothing
             # in the loop's path, but the tracker saw the raw pixels, so a
             # replay is close to the run rather than identical.
+            self.frames_encoded_after += 1
             self._put(lambda: self._proto(topic, t, fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality),
                                                                         ts)), frame=True)
             return image
+        self.frames_as_seen += 1
         self._put(lambda: self._proto(topic, t, fm.raw_image(image, ts)), frame=True)
         return image
 
     def reference(self, image, t: float):
         """A lamp-off board frame the tracker learns from; returns the image to learn."""
-        return self.frame(image, int(round(t * 1e9)), "/camera/reference")
+        return self.frame(image, int(round(t * 1e9)), "/camera/reference", exact=True)
 
     def wrap(self, source) -> RecordedSource:
         return RecordedSource(source, self)
@@ -336,6 +378,8 @@ class RunRecorder(Observer):
         if self._closed:
             return
         self._closed = True
+        self._put(lambda: self._w.add_metadata("frame_record", {"as_seen": str(self.frames_as_seen),
+                                                          "encoded_after": str(self.frames_encoded_after)}))
         self._q.put(None)
         self._thread.join()
 

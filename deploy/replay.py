@@ -50,6 +50,9 @@ class ReplayResult:
     recorded_states: list = field(default_factory=list)
     recorded_commands: list = field(default_factory=list)
     truncated: bool = False
+    # Frames the run recorded as JPEGs encoded after the tracker saw the raw
+    # pixels (see deploy.recorder): when non-zero, a replay comes close, not bit for bit.
+    frames_encoded_after: int | None = None
 
     def first_difference(self) -> str | None:
         for what, mine, theirs in (("state", self.states, self.recorded_states),
@@ -70,7 +73,9 @@ class ReplayResult:
                 "commands": len(self.commands), "recorded_commands": len(self.recorded_commands),
                 "commands_identical": same(self.commands, self.recorded_commands),
                 "identical": self.first_difference() is None, "first_difference": self.first_difference(),
-                "recording_truncated": self.truncated}
+                "recording_truncated": self.truncated,
+                "frames_encoded_after": self.frames_encoded_after,
+                "exact_frames": None if self.frames_encoded_after is None else self.frames_encoded_after == 0}
 
 
 def replay(path, *, config=None, camera: str | None = None, controller: str | None = None,
@@ -133,4 +138,7 @@ def replay(path, *, config=None, camera: str | None = None, controller: str | No
         for topic, _, msg in run.messages(["/arena/state", "/light/command"]):
             (result.recorded_states if topic == "/arena/state" else result.recorded_commands).append(msg)
     result.truncated = run.truncated
+    rec = run.metadata.get("frame_record")
+    if rec is not None and camera is None:
+        result.frames_encoded_after = int(rec.get("encoded_after", 0))
     return result

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 from mcap.exceptions import McapError
+from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap_protobuf.decoder import DecoderFactory
@@ -26,6 +27,7 @@ from arena.models import CameraModel
 from vision.sources import FrameSource
 
 from . import foxglove_msgs as fm
+from .frames import with_jpeg
 
 
 class RunFileError(ArenaError):
@@ -59,6 +61,15 @@ class RunFile:
             if size >= 8 + 29:
                 fh.seek(size - 8)
                 self.complete = fh.read(8) == b"\x89MCAP0\r\n"
+        if self.complete:
+            # Metadata written at the end (what the recorder knows only then,
+            # e.g. ``frame_record``) is found through the summary's index.
+            try:
+                with open(self.path, "rb") as fh:
+                    for rec in make_reader(fh).iter_metadata():
+                        self.metadata.setdefault(rec.name, {}).update(rec.metadata)
+            except _TRUNCATION:
+                pass
 
     def _records(self, stop_at_message: bool = False) -> Iterator:
         try:
@@ -161,5 +172,16 @@ class McapFrameSource(FrameSource):
             t = fm.seconds(msg.timestamp)
             i = self._i
             self._i += 1
+            jpeg = msg.data if msg.DESCRIPTOR.full_name == "foxglove.CompressedImage" and msg.format == "jpeg" else None
+            self._jpeg = bytes(jpeg) if jpeg else None
             return image, t, i
         return None
+
+    def read(self, timeout=None):
+        # The recorded JPEG stays on the frame: a recording of the replay
+        # writes the same bytes again, without encoding.
+        self._jpeg = None
+        frame = super().read(timeout)
+        if frame is None or not self._jpeg:
+            return frame
+        return with_jpeg(frame, self._jpeg)

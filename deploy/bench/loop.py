@@ -6,14 +6,17 @@ leaving the controller (``to_command``) and to the backend applying it
 
 - ``in_process``: one loop (tracker -> baseline -> SafeLight -> backend),
   frames handed out back to back and stamped as they are handed out;
-  ``in_process_recording``: the same with the MCAP recorder in front of the
-  tracker (JPEG encode + decode per frame); ``tracker_ms``: the tracker's
-  share, measured in the same run.
+  ``in_process_recording``: the same with the MCAP recorder in its default
+  mode (frames born raw are JPEG-encoded by the writer thread, see
+  :mod:`deploy.recorder`); ``tracker_ms``: the tracker's share, measured in
+  the same run.
 - ``nodes``: ``kbarena node camera`` and ``kbarena node controller`` as
   processes, the light node in this process (same ``LightNode`` as
   ``kbarena node light``, twin backend), zenoh on loopback; the camera node
-  plays a video of the frames at ``--fps`` and publishes states only (no
-  frames, so no JPEG round trip). ``to_command`` is when the
+  plays an MJPEG video of the frames at ``--fps`` and publishes states and
+  the frames as the file holds them (no encoding, see :mod:`deploy.frames`);
+  a frame is stamped when it is handed out, after its JPEG was decoded (a
+  camera's decode is not counted). ``to_command`` is when the
   command reaches a subscriber here (an upper bound of its leaving), and
   ``to_backend`` when the light node's ``SafeLight`` has handed it to the
   backend.
@@ -193,7 +196,8 @@ def _nodes(cfg, camera, reference, frames, n, fps):
             return verdict
 
     sink = _TimedSink()
-    light = TimedLight(open_driver(ld, "twin", sink=sink), ld.safety, ld.watchdog)
+    # Stamps are capture times on the wall clock (as the light node judges them).
+    light = TimedLight(open_driver(ld, "twin", sink=sink), ld.safety, ld.watchdog, stamp_clock=time.time)
     light_ep, cam_ep = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
     session = open_session(ZenohConfig(mode="peer", listen=(light_ep,)))
     node = LightNode(ld, light, session, Topics(cfg.name))
@@ -210,7 +214,7 @@ def _nodes(cfg, camera, reference, frames, n, fps):
     try:
         for argv in (["camera", "--config", str(conf), "--camera", str(video), "--repeat", "--fps", str(fps),
                       "--background", str(folder / "reference.png"), "--listen", cam_ep, "--connect", light_ep,
-                      "--no-frames", "--log-level", "warning"],
+                      "--log-level", "warning"],
                      ["controller", "--config", str(conf), "--connect", light_ep, "--connect", cam_ep,
                       "--log-level", "warning"]):
             procs.append(subprocess.Popen(base + argv, stderr=subprocess.PIPE, text=True, env=env))

@@ -52,5 +52,9 @@ def run(args) -> int:
     json.dump(summary, sys.stdout)
     sys.stdout.write("\n")
     if args.camera is None and not summary["identical"]:
+        if summary.get("frames_encoded_after"):
+            print(f"replay: {summary['frames_encoded_after']} recorded frames were JPEG-encoded after the tracker "
+                  "saw their raw pixels (frames = \"jpeg_async\"): a replay comes close, not bit for bit; "
+                  "record with frames = \"jpeg\" or \"raw\" for an exact one", file=sys.stderr)
         return 1
     return 0

@@ -95,6 +95,17 @@ def test_run_in_one_process_on_a_video_records_a_run_that_replays_identically(la
     result = replay(out / "run.mcap")
     s = result.summary()
     assert s["identical"] and s["states"] == len(truths), s
+    # The table's default recording encodes nothing: the MJPEG file's own
+    # JPEGs are what the run holds, so the replay is exact.
+    run = RunFile(out / "run.mcap")
+    assert run.metadata["run"]["frames"] == "jpeg_async" and s["exact_frames"] is True
+    assert run.metadata["frame_record"] == {"as_seen": str(len(truths) + 1), "encoded_after": "0"}
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    cap.set(cv2.CAP_PROP_FORMAT, -1)
+    packets = [cap.read()[1].tobytes() for _ in truths]
+    assert [m.data for _, _, m in run.messages(["/camera/image"])] == packets
     # The light node's part was the projector: every command went through SafeLight to it.
     statuses = [m for _, _, m in RunFile(out / "run.mcap").messages(["/light/status"])]
     assert all(st.backend == "projector" for st in statuses) and any(st.state == "armed" for st in statuses)

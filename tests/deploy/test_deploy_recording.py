@@ -212,3 +212,59 @@ def test_each_frame_mode_records_what_the_tracker_saw(tmp_path, mode):
             assert h is base and np.abs(b.astype(int) - base).mean() < 4
         else:
             np.testing.assert_array_equal(h, b)
+
+
+class _Sink:
+    def set_light_target(self, x, y, intensity=None, radius=None):
+        pass
+
+
+def test_raw_frames_encoded_by_the_writer_replay_close_and_the_replay_says_so(recorded, tmp_path):
+    """The table's default for frames born raw: JPEG in the writer thread, the
+    tracker on the raw pixels. The replay comes close and reports why it is not exact."""
+    from arena.config import load_config
+    from arena.light_config import light_driver_config
+    from deploy.controllers import make_controller
+    from deploy.loop import FrameClock, Loop, TrackerPerception
+    from deploy.recorder import RunRecorder
+    from deploy.runfile import McapFrameSource, RunFile
+    from light_driver import open_light
+    from vision import Pipeline
+    from vision.sources import CallableSource
+
+    out, _ = recorded
+    run = RunFile(out / "run.mcap")
+    cfg = load_config(run.extract(tmp_path / "cfg"))
+    # Frames born raw: a run's frames with sharp synthetic noise the JPEG cannot keep.
+    rng = np.random.default_rng(0)
+    frames = [(np.clip(f.image + rng.integers(-12, 13, f.image.shape), 0, 255).astype(np.uint8), f.stamp)
+              for f in McapFrameSource(out / "run.mcap")]
+    rec = RunRecorder(tmp_path / "async.mcap", cfg, camera=run.camera_model(), meta={"controller": "baseline"})
+    pipeline = Pipeline(cfg, run.camera_model())
+    pipeline.learn_background([rec.reference(r, frames[0][1]) for r in run.references()])
+    it = iter(frames)
+    clock = FrameClock()
+    light = open_light(light_driver_config(cfg), "twin", sink=_Sink(), clock=clock, stamp_clock=clock)
+    loop = Loop(TrackerPerception(rec.wrap(CallableSource(lambda: next(it, None), name="raw")), pipeline, clock=clock),
+                make_controller("baseline", cfg), light, clock=clock, observers=[rec], strict=True)
+    assert loop.run().steps == len(frames)
+    assert RunFile(tmp_path / "async.mcap").metadata["frame_record"] == {"as_seen": "1",
+                                                                         "encoded_after": str(len(frames))}
+    got = replay(tmp_path / "async.mcap")
+    s = got.summary()
+    assert s["exact_frames"] is False and s["frames_encoded_after"] == len(frames) == s["states"]
+    # Close: the same robots, by id, within a few millimetres.
+    err = []
+    for a, b in zip(got.states, got.recorded_states):
+        assert a.n_robots == b.n_robots
+        ia, ib = dict(zip(a.robot_ids.tolist(), a.robot_xy)), dict(zip(b.robot_ids.tolist(), b.robot_xy))
+        err += [np.hypot(*(ia[k] - ib[k])) for k in ia.keys() & ib.keys()]
+    assert len(err) >= 0.9 * sum(st.n_robots for st in got.states)
+    assert np.median(err) < 1e-3 and max(err) < 5e-3
+    # A frame that carries its JPEG is written as those bytes, encoded by nobody.
+    f = McapFrameSource(out / "run.mcap").read()
+    rec = RunRecorder(tmp_path / "pass.mcap", cfg)
+    assert rec.frame(f.image, 1, jpeg=f.jpeg) is f.image
+    rec.close()
+    (m,) = [m for _, _, m in RunFile(tmp_path / "pass.mcap").messages(["/camera/image"])]
+    assert m.data == f.jpeg and RunFile(tmp_path / "pass.mcap").metadata["frame_record"]["encoded_after"] == "0"
