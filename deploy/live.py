@@ -17,6 +17,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 from arena.codec import encode
 
 from . import foxglove_msgs as fm
+from .frames import jpeg_of
 from .loop import Observer, Tick
 
 log = logging.getLogger("kbarena.live")
@@ -117,7 +118,8 @@ class LiveView(Observer):
         frame = tick.frame
         if frame is not None and (self._last_image is None or t - self._last_image >= self.min_dt):
             self._last_image = t
-            self._proto("/camera/image", t, fm.compressed_image(fm.encode_jpeg(frame.image, self.jpeg_quality), t))
+            jpeg = jpeg_of(frame) or fm.encode_jpeg(frame.image, self.jpeg_quality)
+            self._proto("/camera/image", t, fm.compressed_image(jpeg, t))
             self._proto("/camera/annotations", t, self.annotator.image(t, state, tick.command))
         self.sent += 1
 
