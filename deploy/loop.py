@@ -75,7 +75,8 @@ from arena.messages import ArenaState, LightCommand, LightStatus
 
 log = logging.getLogger("kbarena.loop")
 
-__all__ = ["Controller", "Perception", "Sensed", "TrackerPerception", "TruthPerception", "FrameClock", "Plant", "TwinPlant",
+__all__ = ["Controller", "Perception", "Sensed", "TrackerPerception", "TruthPerception", "FrameClock", "NoLight",
+           "Plant", "TwinPlant",
            "RealTime", "NoPlant", "Observer", "Tick", "LoopResult", "Loop"]
 
 
@@ -177,6 +178,26 @@ class TruthPerception:
         return Sensed(truth, None, truth)
 
     def close(self) -> None:
+        pass
+
+
+class NoLight:
+    """No light at all: a loop that only watches (``kbarena track``, the
+    tracker's scenarios) has perception and observers and nothing to command."""
+
+    def command(self, cmd, now=None):
+        return None
+
+    def tick(self, now=None):
+        return None
+
+    def status(self, now=None):
+        return None
+
+    def estop(self, engaged, source="", now=None):
+        pass
+
+    def shutdown(self):
         pass
 
 
@@ -332,7 +353,8 @@ class Loop:
     ----------
     perception, controller, light, plant
         The pieces of the loop (protocols above); ``plant`` defaults to
-        :class:`NoPlant`.
+        :class:`NoPlant`. A loop that only tracks has ``controller=None``
+        (no command is decided) and ``light=None`` (:class:`NoLight`).
     clock : callable
         The loop's time in seconds (twin time, frame time or monotonic).
     observers : sequence of Observer
@@ -341,12 +363,12 @@ class Loop:
         and tests) instead of logging and counting it (the table).
     """
 
-    def __init__(self, perception: Perception, controller: Controller, light, *, plant: Plant | None = None,
+    def __init__(self, perception: Perception, controller: Controller | None, light, *, plant: Plant | None = None,
                  clock: Callable[[], float] = time.monotonic, observers: Sequence[Observer] = (),
                  strict: bool = False):
         self.perception = perception
         self.controller = controller
-        self.light = light
+        self.light = light if light is not None else NoLight()
         self.plant = plant or NoPlant()
         self.clock = clock
         self.observers = list(observers)
@@ -390,7 +412,7 @@ class Loop:
         self.plant.start()
         for obs in self.observers:
             self._guard(obs.on_start, self)
-        self.event("start", type(self.controller).__name__)
+        self.event("start", type(self.controller).__name__ if self.controller is not None else "tracking only")
 
     def step(self) -> Tick | None:
         """Sense, decide, command, observe; returns the tick, or None when the
@@ -404,7 +426,8 @@ class Loop:
         wall = {"start": start, "sensed": time.time()}
         cmd = verdict = None
         try:
-            cmd = self.controller.decide(sensed.state)
+            if self.controller is not None:
+                cmd = self.controller.decide(sensed.state)
         except Exception:
             if self.strict:
                 raise

@@ -184,10 +184,28 @@ class Score:
         }
 
 
+class _TimedTracker:
+    """The tracker, with the time spent in it (the renderer's is not counted)."""
+
+    def __init__(self, pipe):
+        self.pipe = pipe
+        self.seconds = 0.0
+
+    def process(self, frame):
+        t0 = time.perf_counter()
+        try:
+            return self.pipe.process(frame)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+
 def run_scenario(sc: Scenario, seed: int = 0, progress: bool = False, keep=None) -> dict:
-    """Track one scenario through the real pipeline and score it."""
+    """Track one scenario through the real pipeline, on the one loop (tracking
+    only: no controller, no light), and score it against the twin's truth."""
     from vision.pipeline import Pipeline
     from vision.sources import CallableSource
+
+    from .loop import Loop, Observer, TrackerPerception
     cfg = make_config(sc)
     feed = TwinFeed(cfg, sc.render, sc.fps, seed, sc.script, sc.frames)
     if sc.warmup:
@@ -198,21 +216,24 @@ def run_scenario(sc: Scenario, seed: int = 0, progress: bool = False, keep=None)
     src = CallableSource(feed, fps=sc.fps, name=f"twin:{sc.name}")
     score = Score()
     tty = sys.stderr.isatty()
-    t_proc = 0.0
-    for k, frame in enumerate(src):
-        t0 = time.perf_counter()
-        state = pipe.process(frame)
-        t_proc += time.perf_counter() - t0
-        score.add(state, feed.truths[k])
-        if keep is not None:
-            keep.append((frame, state, feed.truths[k]))
-        if progress and (tty or (k + 1) % 100 == 0):
-            line = f"bench tracker: {sc.name} frame {k + 1}/{sc.frames}"
-            sys.stderr.write("\r" + line + "   " if tty else line + "\n")
-            sys.stderr.flush()
+    tracker = _TimedTracker(pipe)
+
+    class _Score(Observer):
+        def on_tick(self, tick):
+            k = tick.index
+            score.add(tick.state, feed.truths[k])
+            if keep is not None:
+                keep.append((tick.frame, tick.state, feed.truths[k]))
+            if progress and (tty or (k + 1) % 100 == 0):
+                line = f"bench tracker: {sc.name} frame {k + 1}/{sc.frames}"
+                sys.stderr.write("\r" + line + "   " if tty else line + "\n")
+                sys.stderr.flush()
+
+    Loop(TrackerPerception(src, tracker), None, None, clock=lambda: feed.twin.time, observers=[_Score()],
+         strict=True).run()
     out = score.summary()
     out["frames"] = feed.k
-    out["ms_per_frame"] = round(1000 * t_proc / max(feed.k, 1), 2)
+    out["ms_per_frame"] = round(1000 * tracker.seconds / max(feed.k, 1), 2)
     if pipe.stats.errors:
         out["errors"] = pipe.stats.errors
         out["last_error"] = pipe.stats.last_error

@@ -107,6 +107,28 @@ def _rows(frame, state, cam, z_robot, z_part, table: bool):
     return out
 
 
+class _HeadFirst:
+    """The frames read to size the robots first, then the rest of the source."""
+
+    def __init__(self, head, source):
+        self.head = list(head)
+        self.source = source
+
+    @property
+    def ended(self) -> bool:
+        return not self.head and self.source.ended
+
+    @property
+    def stats(self):
+        return self.source.stats
+
+    def read(self, timeout=None):
+        return self.head.pop(0) if self.head else self.source.read(timeout)
+
+    def close(self) -> None:
+        self.source.close()
+
+
 def _say(args, msg):
     if not args.quiet:
         sys.stderr.write(msg + "\n")
@@ -190,41 +212,55 @@ def run(args) -> int:
             raise ConfigError(str(ov_path), None, "cannot open the overlay video for writing")
     total = getattr(source, "frame_count", 0) or len(getattr(source, "files", [])) or None
     z_robot, z_part = vcfg.robots.z, vcfg.parts.z
+    from ..loop import Loop, Observer, TrackerPerception
+
     t0 = time.perf_counter()
-    n = rows = 0
-    seen = False
+    counts = {"rows": 0}
+    seen = [False]
+    last = [first]
     from arena.atomic import atomic_open
     with atomic_open(csv_path) as raw:
         fh = io.TextIOWrapper(raw, encoding="utf-8", newline="")
         out = csv.writer(fh)
         out.writerow(["frame", "time", "kind", "id", "u_px", "v_px", "x", "y", "heading", "radius"])
-        frame = head.pop(0)
-        while frame is not None:
-            state = pipe.process(frame)
-            seen = seen or bool(pipe.last_detections is not None and len(pipe.last_detections))
-            if not seen and frame.stamp - first.stamp >= args.check_seconds:
-                break
-            for r in _rows(frame, state, pipe.camera, z_robot, z_part, table):
-                out.writerow(r)
-                rows += 1
-            if writer is not None:
-                small = cv2.resize(frame.image, (ow, oh), interpolation=cv2.INTER_AREA)
-                if small.ndim == 2:
-                    small = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)
-                lines = [f"frame {frame.seq}  t = {frame.stamp:7.2f} s  robots {state.n_robots}"
-                         + ("  STALE" if state.stale else "")]
-                img = draw_overlay(small, pipe.camera, cfg, state, text=lines)
-                _draw_ids(img, pipe.camera, state, ow / w)
-                writer.write(img)
-            n += 1
-            if not args.quiet and (n % 10 == 0):
-                rate = n / max(time.perf_counter() - t0, 1e-9)
-                of = f"/{total}" if total else ""
-                sys.stderr.write(f"\rtrack: frame {n}{of}  {rate:5.1f} fps  robots {state.n_robots}   ")
-                sys.stderr.flush()
-            if args.max_frames and n >= args.max_frames:
-                break
-            frame = head.pop(0) if head else source.read()
+
+        class _Write(Observer):
+            """The CSV rows, the overlay frame and the progress line of each tracked frame."""
+
+            def on_tick(self, tick):
+                frame, state = tick.frame, tick.state
+                last[0] = frame
+                seen[0] = seen[0] or bool(pipe.last_detections is not None and len(pipe.last_detections))
+                if not seen[0] and frame.stamp - first.stamp >= args.check_seconds:
+                    return
+                for r in _rows(frame, state, pipe.camera, z_robot, z_part, table):
+                    out.writerow(r)
+                    counts["rows"] += 1
+                if writer is not None:
+                    small = cv2.resize(frame.image, (ow, oh), interpolation=cv2.INTER_AREA)
+                    if small.ndim == 2:
+                        small = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)
+                    lines = [f"frame {frame.seq}  t = {frame.stamp:7.2f} s  robots {state.n_robots}"
+                             + ("  STALE" if state.stale else "")]
+                    img = draw_overlay(small, pipe.camera, cfg, state, text=lines)
+                    _draw_ids(img, pipe.camera, state, ow / w)
+                    writer.write(img)
+                n = tick.index + 1
+                if not args.quiet and (n % 10 == 0):
+                    rate = n / max(time.perf_counter() - t0, 1e-9)
+                    of = f"/{total}" if total else ""
+                    sys.stderr.write(f"\rtrack: frame {n}{of}  {rate:5.1f} fps  robots {state.n_robots}   ")
+                    sys.stderr.flush()
+
+        # Tracking only, on the one loop: no controller, no light.
+        loop = Loop(TrackerPerception(_HeadFirst(head, source), pipe), None, None,
+                    clock=lambda: last[0].stamp, observers=[_Write()], strict=True)
+        result = loop.run(until=lambda tick: not seen[0] and tick.frame.stamp - first.stamp >= args.check_seconds,
+                          max_steps=args.max_frames)
+        n = result.steps - (1 if result.reason == "until" else 0)
+        rows = counts["rows"]
+        frame = last[0] if result.reason == "until" else None
+        seen = seen[0]
         fh.flush()
         fh.detach()
     source.close()

@@ -181,3 +181,19 @@ def test_the_whole_loop_runs_on_a_recorded_video(clip):
     assert source.stats.frames == len(truths) and source.stats.corrupt == 0
     assert sink.shown and sink.shown[-1][2] == 0.0  # dark at the end
     assert isinstance(loop.plant, _Advance) and not isinstance(loop.plant, NoPlant)
+
+
+def test_the_trackers_scenarios_run_on_the_loop_tracking_only():
+    """``kbarena bench tracker``'s scenarios: the twin renders, the loop tracks
+    (no controller, no light) and every frame is scored against the truth."""
+    from deploy.vision_scenarios import Scenario, run_scenario
+
+    cfg = {"name": "tiny", "table": {"width": 0.5, "height": 0.4},
+           "robots": {"count": 6, "spawn_x": 0.0, "spawn_y": 0.0, "spawn_spread": 0.1},
+           "light": {"radius": 0.08, "x": 0.0, "y": 0.0, "profile": "gaussian"},
+           "camera": {"width": 480, "height": 380, "px_per_mm": 0.9, "height_m": 1.2}}
+    kept = []
+    out = run_scenario(Scenario("tiny", cfg, frames=4), seed=2, keep=kept)
+    assert out["frames"] == 4 and len(kept) == 4 and out["robot_frames"] == 24
+    assert out["recall"] >= 0.9 and out["precision"] >= 0.9 and out["ms_per_frame"] > 0
+    assert [f.seq for f, _, _ in kept] == [0, 1, 2, 3]
