@@ -201,7 +201,7 @@ def run_assembly(base: ArenaConfig, plan: AssemblyPlan, opts: AssembleOptions) -
         from .demo import _PacedPlant
 
         observers.append(ConsoleObserver(console, info=lambda tick: _console_info(plan, ctrl, watch),
-                                         render=lambda: camera.render(twin.scene())[0]))
+                                         scene=twin.scene, render=lambda scene: camera.render(scene)[0]))
         plant = _PacedPlant(plant, console, twin)
     wall0 = time.perf_counter()
     loop = Loop(perception, steered, light, plant=plant, clock=lambda: twin.time,

@@ -269,7 +269,7 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         observers.append(ConsoleObserver(console, info=lambda tick: {
             "goals": [{"part": g.part, "x": g.x, "y": g.y, "theta": g.theta}],
             "errors": {g.part: {"mm": round(watch.e_pos * 1000, 1), "deg": round(math.degrees(watch.e_rot), 1)}}},
-            render=lambda: camera.render(twin.scene())[0]))
+            scene=twin.scene, render=lambda scene: camera.render(scene)[0]))
         plant = _PacedPlant(plant, console, twin)
     wall0 = time.perf_counter()
     loop = Loop(perception, ctrl, light, plant=plant, clock=lambda: twin.time, observers=observers, strict=True)

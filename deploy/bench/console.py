@@ -8,7 +8,12 @@ chromium + chromedriver) watching it:
 - ``off`` / ``on``: capture -> command latency, ms, p50 and p99;
   ``p99_growth_ms`` = on - off (goal <= 2 ms);
 - ``page``: capture -> frame drawn in the page, ms, p50 and p99 (goal <= 150 ms
-  on loopback), and the frames the page drew out of those the loop made.
+  on loopback), and the frames the page drew out of those the loop made;
+- ``loop_thread_ms``: what the console's observer itself takes in the loop's
+  thread per step (publishing the snapshot), p50 and p99 -- the console's
+  direct share of the latency, which the machine's load does not blur;
+- ``console_cpu_ms_per_frame``: CPU time of the console's own threads (server
+  and encoder, run at a lower priority than the loop) per frame sent to the page.
 """
 from __future__ import annotations
 
@@ -75,10 +80,17 @@ def _run(cfg, camera, reference, frames, n, fps, session=None):
     light = open_light(light_driver_config(cfg), "twin", sink=_TimedSink())
     base = make_controller("baseline", cfg)
     ctrl, observers = base, []
+    publish = []
     if session is not None:
         session.attach_light(light)
         ctrl = session.steer({"baseline": lambda: base}, "baseline")
-        observers.append(ConsoleObserver(session))
+
+        class _TimedConsole(ConsoleObserver):
+            def on_tick(self, tick):
+                c0 = time.perf_counter()
+                super().on_tick(tick)
+                publish.append((time.perf_counter() - c0) * 1000)
+        observers.append(_TimedConsole(session))
     to_cmd = []
 
     class _Time(Observer):
@@ -89,7 +101,26 @@ def _run(cfg, camera, reference, frames, n, fps, session=None):
     loop = Loop(TrackerPerception(CallableSource(grab, fps=fps, name="bench"), pipe), ctrl, light, plant=NoPlant(),
                 clock=time.monotonic, observers=observers + [_Time()], strict=True)
     loop.run()
-    return to_cmd
+    return to_cmd, publish
+
+
+def _console_cpu_s() -> float:
+    """CPU seconds used so far by the console's threads (Linux /proc)."""
+    import os
+    import threading
+
+    total = 0.0
+    tick = os.sysconf("SC_CLK_TCK")
+    for th in threading.enumerate():
+        if not th.name.startswith("console") or th.native_id is None:
+            continue
+        try:
+            with open(f"/proc/self/task/{th.native_id}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / tick
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
 
 
 def run(args) -> dict:
@@ -112,17 +143,23 @@ def run(args) -> dict:
         _say("no chromium/chromedriver: measuring the loop with the console but no viewer")
     else:
         driver.get(url)
-    off, on = [], []
+    off, on, pub = [], [], []
+    cpu = 0.0
     try:
         for rnd in range(2):
             _say(f"round {rnd + 1}/2: console off")
-            off += _run(cfg, camera, reference, frames, n, args.fps)
+            off += _run(cfg, camera, reference, frames, n, args.fps)[0]
             _say(f"round {rnd + 1}/2: console on")
             if driver is not None:
                 driver.execute_script("window.kbarena.delaysMs = []; window.kbarena.frames = 0;")
-            on += _run(cfg, camera, reference, frames, n, args.fps, session)
+            c0 = _console_cpu_s()
+            got, p = _run(cfg, camera, reference, frames, n, args.fps, session)
             if driver is not None:
                 time.sleep(0.5)
+            cpu += _console_cpu_s() - c0
+            on += got
+            pub += p
+            if driver is not None:
                 d = driver.execute_script("return window.kbarena.delaysMs")
                 drawn = driver.execute_script("return window.kbarena.frames")
                 page = page or {"delays": [], "drawn": 0}
@@ -138,6 +175,8 @@ def run(args) -> dict:
            "p50_growth_ms": round(s_on["p50"] - s_off["p50"], 2),
            "page": None if page is None else {**_stats(page["delays"]), "frames_drawn": page["drawn"],
                                               "frames_made": 2 * n},
+           "loop_thread_ms": _stats(pub),
+           "console_cpu_ms_per_frame": (round(1000 * cpu / page["drawn"], 2) if page and page["drawn"] else None),
            "fps": args.fps, "robots": args.robots, "resolution": "1920x1080",
            "viewer": "headless chromium" if driver is not None else None,
            "goals": {"p99_growth_ms": 2, "page_ms": 150}, "machine": "shared: 2 cores, other jobs running"}

@@ -36,9 +36,11 @@ class Snapshot:
 
     Parameters
     ----------
-    frame : ndarray or None
-        The camera image (BGR, H×W×3, uint8) the state was tracked from. The
-        loop must not write into it afterwards.
+    frame : ndarray, callable or None
+        The camera image (BGR, H×W×3, uint8) the state was tracked from (the
+        loop must not write into it afterwards), or a callable that makes it
+        (the twin's render of a scene taken at this step): called on the
+        console's thread, and only when a viewer is ready for a frame.
     capture_wall : float
         Wall-clock time (``time.time()``, s) the frame was captured; the page
         shows its delay against this.
@@ -54,6 +56,9 @@ class Snapshot:
         (``{part_id: {"mm", "deg"}}``), ``heartbeats`` (``{node: age_s}``),
         ``recording`` (``{"on", "file"}``), ``choices`` (controllers or plans
         the operator may select).
+    jpeg : bytes or None
+        The JPEG ``frame`` was decoded from, when the camera delivered one: the
+        console scales it down while decoding instead of resizing the pixels.
     """
     frame: np.ndarray | None
     capture_wall: float
@@ -63,6 +68,7 @@ class Snapshot:
     command: LightCommand | None = None
     status: LightStatus | None = None
     info: dict = field(default_factory=dict)
+    jpeg: bytes | None = None
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,9 @@ class ConsoleHub:
         self.events: collections.deque[dict] = collections.deque(maxlen=events)
         self.estop_handler = estop_handler
         self._listeners: list[Callable[[], None]] = []
+        #: Set by the console while some viewer waits for a frame: without one,
+        #: ``publish`` does not even wake the console's thread.
+        self.wanted = True
 
     # -- the loop's side -------------------------------------------------------
 
@@ -90,7 +99,7 @@ class ConsoleHub:
         with self._lock:
             self._snap = snap
             self._version += 1
-            listeners = tuple(self._listeners)
+            listeners = tuple(self._listeners) if self.wanted else ()
         for wake in listeners:
             wake()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+from deploy.frames import jpeg_of
 from deploy.loop import Observer, Tick
 
 # A frame stamp further than this from the wall clock is on another clock
@@ -27,17 +28,33 @@ class ConsoleObserver(Observer):
     session : ConsoleSession
     info : callable(tick) -> dict, optional
         Extra panel data for the tick: goals, errors, path, heartbeats, recording.
-    render : callable() -> image, optional
-        An image for ticks without a camera frame (the twin on ground truth).
+    scene : callable() -> scene, optional
+        For ticks without a camera frame (the twin on ground truth): what to
+        draw, taken at the step (cheap: the twin's positions, copied).
+    render : callable(scene) -> image, optional
+        Draws that scene; called on the console's thread, only for the frames
+        a viewer is ready to take, so the loop never pays for it. Without
+        ``scene``, ``render()`` draws the world as it is and is called in the
+        loop's thread at every step.
     """
 
-    def __init__(self, session, info: Callable[[Tick], dict] | None = None, render: Callable | None = None):
-        self.session, self.info, self.render = session, info, render
+    def __init__(self, session, info: Callable[[Tick], dict] | None = None, render: Callable | None = None,
+                 scene: Callable | None = None):
+        self.session, self.info, self.render, self.scene = session, info, render, scene
 
     def on_tick(self, tick: Tick) -> None:
-        img = tick.frame.image if tick.frame is not None else (self.render() if self.render else None)
+        jpeg = None
+        if tick.frame is not None:
+            img, jpeg = tick.frame.image, jpeg_of(tick.frame)
+        elif self.render is not None and self.scene is not None:
+            scene, render = self.scene(), self.render
+            img = lambda: render(scene)  # noqa: E731
+        elif self.render is not None:  # a render() of the world as it is now: only the loop's thread may call it
+            img = self.render()
+        else:
+            img = None
         self.session.publish(img, capture_wall(tick), tick.t, tick.index, tick.state, tick.command, tick.status,
-                             self.info(tick) if self.info else {})
+                             self.info(tick) if self.info else {}, jpeg=jpeg)
 
     def on_event(self, t: float, kind: str, text: str) -> None:
         self.session.hub.event(f"{kind}: {text}" if text else kind)

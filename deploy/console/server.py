@@ -19,6 +19,7 @@ import ipaddress
 import json
 import logging
 import math
+import os
 import ssl
 import threading
 import time
@@ -113,6 +114,15 @@ _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".
 _STATIC = ("index.html", "calibration.html", "console.js", "calibration.js", "console.css")
 
 
+def lower_priority(nice: int = 10) -> None:
+    """Give the calling thread (Linux: each thread has its own nice value) a
+    lower CPU priority, so on a busy machine the loop's threads run first."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), min(19, os.getpriority(os.PRIO_PROCESS, 0) + nice))
+    except (AttributeError, OSError):  # not Linux, or not allowed: the console still works
+        pass
+
+
 class _Viewer:
     def __init__(self, ws: web.WebSocketResponse, who: str):
         self.ws = ws
@@ -141,7 +151,8 @@ class ConsoleServer:
         self._error: BaseException | None = None
         self._stop: asyncio.Event | None = None
         self._wake: asyncio.Event | None = None
-        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode")
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode",
+                                                           initializer=lower_priority)
         self._cache: tuple[int, bytes, dict] | None = None
         self._encode_lock: asyncio.Lock | None = None
         self.viewers: set[_Viewer] = set()
@@ -172,6 +183,7 @@ class ConsoleServer:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
     def _run(self) -> None:
+        lower_priority()
         loop = asyncio.new_event_loop()
         self._loop = loop
         try:
@@ -205,6 +217,7 @@ class ConsoleServer:
         self._encode_lock = asyncio.Lock()
         loop = asyncio.get_running_loop()
         wake = lambda: loop.call_soon_threadsafe(self._wake.set)  # noqa: E731
+        self.hub.wanted = True
         self.hub.add_listener(wake)
         app = web.Application(middlewares=[self._auth], client_max_size=MAX_MESSAGE)
         app.router.add_get("/", self._page("index.html"))
@@ -290,6 +303,7 @@ class ConsoleServer:
         await ws.prepare(request)
         viewer = _Viewer(ws, f"viewer@{request.remote}")
         self.viewers.add(viewer)
+        self.hub.wanted = True
         await ws.send_str(json.dumps({"type": "hello", "server_wall": time.time(), "arena": self.cfg.name,
                                       "config": self.cfg.file, "fps": self.conf.fps, "actions": list(ACTIONS),
                                       "events": list(self.hub.events)[-50:]}))
@@ -314,6 +328,7 @@ class ConsoleServer:
         kind = m.get("type")
         if kind == "ack":
             viewer.ready.set()
+            self.hub.wanted = True
             self._wake.set()
             return
         if kind == "ping":
@@ -366,6 +381,7 @@ class ConsoleServer:
                 continue
             due = [v for v in self.viewers if v.ready.is_set() and last_sent.get(v) != version]
             if not due:
+                self.hub.wanted = any(v.ready.is_set() for v in self.viewers)
                 continue
             next_t = time.monotonic() + period
             try:
@@ -388,6 +404,8 @@ class ConsoleServer:
             for v in list(last_sent):
                 if v not in self.viewers:
                     del last_sent[v]
+            # Until a viewer acks, the loop's publish does not wake this thread.
+            self.hub.wanted = any(v.ready.is_set() for v in self.viewers)
 
     async def _encoded(self, version: int, snap):
         async with self._encode_lock:
@@ -399,8 +417,11 @@ class ConsoleServer:
             return jpeg, view
 
     def _encode(self, snap):
-        if snap.frame is not None:
-            jpeg, scale = encode_frame(snap.frame, self.conf.image_width, self.conf.jpeg_quality)
+        frame = snap.frame() if callable(snap.frame) else snap.frame
+        if frame is not None and snap.jpeg is not None and frame.shape[1] <= self.conf.image_width:
+            jpeg, scale = snap.jpeg, 1.0  # the camera's own JPEG is small enough: sent as it came
+        elif frame is not None:
+            jpeg, scale = encode_frame(frame, self.conf.image_width, self.conf.jpeg_quality)
         else:
             jpeg, scale = None, min(1.0, self.conf.image_width / self.cam.width)
         view = snapshot_view(snap, self.cfg, self.cam, scale)

@@ -76,14 +76,14 @@ class ConsoleSession:
         return self.controller is not None and self.controller.stopped
 
     def publish(self, frame, capture_wall: float, t: float, seq: int, state, command=None, status=None,
-                info: dict | None = None) -> None:
+                info: dict | None = None, jpeg: bytes | None = None) -> None:
         info = dict(info or {})
         if self.controller is not None:
             info.setdefault("controller", self.controller.name)
             info.setdefault("phase", self.controller.phase)
             info.setdefault("mode", self.controller.mode)
             info.setdefault("choices", list(self.controller.choices))
-        self.hub.publish(Snapshot(frame, capture_wall, t, seq, state, command, status, info))
+        self.hub.publish(Snapshot(frame, capture_wall, t, seq, state, command, status, info, jpeg))
 
     def pace(self, t: float) -> None:
         """Hold the twin to ``speed`` x real time from the first call on."""

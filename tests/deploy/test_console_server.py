@@ -193,6 +193,53 @@ def test_a_viewer_that_does_not_ack_gets_no_queue(server):
     assert len(f["parts"]) == 1 and len(f["goals"]) == 1 and f["target"] is not None
 
 
+def test_a_twin_frame_is_drawn_only_for_a_viewer_ready_to_take_it(server):
+    """A frame the loop hands over as "draw this scene" is drawn on the
+    console's thread, once per frame a viewer takes: none without a viewer,
+    none for a viewer that has not drawn the last one -- and until a viewer is
+    ready, publishing does not even wake the console."""
+    hub, srv = server
+    drawn = []
+
+    def render(i):
+        drawn.append(i)
+        return np.full((540, 960, 3), 40 + i, np.uint8)
+
+    def snap(i):
+        s = _snap(i, frame=False)
+        return Snapshot(lambda: render(i), s.capture_wall, s.t, s.seq, s.state, s.command, s.status, s.info)
+
+    woken = []
+    hub.add_listener(lambda: woken.append(1))
+    for i in range(5):
+        hub.publish(snap(i))
+    time.sleep(0.2)
+    assert drawn == []
+
+    async def run():
+        async with aiohttp.ClientSession() as s:
+            async with s.ws_connect(srv.url + "ws") as ws:
+                assert json.loads((await ws.receive()).data)["type"] == "hello"
+                got = [json.loads((await ws.receive(timeout=5)).data)]
+                assert (await ws.receive(timeout=5)).type == aiohttp.WSMsgType.BINARY
+                # Not acked: the loop goes on, nothing is drawn, nothing is sent.
+                await asyncio.sleep(0.1)
+                del woken[:]
+                for i in range(5, 15):
+                    hub.publish(snap(i))
+                    await asyncio.sleep(0.01)
+                quiet = len(woken)
+                with pytest.raises(asyncio.TimeoutError):
+                    await ws.receive(timeout=0.3)
+                await ws.send_str('{"type":"ack"}')
+                got.append(json.loads((await ws.receive(timeout=5)).data))
+                return got, quiet
+
+    got, quiet = asyncio.run(run())
+    assert [g["seq"] for g in got] == [4, 14] and drawn == [4, 14]
+    assert quiet == 0  # nobody was ready: publish woke nobody
+
+
 def test_bad_messages_are_answered_not_fatal(server):
     hub, srv = server
 
