@@ -151,10 +151,14 @@ def free_port() -> int:
 
 def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: str | None = None,
               out_dir: Path | None = None, record: bool | None = None, duration: float | None = None,
-              extra_camera_args=(), stop: threading.Event | None = None, log_level: str = "info") -> dict:
+              extra_camera_args=(), stop: threading.Event | None = None, log_level: str = "info",
+              console_args: list | None = None) -> dict:
     """Every node as a child process on loopback; returns when ``duration``
     passes, a node exits, SIGINT/SIGTERM, or ``stop``. Nodes stop in the
-    order controller, camera, recorder, light (the light node goes safe)."""
+    order console, controller, camera, recorder, light (the light node goes
+    safe). With ``console_args`` (a list, maybe empty: ``--host``, ``--port``,
+    ``--token``) the console runs as a node of its own
+    (:mod:`deploy.console.remote`); if it dies the others run on."""
     from arena.light_config import ZenohConfig
     from arena.topics import Topics
 
@@ -202,19 +206,22 @@ def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: 
         if camera is not None:
             cam_args += ["--camera", str(camera)]
         start("camera", *cam_args)
+        if console_args is not None:
+            start("console", "--connect", eps["light"], "--connect", eps["camera"], *console_args)
         end = None if duration is None else time.monotonic() + duration
         while not stop.wait(0.1):
             if end is not None and time.monotonic() >= end:
                 out["reason"] = "duration"
                 break
-            dead = [k for k, p in procs.items() if p.poll() is not None]
+            # The loop does not need its console: one that dies is only reported.
+            dead = [k for k, p in procs.items() if p.poll() is not None and k != "console"]
             if dead:
                 out["reason"] = f"the {dead[0]} node exited ({procs[dead[0]].returncode})"
                 break
         else:
             out["reason"] = "stopped"
     finally:
-        for kind in ("controller", "camera", "recorder", "light"):
+        for kind in ("console", "controller", "camera", "recorder", "light"):
             p = procs.get(kind)
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)

@@ -54,6 +54,18 @@ def register(sub):
     p.add_argument("--out", type=Path, default=None, help="the .mcap to write (default runs/<timestamp>/run.mcap)")
     p.set_defaults(func=run_recorder)
 
+    p = g.add_parser("console", help="the operator console as a node: watch and steer the arena over zenoh",
+                     formatter_class=fmt,
+                     description="Serves the operator console from its own process: the camera node's frames and "
+                                 "states, the light's command and status and every node's heartbeat, from zenoh. "
+                                 "The e-stop goes to the light node; start, pause, stop, jog and select go to the "
+                                 "controller node. The loop does not depend on it: killing it changes nothing.")
+    _common(p)
+    p.add_argument("--host", default=None, help="address to listen on (default [console] host, 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="TCP port (default [console] port; 0 = any free port)")
+    p.add_argument("--token", default=None, help="token every console request must carry")
+    p.set_defaults(func=run_console)
+
 
 def _setup(args):
     from arena.config import load_config
@@ -114,20 +126,33 @@ def run_camera(args) -> int:
 
 
 def run_controller(args) -> int:
-    from deploy.controllers import make_controller
+    from deploy.console.hub import ConsoleHub
+    from deploy.console.remote import steering_from_zenoh
+    from deploy.console.steer import SteeredController
+    from deploy.controllers import controller_names, make_controller
     from deploy.lab_config import lab_config
     from deploy.nodes import controller_loop
 
     cfg, zc, topics = _setup(args)
     lab = lab_config(cfg)
-    ctrl = make_controller(args.controller or lab.controller, cfg)
+    name = args.controller or lab.controller
+    first = [make_controller(name, cfg)]  # made now, so a bad name fails before the node is up
+
+    def make(n):
+        return first.pop() if first and n == name else make_controller(n, cfg)
+    choices = {n: (lambda n=n: make(n)) for n in (*controller_names(), name)}
+    # The console node's start, pause, stop, jog and select arrive on console/control.
+    hub = ConsoleHub()
+    steered = SteeredController(hub, choices, name, radius=cfg.light.radius, intensity=cfg.light.intensity)
 
     def body(session, stop):
-        loop = controller_loop(ctrl, session, topics, lost_after=lab.lost_input_s)
+        sub = steering_from_zenoh(session, topics, hub)
+        loop = controller_loop(steered, session, topics, lost_after=lab.lost_input_s)
         threading.Thread(target=lambda: (stop.wait(), loop.stop()), daemon=True).start()
         try:
             loop.run()
         finally:
+            sub.undeclare()
             loop.shell.close()
     return _serve("controller", zc, cfg.file, body)
 
@@ -153,3 +178,29 @@ def run_recorder(args) -> int:
         finally:
             node.close()
     return _serve("recorder", zc, cfg.file, body)
+
+
+def run_console(args) -> int:
+    from deploy.console import ConsoleConfig
+    from deploy.console.remote import ForwardingHub, RemoteFeed, control_topic, zenoh_estop
+    from deploy.console.session import ConsoleSession
+    from vision.config import camera_model
+
+    cfg, zc, topics = _setup(args)
+    conf = ConsoleConfig.from_config(cfg, host=args.host, port=args.port, token=args.token)
+
+    def body(session, stop):
+        pub = session.declare_publisher(control_topic(topics))
+        hub = ForwardingHub(pub.put, estop_handler=zenoh_estop(session, topics))
+        console = ConsoleSession(cfg, camera_model(cfg), None, conf, speed=float("inf"), hub=hub)
+        url = console.start()
+        feed = RemoteFeed(console, session, topics)
+        shown = url + (f"?token={conf.token}" if conf.token else "")
+        print(f"console: open {shown}", file=sys.stderr, flush=True)
+        try:
+            stop.wait()
+        finally:
+            feed.close()
+            console.close()
+            pub.undeclare()
+    return _serve("console", zc, cfg.file, body)

@@ -47,13 +47,17 @@ def run(args) -> int:
     cfg = load_config(args.config)
     record = False if args.no_record else None
     if args.nodes:
+        console_args = None
         if args.console:
-            raise ConfigError(None, "--console", "serves the in-process loop; run without --nodes, or watch the "
-                                                 "nodes with --live in Foxglove")
+            if args.wait_for_start:
+                raise ConfigError(None, "--wait-for-start", "works with the in-process console only")
+            console_args = [a for flag, v in (("--host", args.console_host), ("--port", args.console_port),
+                                              ("--token", args.console_token)) if v is not None
+                            for a in (flag, str(v))]
         if args.background:
             raise ConfigError(None, "--background", "with --nodes give the reference to the camera node")
         out = run_nodes(args.config, cfg, camera=args.camera, controller=args.controller, out_dir=args.out,
-                        record=record, duration=args.duration, log_level=args.log_level)
+                        record=record, duration=args.duration, log_level=args.log_level, console_args=console_args)
     else:
         import cv2
 

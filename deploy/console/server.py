@@ -183,7 +183,6 @@ class ConsoleServer:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
     def _run(self) -> None:
-        lower_priority()
         loop = asyncio.new_event_loop()
         self._loop = loop
         try:
@@ -412,19 +411,22 @@ class ConsoleServer:
             if self._cache is not None and self._cache[0] == version:
                 return self._cache[1], self._cache[2]
             loop = asyncio.get_running_loop()
-            jpeg, view = await loop.run_in_executor(self._pool, self._encode, snap)
+            jpeg, scale = await loop.run_in_executor(self._pool, self._image, snap)
+            # The view is small Python work: here, at the loop's priority, so
+            # that it never holds the interpreter lock from a thread the OS
+            # puts behind the loop (the image thread runs at a lower priority,
+            # and OpenCV lets go of the lock while it encodes).
+            view = snapshot_view(snap, self.cfg, self.cam, scale)
+            view["scale"] = scale
+            view["has_image"] = jpeg is not None
             self._cache = (version, jpeg, view)
             return jpeg, view
 
-    def _encode(self, snap):
+    def _image(self, snap):
+        """The JPEG a viewer gets and its scale (image px per camera px); on the image thread."""
         frame = snap.frame() if callable(snap.frame) else snap.frame
         if frame is not None and snap.jpeg is not None and frame.shape[1] <= self.conf.image_width:
-            jpeg, scale = snap.jpeg, 1.0  # the camera's own JPEG is small enough: sent as it came
-        elif frame is not None:
-            jpeg, scale = encode_frame(frame, self.conf.image_width, self.conf.jpeg_quality)
-        else:
-            jpeg, scale = None, min(1.0, self.conf.image_width / self.cam.width)
-        view = snapshot_view(snap, self.cfg, self.cam, scale)
-        view["scale"] = scale
-        view["has_image"] = jpeg is not None
-        return jpeg, view
+            return snap.jpeg, 1.0  # the camera's own JPEG is small enough: sent as it came
+        if frame is not None:
+            return encode_frame(frame, self.conf.image_width, self.conf.jpeg_quality)
+        return None, min(1.0, self.conf.image_width / self.cam.width)

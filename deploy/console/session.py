@@ -31,12 +31,15 @@ class ConsoleSession:
     speed : float
         Arena seconds per wall second when the arena is the twin (1 = real
         time, so an operator can watch); ``inf`` runs as fast as it can.
+    hub : ConsoleHub, optional
+        Where the page's controls go (default: a hub the loop in this process
+        reads; the console node's forwards them over zenoh).
     """
 
     def __init__(self, cfg: ArenaConfig, camera: CameraModel, estop: Callable[[bool, str], object] | None,
-                 conf: ConsoleConfig | None = None, speed: float = 1.0):
+                 conf: ConsoleConfig | None = None, speed: float = 1.0, hub: ConsoleHub | None = None):
         self.cfg = cfg
-        self.hub = ConsoleHub(estop_handler=estop)
+        self.hub = hub or ConsoleHub(estop_handler=estop)
         self.conf = conf or ConsoleConfig.from_config(cfg)
         self.server = ConsoleServer(self.hub, cfg, camera, self.conf)
         self.speed = speed

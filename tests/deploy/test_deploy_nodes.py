@@ -18,10 +18,10 @@ import pytest
 from mcap_check import validate_mcap
 
 from arena import calibfile
-from arena.codec import decode
+from arena.codec import decode, encode
 from arena.config import load_config
 from arena.light_config import ZenohConfig, light_driver_config
-from arena.messages import LightStatus
+from arena.messages import EStop, LightStatus
 from arena.models import LampModel
 from arena.topics import Topics
 from deploy.light_node import open_session, run_light_node
@@ -120,7 +120,27 @@ def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
         recorder = lab["start"]("recorder", "--out", str(rec_out), connect=(light_ep, camera_ep))
         camera = lab["start"]("camera", *camera_args, listen=camera_ep, connect=(light_ep,))
         controller = lab["start"]("controller", connect=(light_ep, camera_ep))
+        console = lab["start"]("console", "--port", "0", connect=(light_ep, camera_ep))
+        url = _console_url(console)
         assert emu.wait_for(lambda s: s.lit, 60.0), "the nodes never lit the lamp"
+
+        # The console as a node: the camera node's frames and states in the
+        # page, pause and start to the controller node, the e-stop to the light node.
+        frame, (pause, start, estop) = _console_round(url)
+        assert frame["robots_seen"] > 0 and frame["light_status"] is not None and "camera" in frame["heartbeats"]
+        assert pause["ok"] and start["ok"] and "controller node" in pause["text"] and estop["ok"]
+        assert emu.wait_for(lambda s: not s.lit, 5.0), "the console's e-stop did not darken the lamp"
+        deadline = time.monotonic() + 5
+        while statuses[-1][1].state != "estop":
+            assert time.monotonic() < deadline, statuses[-1]
+            time.sleep(0.05)
+        # The console dies: the light node keeps the latch; the operator resets it.
+        os.kill(console.pid, signal.SIGKILL)
+        console.wait()
+        time.sleep(0.3)
+        assert statuses[-1][1].state == "estop" and not emu.state().lit
+        sess.put(topics.estop, encode(EStop(time.time(), int(time.time() * 1000), False, "operator")))
+        assert emu.wait_for(lambda s: s.lit, 10.0), "the loop did not come back after the reset"
 
         # The camera dies: the controller says it lost its input and the lamp goes dark.
         os.kill(camera.pid, signal.SIGKILL)
@@ -159,3 +179,46 @@ def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
     run = RunFile(rec_out)
     kinds = [m.message for _, _, m in run.messages(["/events"])]
     assert any("controller.lost_input" in k for k in kinds), kinds
+
+
+def _console_round(url):
+    """A viewer on the console node: a frame with its image, then pause,
+    e-stop and a confirmed reset; returns the frame and the answers."""
+    import asyncio
+
+    import aiohttp
+
+    async def session():
+        async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws") as ws:
+            assert json.loads((await ws.receive(timeout=10)).data)["type"] == "hello"
+            frame = None
+            while frame is None or not frame["has_image"]:
+                msg = await ws.receive(timeout=10)
+                if msg.type == aiohttp.WSMsgType.TEXT and json.loads(msg.data)["type"] == "frame":
+                    frame = json.loads(msg.data)
+                    if not frame["has_image"]:
+                        await ws.send_str('{"type":"ack"}')
+                elif msg.type == aiohttp.WSMsgType.BINARY:
+                    assert msg.data[:2] == b"\xff\xd8"  # the camera node's JPEG
+                    await ws.send_str('{"type":"ack"}')
+
+            async def answer(control):
+                await ws.send_str(json.dumps({"type": "control", "operator": "ada", **control}))
+                while True:
+                    m = await ws.receive(timeout=10)
+                    if m.type == aiohttp.WSMsgType.TEXT and json.loads(m.data)["type"] == "answer":
+                        return json.loads(m.data)
+                    await ws.send_str('{"type":"ack"}')
+            return frame, [await answer(c) for c in ({"action": "pause"}, {"action": "start"}, {"action": "estop"})]
+
+    return asyncio.run(session())
+
+
+def _console_url(proc) -> str:
+    line = proc.stderr.readline()
+    for _ in range(20):
+        if "console: open " in line or not line:
+            break
+        line = proc.stderr.readline()
+    threading.Thread(target=lambda: [None for _ in proc.stderr], daemon=True).start()  # keep the pipe empty
+    return line.split("console: open ", 1)[1].strip()
