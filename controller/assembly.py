@@ -23,14 +23,14 @@ from typing import Callable
 
 import numpy as np
 
-from arena.geometry import wrap_angle
+from arena.geometry import nearest_on_edges, points_in_polygon, wrap_angle
 from arena.messages import ArenaState, LightCommand
-from arena.shapes import part_radius
+from arena.shapes import outline_on_table, part_centroid, part_radius
 
 from .baseline import BaselineController, BaselineParams, Goal
 from .movement import desired_w
 from .plan import AssemblyPlan, Waypoint, pieces_at
-from .routing import Grid, RoutingParams, carrot
+from .routing import Grid, RoutingParams, carrot, sample_outline
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,14 @@ class AssemblyParams:
     aim_factor: float = 0.6
     # A placed part is pushed back once it is this many tolerances off its place.
     slip_factor: float = 1.0
+    # The final turn: within this fraction of the position tolerance a part
+    # still off in heading is only turned (``Goal.turn_zone``), and it is
+    # done once its heading is within the aimed tolerance anywhere there.
+    turn_zone_factor: float = 0.85
+    # A final-turn push is refused if it would move the part this far (m)
+    # into touching another part, or its swarm would pass closer to one
+    # than its own packed radius.
+    shove: float = 0.006
     routing: RoutingParams = field(default_factory=RoutingParams)
 
 
@@ -188,9 +196,11 @@ class AssemblyController:
         bp = BaselineParams(**{**self.base_params.__dict__, "part_radius": part_radius(cfg),
                                "robot_radius": self.robot_radius, "light_radius": self.light_radius,
                                "intensity": self.intensity})
+        bp = dataclasses.replace(bp, centroid=tuple(float(v) for v in part_centroid(cfg)))
         a = self.params.aim_factor
-        ctrl = BaselineController(Goal(w.part, w.x, w.y, w.theta, a * w.position_tolerance, a * w.angle_tolerance),
-                                  bp, bound=self.bound, router=self.router)
+        ctrl = BaselineController(Goal(w.part, w.x, w.y, w.theta, a * w.position_tolerance, a * w.angle_tolerance,
+                                       turn_zone=self.params.turn_zone_factor * w.position_tolerance),
+                                  bp, bound=self.bound, router=self.router, blocked=self._blocked)
         if self._last is not None:
             ctrl.follow_on(self._last)
         self.router.path = None
@@ -198,6 +208,37 @@ class AssemblyController:
         aimed = dataclasses.replace(w, position_tolerance=a * w.position_tolerance, angle_tolerance=a * w.angle_tolerance)
         self._pusher = ctrl if self.learned is None else self.learned(aimed, ctrl)
         self.records.append(WaypointRecord(self.k, w.part, float(state.stamp), replaced=replaced))
+
+    def _others(self, state: ArenaState, moving: int) -> list[np.ndarray]:
+        out = []
+        for ps in state.parts:
+            if ps.id == moving:
+                continue
+            try:
+                out.extend(pieces_at(self.plan.part(ps.id), (ps.x, ps.y, ps.theta)))
+            except StopIteration:
+                continue
+        return out
+
+    def _blocked(self, state: ArenaState, u: np.ndarray, corridor: np.ndarray, radius: float) -> bool:
+        """``BaselineController.blocked`` for the final turn: the swarm's way in
+        passes another part, or the push would press the part into one."""
+        w = self.waypoint
+        if w is None:
+            return False
+        others = self._others(state, w.part)
+        if not others:
+            return False
+        if float(clearance(corridor, others).min()) < radius:
+            return True
+        ps = state.part(w.part)
+        rim = sample_outline(outline_on_table(self.plan.part(w.part), ps.pose), 0.01)
+        return float(clearance(rim + np.asarray(u, float) * self.params.shove, others).min()) <= 0.001
+
+    def _settled(self, state: ArenaState) -> bool:
+        """The hand pusher's final turn has brought the heading in, inside its zone."""
+        c = self._router_ctrl
+        return bool(c is not None and c._final_turn and c.at_goal(state))
 
     def _finish(self, state: ArenaState) -> None:
         w, _ = self.queue[self.k]
@@ -216,8 +257,8 @@ class AssemblyController:
     # ------------------------------------------------------------ the decision
     def decide(self, state: ArenaState) -> LightCommand:
         if not state.stale:
-            while not self.done and self._pusher is not None and self.reached(state, self.waypoint,
-                                                                               self.params.aim_factor):
+            while not self.done and self._pusher is not None and (
+                    self.reached(state, self.waypoint, self.params.aim_factor) or self._settled(state)):
                 self._finish(state)
             if self.done:
                 return self._emit(state, self._hold_xy(state), 0.0)
@@ -243,3 +284,15 @@ class AssemblyController:
                            self.light_radius if radius is None else float(radius))
         self._last = cmd
         return cmd
+
+
+def clearance(points: np.ndarray, polygons: list[np.ndarray]) -> np.ndarray:
+    """Distance (m) from each point (N, 2) to the nearest of convex
+    ``polygons``; 0 for a point inside one."""
+    points = np.asarray(points, float).reshape(-1, 2)
+    out = np.full(len(points), np.inf)
+    for poly in polygons:
+        d = nearest_on_edges(points, poly)[1]
+        d[points_in_polygon(points, poly)] = 0.0
+        np.minimum(out, d, out=out)
+    return out

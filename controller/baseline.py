@@ -33,6 +33,12 @@ class Goal:
     theta: float
     position_tolerance: float = 0.02
     angle_tolerance: float = math.radians(10.0)
+    # The final turn (m; None: none): a part this close to its goal position
+    # but still off in heading is only turned, by a push at one end of a face
+    # whose approach is clear of other parts, and counts as arrived once its
+    # heading is within tolerance anywhere in this zone. Near other parts a
+    # translating push would shove them; a turning one at the free end need not.
+    turn_zone: float | None = None
 
 
 @dataclass(frozen=True)
@@ -69,6 +75,10 @@ class BaselineParams:
     stall_seconds: float = 15.0
     intensity: float = 1.0
     light_radius: float = 0.2
+    # Centre of mass in the part frame (m): pushes are aimed through it, and
+    # a push's turning sense is judged about it (L, T and C have it off the
+    # frame origin).
+    centroid: tuple[float, float] = (0.0, 0.0)
     # The swarm is the robots within this distance of the light (m; None: the
     # light radius): robots that lost a faint light do not drag the swarm
     # position away. Below ``follow_min`` of the robots, all of them count.
@@ -91,6 +101,10 @@ class BaselineController:
     # approaching: router(state, centre, goal, spread) -> light target (m).
     # None: straight, with a detour round the goal part only.
     router: Callable | None = None
+    # Whether a push along unit ``u`` by a swarm of ``radius`` (m) moving along
+    # ``corridor`` (K, 2) would strike or shove another part:
+    # blocked(state, u, corridor, radius) -> bool. None: nothing else is there.
+    blocked: Callable | None = None
     phase: str = "gather"
     seq: int = 0
     _detour_side: float = 0.0
@@ -99,6 +113,7 @@ class BaselineController:
     _best_at: float | None = None
     _last: tuple | None = None
     _last_stamp: float | None = None
+    _final_turn: bool = False
 
     def reset(self):
         self._enter("gather")
@@ -115,7 +130,26 @@ class BaselineController:
 
     def at_goal(self, state: ArenaState) -> bool:
         g = self.goal
-        return pose_at_goal(state.part(g.part).pose, (g.x, g.y, g.theta), g.position_tolerance, g.angle_tolerance)
+        pose = state.part(g.part).pose
+        if pose_at_goal(pose, (g.x, g.y, g.theta), g.position_tolerance, g.angle_tolerance):
+            return True
+        return bool(self._final_turn and g.turn_zone is not None
+                    and pose_at_goal(pose, (g.x, g.y, g.theta), g.turn_zone, g.angle_tolerance))
+
+    def centre_of_mass(self, part) -> np.ndarray:
+        cx, cy = self.params.centroid
+        c, s = math.cos(part.theta), math.sin(part.theta)
+        return np.array([part.x + c * cx - s * cy, part.y + s * cx + c * cy])
+
+    def _update_final_turn(self, e_pos: np.ndarray, e_rot: float) -> None:
+        g = self.goal
+        if g.turn_zone is None:
+            return
+        dist = float(np.linalg.norm(e_pos))
+        if dist <= g.turn_zone and abs(e_rot) > g.angle_tolerance:
+            self._final_turn = True
+        elif dist > 1.25 * g.turn_zone:
+            self._final_turn = False
 
     def _push_direction(self, state: ArenaState, e_pos: np.ndarray, e_rot: float, swarm=None):
         """Direction to push and the signed lateral offset of the light.
@@ -129,6 +163,8 @@ class BaselineController:
         part = state.part(self.goal.part)
         dist = float(np.linalg.norm(e_pos))
         cap = p.turn_max_fraction * p.part_radius
+        if self._final_turn and swarm is not None:
+            return self._final_turn_push(state, part, e_pos, e_rot, swarm, cap)
         w_des = abs(0.05 * e_rot) / (dist + abs(0.05 * e_rot) + 1e-8)
         if w_des < p.rotate_above and dist > self.goal.position_tolerance:
             # Pushing along u with the swarm offset to the right of the line of
@@ -143,6 +179,36 @@ class BaselineController:
         else:
             u = faces[int(np.argmax(faces @ e_pos))] if dist > 1e-3 else faces[0]
         return u, float(-math.copysign(cap, e_rot)), True
+
+    def _final_turn_push(self, state: ArenaState, part, e_pos: np.ndarray, e_rot: float, swarm, cap: float):
+        """The final turn: of the four faces, pushed at the end that turns the
+        part the right way, the one whose approach is clear of other parts,
+        preferring the face the swarm is already behind and a push that also
+        closes what is left of the position error."""
+        p = self.params
+        com = self.centre_of_mass(part)
+        lateral = float(-math.copysign(cap, e_rot))
+        packed = p.robot_radius * math.sqrt(max(state.n_robots, 1) / 0.85)
+        reach = p.part_radius + p.robot_radius + p.standoff + packed
+        to_part = com - np.asarray(swarm, float)
+        to_part = to_part / max(float(np.linalg.norm(to_part)), 1e-9)
+        normals = part.theta + np.arange(4) * (math.pi / 2)
+        faces = np.stack([np.cos(normals), np.sin(normals)], 1)
+        zone = max(self.goal.turn_zone or self.goal.position_tolerance, 1e-6)
+        best, best_score = None, -math.inf
+        for u in faces:
+            n = np.array([-u[1], u[0]])
+            start = com - u * reach + n * lateral
+            end = com - u * (0.5 * p.part_radius) + n * lateral
+            corridor = start + np.linspace(0.0, 1.0, 8)[:, None] * (end - start)
+            if self.blocked is not None and self.blocked(state, u, corridor, packed):
+                continue
+            score = float(u @ to_part) + 3.0 * float(u @ e_pos) / zone
+            if score > best_score:
+                best, best_score = u, score
+        if best is None:
+            best = faces[int(np.argmax(faces @ to_part))]
+        return best, lateral, True
 
     def _enter(self, phase: str, centre=None):
         self.phase = phase
@@ -172,8 +238,9 @@ class BaselineController:
         if all(ps.id != self.goal.part for ps in state.parts):
             return self._hold(state)
         part = state.part(self.goal.part)
-        c_part = np.array([part.x, part.y])
+        c_part = self.centre_of_mass(part)
         e_pos, e_rot = self.errors(state)
+        self._update_final_turn(e_pos, e_rot)
         if self.at_goal(state):
             self._enter("done")
             return self._command(state, c_part, intensity=0.0)

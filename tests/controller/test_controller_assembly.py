@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -78,3 +79,65 @@ def test_approach_leads_the_light_along_an_astar_path_round_the_other_part():
     near = np.abs(path[:, 0] - 0.2) < 0.05
     assert near.any() and np.all(np.abs(path[near, 1]) > 0.05 + 0.03)
     assert math.hypot(cmd.x - swarm.mean(0)[0], cmd.y - swarm.mean(0)[1]) < 0.1
+
+
+def _placed_pair_plan():
+    # Part 0 is already in its place; part 1 goes right beside it.
+    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": -0.065, "y": 0.0, "marker": 0},
+             {"id": 1, "shape": "square", "size": 0.1, "x": 0.3, "y": 0.0, "marker": 1}]
+    wps = [{"part": 0, "x": -0.065, "y": 0.0}, {"part": 1, "x": 0.055, "y": 0.0}]
+    return plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+
+
+def test_final_turn_pushes_a_face_whose_approach_is_clear_of_the_placed_part():
+    from controller.assembly import clearance
+    from controller.plan import pieces_at
+
+    plan = _placed_pair_plan()
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    # Part 1 sits on its place, 15 degrees anticlockwise of its heading; the
+    # swarm is up and to the left, behind part 0 as seen along +x.
+    swarm = _swarm([-0.2, 0.1])
+    state = _state(0.0, [(-0.065, 0.0, 0.0), (0.055, 0.0, math.radians(15))], swarm, swarm.mean(0))
+    ctrl.decide(state)
+    assert ctrl.k == 1 and ctrl.waypoint.part == 1
+    push = ctrl._router_ctrl
+    assert push._final_turn
+    e_pos, e_rot = push.errors(state)
+    u, lateral, rotating = push._push_direction(state, e_pos, e_rot, swarm.mean(0))
+    assert rotating
+    # Pushing +x (the face the swarm is nearest behind) would bring the swarm
+    # through part 0: the push is from above instead (-y).
+    assert u @ np.array([0.0, -1.0]) > 0.9, u
+    # The push turns the part clockwise: a force along u applied at n * lateral
+    # from the centre has a negative moment.
+    n = np.array([-u[1], u[0]])
+    arm = n * lateral
+    assert arm[0] * u[1] - arm[1] * u[0] < 0
+    p = push.params
+    packed = p.robot_radius * math.sqrt(len(swarm) / 0.85)
+    start = np.array([0.055, 0.0]) - u * (p.part_radius + p.robot_radius + p.standoff + packed) + arm
+    other = pieces_at(plan.part(0), (-0.065, 0.0, 0.0))
+    assert clearance(start[None], other)[0] > packed
+    # Without the placed part in the way the nearest face is chosen.
+    free = dataclasses.replace(push, blocked=None)
+    u2, _, _ = free._push_direction(state, e_pos, e_rot, swarm.mean(0))
+    assert u2 @ np.array([1.0, 0.0]) > 0.9, u2
+
+
+def test_a_final_turn_ends_inside_its_zone_once_the_heading_is_in():
+    plan = _placed_pair_plan()
+    swarm = _swarm([0.3, 0.0])
+    turned = _state(0.0, [(-0.065, 0.0, 0.0), (0.055, 0.0, math.radians(15))], swarm, swarm.mean(0))
+    # 14 mm off: outside the aimed 0.6 x 20 mm, inside the 0.85 x 20 mm zone.
+    near = _state(5.0, [(-0.065, 0.0, 0.0), (0.069, 0.0, 0.02)], swarm, swarm.mean(0))
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    ctrl.decide(turned)
+    assert ctrl.k == 1 and ctrl._router_ctrl._final_turn
+    ctrl.decide(near)
+    assert ctrl.done
+    # A part that arrives there by translation, heading never off, is still
+    # pushed on to the aimed tolerance.
+    fresh = AssemblyController(plan, (1.2, 0.9))
+    fresh.decide(near)
+    assert fresh.k == 1 and not fresh.done
