@@ -238,7 +238,7 @@ class AssemblyController:
     def _settled(self, state: ArenaState) -> bool:
         """The hand pusher's final turn has brought the heading in, inside its zone."""
         c = self._router_ctrl
-        return bool(c is not None and c._final_turn and c.at_goal(state))
+        return bool(c is not None and c.final_turn and c.at_goal(state))
 
     def _finish(self, state: ArenaState) -> None:
         w, _ = self.queue[self.k]

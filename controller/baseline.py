@@ -113,7 +113,8 @@ class BaselineController:
     _best_at: float | None = None
     _last: tuple | None = None
     _last_stamp: float | None = None
-    _final_turn: bool = False
+    final_turn: bool = False
+    _box: tuple | None = None
 
     def reset(self):
         self._enter("gather")
@@ -133,7 +134,7 @@ class BaselineController:
         pose = state.part(g.part).pose
         if pose_at_goal(pose, (g.x, g.y, g.theta), g.position_tolerance, g.angle_tolerance):
             return True
-        return bool(self._final_turn and g.turn_zone is not None
+        return bool(self.final_turn and g.turn_zone is not None
                     and pose_at_goal(pose, (g.x, g.y, g.theta), g.turn_zone, g.angle_tolerance))
 
     def centre_of_mass(self, part) -> np.ndarray:
@@ -147,9 +148,9 @@ class BaselineController:
             return
         dist = float(np.linalg.norm(e_pos))
         if dist <= g.turn_zone and abs(e_rot) > g.angle_tolerance:
-            self._final_turn = True
+            self.final_turn = True
         elif dist > 1.25 * g.turn_zone:
-            self._final_turn = False
+            self.final_turn = False
 
     def _push_direction(self, state: ArenaState, e_pos: np.ndarray, e_rot: float, swarm=None):
         """Direction to push and the signed lateral offset of the light.
@@ -163,7 +164,7 @@ class BaselineController:
         part = state.part(self.goal.part)
         dist = float(np.linalg.norm(e_pos))
         cap = p.turn_max_fraction * p.part_radius
-        if self._final_turn and swarm is not None:
+        if self.final_turn and swarm is not None:
             return self._final_turn_push(state, part, e_pos, e_rot, swarm, cap)
         w_des = abs(0.05 * e_rot) / (dist + abs(0.05 * e_rot) + 1e-8)
         if w_des < p.rotate_above and dist > self.goal.position_tolerance:
@@ -275,7 +276,7 @@ class BaselineController:
                 return self._command(state, self._gather_at)
         if self.phase == "approach":
             if self.bound is not None:
-                behind_point = clamp_to_polygon(behind_point[None], np.asarray(self.bound))[0][0]
+                behind_point = self._clamp(behind_point)
             gap = float(np.linalg.norm(centre - behind_point))
             if gap < p.arrive or self._stalled(gap, state.stamp):
                 self._enter("push")
@@ -292,6 +293,18 @@ class BaselineController:
         c, s = math.cos(beta), math.sin(beta)
         f = np.array([c * base[0] - s * base[1], s * base[0] + c * base[1]])
         return self._command(state, centre + f * p.push_leash)
+
+    def _clamp(self, point) -> np.ndarray:
+        """``point`` moved into ``bound`` if outside it."""
+        if self._box is None:
+            poly = np.asarray(self.bound, float)
+            lo, hi = poly.min(0), poly.max(0)
+            # An axis-aligned rectangle (the table, usually) clamps by clipping.
+            rect = len(poly) == 4 and bool(np.all(np.isclose(poly, lo) | np.isclose(poly, hi)))
+            self._box = (lo, hi) if rect else ()
+        if self._box:
+            return np.clip(point, self._box[0], self._box[1])
+        return clamp_to_polygon(np.asarray(point, float)[None], np.asarray(self.bound))[0][0]
 
     def _followers(self, state: ArenaState, xy: np.ndarray) -> np.ndarray:
         """The robots near the light, or all of them when too few are."""
@@ -354,7 +367,7 @@ class BaselineController:
             if d > cap:
                 target = np.array(self._last[:2]) + step * (cap / d)
         if self.bound is not None:
-            target = clamp_to_polygon(target[None], np.asarray(self.bound))[0][0]
+            target = self._clamp(target)
         self.seq += 1
         intensity = self.params.intensity if intensity is None else intensity
         self._last = (float(target[0]), float(target[1]), intensity)

@@ -2,6 +2,9 @@
 the swarm is gathered and brought round to the part by the hand-coded router
 (the baseline's gather and approach phases), and once it is in place the
 learned policy for the wanted translation/rotation ratio moves the light.
+A part that has arrived but is still off in heading gets the hand-coded
+final turn (``BaselineController.final_turn``), whose pushes keep clear of
+other parts: the policies were learned on a lone part.
 """
 from __future__ import annotations
 
@@ -20,7 +23,9 @@ class RoutedPolicyController:
 
     @property
     def phase(self) -> str:
-        return "policy" if self.router.phase == "push" else self.router.phase
+        if self.router.phase == "push":
+            return "final turn" if self.router.final_turn else "policy"
+        return self.router.phase
 
     def reset(self) -> None:
         self.router.reset()
@@ -28,7 +33,8 @@ class RoutedPolicyController:
 
     def decide(self, state: ArenaState) -> LightCommand:
         cmd = self.router.decide(state)
-        if state.stale or self.router.phase != "push":  # a stale state gets the router's dark, stale-marked command
+        # A stale state gets the router's dark, stale-marked command.
+        if state.stale or self.router.phase != "push" or self.router.final_turn:
             self.mover.restart()
             return cmd
         pushed = self.mover.decide(state)

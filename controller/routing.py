@@ -96,7 +96,8 @@ class Grid:
         parts = np.concatenate(points)
         field = potential(flat, parts, p.q, p.gain, p.d_min)
         if walls:
-            wall_points, wall_field = _walls(width, height, p)
+            # The clearance is no part of the walls' field: one cache entry per table.
+            wall_points, wall_field = _walls(width, height, RoutingParams(p.cell, p.q, p.gain, 0.0, p.d_min))
             parts = np.concatenate([parts, wall_points])
             field = field + wall_field
         self.points = parts

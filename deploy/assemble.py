@@ -64,11 +64,22 @@ def arena_for_plan(base: ArenaConfig, plan: AssemblyPlan, model: str | None = No
     return dataclasses.replace(base, parts=plan.parts, robots=robots, light=light, goal=goal)
 
 
+def policy_files(model: str, policy_dir: Path = POLICY_DIR) -> list[Path]:
+    """The shipped movement policies for ``model``: each ``w``'s policy
+    trained with that robot model where there is one, the ``direct`` one
+    otherwise."""
+    out = []
+    for name in SHIPPED_POLICIES:
+        own = policy_dir / name.replace(".npz", f"_{model}.npz")
+        out.append(own if model != "direct" and own.exists() else policy_dir / name)
+    return out
+
+
 def assembly_controller(cfg: ArenaConfig, plan: AssemblyPlan, pusher: str = "hand",
                         policy_dir: Path = POLICY_DIR) -> AssemblyController:
     learned = None
     if pusher == "learned":
-        movers = load_movement_policies([policy_dir / name for name in SHIPPED_POLICIES])
+        movers = load_movement_policies(policy_files(cfg.robots.model, policy_dir))
 
         def learned(w, router):
             mover = PolicyController(movers, w.part, (w.x, w.y), w.theta, position_tolerance=w.position_tolerance,
@@ -219,6 +230,7 @@ def run_assembly(base: ArenaConfig, plan: AssemblyPlan, opts: AssembleOptions) -
         "time_s": round(twin.time, 2) if success else None,
         "sim_time_s": round(twin.time, 2),
         "pusher": pusher,
+        "policies": [f.name for f in policy_files(cfg.robots.model)] if pusher == "learned" else None,
         "robot_model": cfg.robots.model,
         "robots": cfg.robots.count,
         "seed": seed,

@@ -1,9 +1,10 @@
 """Assembly plans on the twin: success rate and time per plan, robot model and pusher.
 
 Prints ``{PLAN: {MODEL: {PUSHER: {"success_rate", "median_time_s", "median_max_position_error_mm",
-"median_max_heading_error_deg", "runs"}}}, "push-demo": {MODEL: {"hand": {...}}}, "settings": {...}}``
-over ``--seeds`` seeds. ``median_time_s`` is over the successful runs; the
-errors are each run's worst part at the end (last waypoint), over all runs.
+"median_max_heading_error_deg", "runs", "failed_seeds", "median_cpu_s"}}}, "push-demo": {MODEL:
+{"hand": {...}}}, "settings": {...}}`` over ``--seeds`` seeds. ``median_time_s`` is over the
+successful runs (s of arena time); the errors are each run's worst part at the end (last
+waypoint), over all runs; ``median_cpu_s`` is what one run costs.
 ``push-demo`` is the single-part push of ``kbarena demo`` (deploy/configs/demo.toml)
 with the hand-coded pusher. Runs go to ``--workers`` processes.
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import tempfile
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -38,13 +40,15 @@ def _one(job):
     from arena.config import load_config
 
     base = load_config(CONFIG)
+    cpu0 = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         if kind == "demo":
             from deploy.demo import DemoOptions, run_demo
 
             cfg = dataclasses.replace(base, robots=dataclasses.replace(base.robots, model=model))
             r = run_demo(cfg, DemoOptions(out_dir=Path(tmp), seed=seed, video=False, quiet=True, state=state))
-            return job, r["success"], r["time_to_goal_s"], r["final_position_error_mm"], abs(r["final_heading_error_deg"])
+            return (job, r["success"], r["time_to_goal_s"], r["final_position_error_mm"],
+                    abs(r["final_heading_error_deg"]), time.process_time() - cpu0)
         from controller.plan import load_plan
         from deploy.assemble import AssembleOptions, run_assembly
         from deploy.commands.assemble import resolve_plan
@@ -52,7 +56,8 @@ def _one(job):
         plan = load_plan(resolve_plan(target), base.table)
         r = run_assembly(base, plan, AssembleOptions(out_dir=Path(tmp), seed=seed, model=model, pusher=pusher,
                                                      state=state, video=False, quiet=True, trace=False))
-        return job, r["success"], r["time_s"], r["max_position_error_mm"], r["max_heading_error_deg"]
+        return (job, r["success"], r["time_s"], r["max_position_error_mm"], r["max_heading_error_deg"],
+                time.process_time() - cpu0)
 
 
 def _summary(rows) -> dict:
@@ -61,7 +66,11 @@ def _summary(rows) -> dict:
             "median_time_s": round(float(np.median([r[2] for r in ok])), 1) if ok else None,
             "median_max_position_error_mm": round(float(np.median([r[3] for r in rows])), 1),
             "median_max_heading_error_deg": round(float(np.median([r[4] for r in rows])), 1),
-            "runs": len(rows)}
+            "runs": len(rows),
+            "failed_seeds": [r[0][4] for r in rows if not r[1]],
+            # CPU seconds of one run (the twin, the controller and, on tracker
+            # state, rendering and detection), median over the runs.
+            "median_cpu_s": round(float(np.median([r[5] for r in rows])), 1)}
 
 
 def run(args) -> dict:

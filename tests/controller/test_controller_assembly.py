@@ -102,7 +102,7 @@ def test_final_turn_pushes_a_face_whose_approach_is_clear_of_the_placed_part():
     ctrl.decide(state)
     assert ctrl.k == 1 and ctrl.waypoint.part == 1
     push = ctrl._router_ctrl
-    assert push._final_turn
+    assert push.final_turn
     e_pos, e_rot = push.errors(state)
     u, lateral, rotating = push._push_direction(state, e_pos, e_rot, swarm.mean(0))
     assert rotating
@@ -133,7 +133,7 @@ def test_a_final_turn_ends_inside_its_zone_once_the_heading_is_in():
     near = _state(5.0, [(-0.065, 0.0, 0.0), (0.069, 0.0, 0.02)], swarm, swarm.mean(0))
     ctrl = AssemblyController(plan, (1.2, 0.9))
     ctrl.decide(turned)
-    assert ctrl.k == 1 and ctrl._router_ctrl._final_turn
+    assert ctrl.k == 1 and ctrl._router_ctrl.final_turn
     ctrl.decide(near)
     assert ctrl.done
     # A part that arrives there by translation, heading never off, is still
@@ -141,3 +141,19 @@ def test_a_final_turn_ends_inside_its_zone_once_the_heading_is_in():
     fresh = AssemblyController(plan, (1.2, 0.9))
     fresh.decide(near)
     assert fresh.k == 1 and not fresh.done
+
+
+def test_the_learned_pusher_hands_the_final_turn_to_the_hand_coded_one():
+    plan = _placed_pair_plan()
+    cfg = arena_for_plan(load_config(DEFAULT_CONFIG), plan)
+    ctrl = assembly_controller(cfg, plan, "learned")
+    # The swarm already sits above part 1, where the final turn pushes from.
+    swarm = _swarm([0.055 + 0.05, 0.22], seed=1)
+    # Held there past the approach's stall time: the push starts.
+    for k in range(100):
+        state = _state(0.2 * k, [(-0.065, 0.0, 0.0), (0.055, 0.0, math.radians(15))], swarm, swarm.mean(0))
+        cmd = ctrl.decide(state)
+    pusher = ctrl._pusher
+    assert pusher.router.final_turn and pusher.router.phase == "push" and pusher.phase == "final turn"
+    assert pusher.mover.last_step is None
+    assert cmd.intensity > 0 and cmd.seq == 100
