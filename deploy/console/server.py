@@ -19,6 +19,7 @@ import ipaddress
 import json
 import logging
 import math
+import os
 import ssl
 import threading
 import time
@@ -113,6 +114,15 @@ _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".
 _STATIC = ("index.html", "calibration.html", "console.js", "calibration.js", "console.css")
 
 
+def lower_priority(nice: int = 10) -> None:
+    """Give the calling thread (Linux: each thread has its own nice value) a
+    lower CPU priority, so on a busy machine the loop's threads run first."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), min(19, os.getpriority(os.PRIO_PROCESS, 0) + nice))
+    except (AttributeError, OSError):  # not Linux, or not allowed: the console still works
+        pass
+
+
 class _Viewer:
     def __init__(self, ws: web.WebSocketResponse, who: str):
         self.ws = ws
@@ -141,7 +151,8 @@ class ConsoleServer:
         self._error: BaseException | None = None
         self._stop: asyncio.Event | None = None
         self._wake: asyncio.Event | None = None
-        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode")
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode",
+                                                           initializer=lower_priority)
         self._cache: tuple[int, bytes, dict] | None = None
         self._encode_lock: asyncio.Lock | None = None
         self.viewers: set[_Viewer] = set()
@@ -205,6 +216,7 @@ class ConsoleServer:
         self._encode_lock = asyncio.Lock()
         loop = asyncio.get_running_loop()
         wake = lambda: loop.call_soon_threadsafe(self._wake.set)  # noqa: E731
+        self.hub.wanted = True
         self.hub.add_listener(wake)
         app = web.Application(middlewares=[self._auth], client_max_size=MAX_MESSAGE)
         app.router.add_get("/", self._page("index.html"))
@@ -290,6 +302,7 @@ class ConsoleServer:
         await ws.prepare(request)
         viewer = _Viewer(ws, f"viewer@{request.remote}")
         self.viewers.add(viewer)
+        self.hub.wanted = True
         await ws.send_str(json.dumps({"type": "hello", "server_wall": time.time(), "arena": self.cfg.name,
                                       "config": self.cfg.file, "fps": self.conf.fps, "actions": list(ACTIONS),
                                       "events": list(self.hub.events)[-50:]}))
@@ -314,6 +327,7 @@ class ConsoleServer:
         kind = m.get("type")
         if kind == "ack":
             viewer.ready.set()
+            self.hub.wanted = True
             self._wake.set()
             return
         if kind == "ping":
@@ -366,6 +380,7 @@ class ConsoleServer:
                 continue
             due = [v for v in self.viewers if v.ready.is_set() and last_sent.get(v) != version]
             if not due:
+                self.hub.wanted = any(v.ready.is_set() for v in self.viewers)
                 continue
             next_t = time.monotonic() + period
             try:
@@ -388,22 +403,30 @@ class ConsoleServer:
             for v in list(last_sent):
                 if v not in self.viewers:
                     del last_sent[v]
+            # Until a viewer acks, the loop's publish does not wake this thread.
+            self.hub.wanted = any(v.ready.is_set() for v in self.viewers)
 
     async def _encoded(self, version: int, snap):
         async with self._encode_lock:
             if self._cache is not None and self._cache[0] == version:
                 return self._cache[1], self._cache[2]
             loop = asyncio.get_running_loop()
-            jpeg, view = await loop.run_in_executor(self._pool, self._encode, snap)
+            jpeg, scale = await loop.run_in_executor(self._pool, self._image, snap)
+            # The view is small Python work: here, at the loop's priority, so
+            # that it never holds the interpreter lock from a thread the OS
+            # puts behind the loop (the image thread runs at a lower priority,
+            # and OpenCV lets go of the lock while it encodes).
+            view = snapshot_view(snap, self.cfg, self.cam, scale)
+            view["scale"] = scale
+            view["has_image"] = jpeg is not None
             self._cache = (version, jpeg, view)
             return jpeg, view
 
-    def _encode(self, snap):
-        if snap.frame is not None:
-            jpeg, scale = encode_frame(snap.frame, self.conf.image_width, self.conf.jpeg_quality)
-        else:
-            jpeg, scale = None, min(1.0, self.conf.image_width / self.cam.width)
-        view = snapshot_view(snap, self.cfg, self.cam, scale)
-        view["scale"] = scale
-        view["has_image"] = jpeg is not None
-        return jpeg, view
+    def _image(self, snap):
+        """The JPEG a viewer gets and its scale (image px per camera px); on the image thread."""
+        frame = snap.frame() if callable(snap.frame) else snap.frame
+        if frame is not None and snap.jpeg is not None and frame.shape[1] <= self.conf.image_width:
+            return snap.jpeg, 1.0  # the camera's own JPEG is small enough: sent as it came
+        if frame is not None:
+            return encode_frame(frame, self.conf.image_width, self.conf.jpeg_quality)
+        return None, min(1.0, self.conf.image_width / self.cam.width)
