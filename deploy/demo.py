@@ -239,8 +239,10 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
     if opts.record:
         from .recorder import RunRecorder
 
+        # The twin's frames are born raw and its clock waits for the loop: the
+        # JPEG round trip in the loop's thread costs nothing and makes replay exact.
         recorder = RunRecorder(opts.out_dir / "run.mcap", cfg, camera=camera.model if camera is not None else None,
-                               meta={"controller": opts.controller, "state": opts.state, "seed": seed,
+                               frames="jpeg", meta={"controller": opts.controller, "state": opts.state, "seed": seed,
                                      "source": "twin"})
     if opts.state == "tracker":
         perception, _ = twin_tracker(cfg, twin, camera, recorder)
@@ -267,7 +269,7 @@ def run_demo(cfg: ArenaConfig, opts: DemoOptions) -> dict:
         observers.append(ConsoleObserver(console, info=lambda tick: {
             "goals": [{"part": g.part, "x": g.x, "y": g.y, "theta": g.theta}],
             "errors": {g.part: {"mm": round(watch.e_pos * 1000, 1), "deg": round(math.degrees(watch.e_rot), 1)}}},
-            render=lambda: camera.render(twin.scene())[0]))
+            scene=twin.scene, render=lambda scene: camera.render(scene)[0]))
         plant = _PacedPlant(plant, console, twin)
     wall0 = time.perf_counter()
     loop = Loop(perception, ctrl, light, plant=plant, clock=lambda: twin.time, observers=observers, strict=True)
