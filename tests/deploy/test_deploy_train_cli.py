@@ -138,3 +138,24 @@ def test_worker_count_does_not_change_the_policy(tiny_policy, tmp_path):
     a, b = load_policy(tmp_path / "one.npz"), load_policy(tmp_path / "two.npz")
     np.testing.assert_array_equal(a.gp.alpha, b.gp.alpha)
     assert a.metadata["history"][1]["mean_reward"] == b.metadata["history"][1]["mean_reward"]
+
+
+@pytest.mark.slow
+def test_eval_demo_runs_the_demo_on_seeds_and_reports(tmp_path, capsys):
+    from pathlib import Path
+
+    demo = (Path(__file__).resolve().parents[2] / "deploy" / "configs" / "demo.toml").read_text()
+    assert "time_limit = 900" in demo
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(demo.replace("time_limit = 900", "time_limit = 3"))
+    out = tmp_path / "demo.json"
+    assert main(["eval", "demo", "--config", str(cfg), "--seeds", "1", "--workers", "1", "--quiet",
+                 "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert [r["seed"] for r in report["runs"]] == [0]
+    s = report["summary"]
+    # Three seconds are far too short to push the part 0.32 m: the run fails, and says where it ended.
+    assert s["seeds"] == 1 and s["successes"] == 0 and s["success_rate"] == 0.0
+    assert [f["seed"] for f in s["failed"]] == [0] and s["failed"][0]["position_error_mm"] > 250
+    assert json.loads(capsys.readouterr().out)["seeds"] == 1
+    _one_line_error(capsys, ["eval", "demo", "--out", "demo.txt"], "--out")
