@@ -139,11 +139,14 @@ class RunRecorder(Observer):
     max_queue : int
         Items the writer thread may fall behind by before frames are dropped
         (counted in ``dropped``); the loop never waits on the disk.
+    max_held_bytes : int
+        Raw pixels (``jpeg_async`` and ``raw`` frames waiting for the writer)
+        the queue may hold, bytes; beyond it frames are dropped and counted.
     """
 
     def __init__(self, path, cfg, *, camera=None, frames: str = "jpeg_async", jpeg_quality: int = 90,
                  meta: dict | None = None, flush_every: float = 1.0, chunk_size: int = 4 << 20,
-                 max_queue: int = 512):
+                 max_queue: int = 512, max_held_bytes: int = 512 << 20):
         if frames not in FRAME_MODES:
             raise ValueError(f"frames must be one of {', '.join(FRAME_MODES)}, got {frames!r}")
         self.path = Path(path)
@@ -165,6 +168,9 @@ class RunRecorder(Observer):
         self.max_backlog = 0
         self._q: queue.Queue = queue.Queue()
         self._max_queue = max_queue
+        self.max_held_bytes = int(max_held_bytes)
+        self._held_bytes = 0
+        self._held_lock = threading.Lock()
         self._fh = open(self.path, "wb")
         self._w = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.NONE)
         self._w.start(profile=PROFILE, library="kbarena")
@@ -176,13 +182,16 @@ class RunRecorder(Observer):
         self._put(self._write_header)
 
     # -- the writer thread ------------------------------------------------------
-    def _put(self, fn, *args, frame: bool = False) -> None:
+    def _put(self, fn, *args, frame: bool = False) -> bool:
         backlog = self._q.qsize()
         self.max_backlog = max(self.max_backlog, backlog)
         if frame and backlog >= self._max_queue:
             self.dropped += 1
-            return
+            if fn == self._pixels:
+                self._release(args[0])
+            return False
         self._q.put((fn, args))
+        return True
 
     def _run(self) -> None:
         last_flush = time.monotonic()
@@ -303,13 +312,35 @@ class RunRecorder(Observer):
             # Encoded by the writer thread (OpenCV releases the GIL): nothing
             # in the loop's path, but the tracker saw the raw pixels, so a
             # replay is close to the run rather than identical.
-            self.frames_encoded_after += 1
-            self._put(lambda: self._proto(topic, t, fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality),
-                                                                        ts)), frame=True)
+            if self._hold(image):
+                self.frames_encoded_after += 1
+                self._put(self._pixels, image, lambda: self._proto(
+                    topic, t, fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality), ts)), frame=True)
             return image
-        self.frames_as_seen += 1
-        self._put(lambda: self._proto(topic, t, fm.raw_image(image, ts)), frame=True)
+        if self._hold(image):
+            self.frames_as_seen += 1
+            self._put(self._pixels, image, lambda: self._proto(topic, t, fm.raw_image(image, ts)), frame=True)
         return image
+
+    def _hold(self, image) -> bool:
+        """Whether the queue may hold one more frame of raw pixels (else it is
+        dropped and counted): a writer that falls behind never eats the memory."""
+        with self._held_lock:
+            if self._held_bytes + image.nbytes > self.max_held_bytes:
+                self.dropped += 1
+                return False
+            self._held_bytes += image.nbytes
+            return True
+
+    def _pixels(self, image, write) -> None:
+        try:
+            write()
+        finally:
+            self._release(image)
+
+    def _release(self, image) -> None:
+        with self._held_lock:
+            self._held_bytes -= image.nbytes
 
     def reference(self, image, t: float):
         """A lamp-off board frame the tracker learns from; returns the image to learn."""

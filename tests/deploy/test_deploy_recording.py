@@ -268,3 +268,17 @@ def test_raw_frames_encoded_by_the_writer_replay_close_and_the_replay_says_so(re
     rec.close()
     (m,) = [m for _, _, m in RunFile(tmp_path / "pass.mcap").messages(["/camera/image"])]
     assert m.data == f.jpeg and RunFile(tmp_path / "pass.mcap").metadata["frame_record"]["encoded_after"] == "0"
+
+
+def test_a_writer_that_falls_behind_drops_raw_frames_instead_of_eating_memory(tmp_path):
+    from arena.config import ArenaConfig
+    from deploy.recorder import RunRecorder
+
+    img = np.zeros((480, 640, 3), np.uint8)
+    # Room for two frames of raw pixels: the writer cannot drain 20 frames handed in at once.
+    rec = RunRecorder(tmp_path / "f.mcap", ArenaConfig(), frames="raw", max_held_bytes=2 * img.nbytes)
+    for k in range(20):
+        assert rec.frame(img, k * 1_000_000) is img
+    rec.close()
+    got = validate_mcap(tmp_path / "f.mcap")["/camera/image"]
+    assert got + rec.dropped == 20 and rec.dropped >= 1 and got >= 2 and rec._held_bytes == 0
