@@ -13,7 +13,7 @@ chromium + chromedriver) watching it:
   thread per step (publishing the snapshot), p50 and p99 -- the console's
   direct share of the latency, which the machine's load does not blur;
 - ``console_cpu_ms_per_frame``: CPU time of the console's own threads (server
-  and encoder, run at a lower priority than the loop) per frame sent to the page.
+  and image encoder) per frame sent to the page.
 """
 from __future__ import annotations
 

@@ -88,9 +88,6 @@ class ConsoleHub:
         self.events: collections.deque[dict] = collections.deque(maxlen=events)
         self.estop_handler = estop_handler
         self._listeners: list[Callable[[], None]] = []
-        #: Set by the console while some viewer waits for a frame: without one,
-        #: ``publish`` does not even wake the console's thread.
-        self.wanted = True
 
     # -- the loop's side -------------------------------------------------------
 
@@ -99,7 +96,7 @@ class ConsoleHub:
         with self._lock:
             self._snap = snap
             self._version += 1
-            listeners = tuple(self._listeners) if self.wanted else ()
+            listeners = tuple(self._listeners)
         for wake in listeners:
             wake()
 

@@ -19,7 +19,6 @@ import ipaddress
 import json
 import logging
 import math
-import os
 import ssl
 import threading
 import time
@@ -114,13 +113,8 @@ _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".
 _STATIC = ("index.html", "calibration.html", "console.js", "calibration.js", "console.css")
 
 
-def lower_priority(nice: int = 10) -> None:
-    """Give the calling thread (Linux: each thread has its own nice value) a
-    lower CPU priority, so on a busy machine the loop's threads run first."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), min(19, os.getpriority(os.PRIO_PROCESS, 0) + nice))
-    except (AttributeError, OSError):  # not Linux, or not allowed: the console still works
-        pass
+#: How often the console looks for a new snapshot while a viewer waits for one, s.
+POLL_S = 0.005
 
 
 class _Viewer:
@@ -151,8 +145,7 @@ class ConsoleServer:
         self._error: BaseException | None = None
         self._stop: asyncio.Event | None = None
         self._wake: asyncio.Event | None = None
-        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode",
-                                                           initializer=lower_priority)
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode")
         self._cache: tuple[int, bytes, dict] | None = None
         self._encode_lock: asyncio.Lock | None = None
         self.viewers: set[_Viewer] = set()
@@ -214,10 +207,6 @@ class ConsoleServer:
         self._stop = asyncio.Event()
         self._wake = asyncio.Event()
         self._encode_lock = asyncio.Lock()
-        loop = asyncio.get_running_loop()
-        wake = lambda: loop.call_soon_threadsafe(self._wake.set)  # noqa: E731
-        self.hub.wanted = True
-        self.hub.add_listener(wake)
         app = web.Application(middlewares=[self._auth], client_max_size=MAX_MESSAGE)
         app.router.add_get("/", self._page("index.html"))
         app.router.add_get("/calibration", self._page("calibration.html"))
@@ -242,7 +231,6 @@ class ConsoleServer:
             await self._stop.wait()
         finally:
             broadcaster.cancel()
-            self.hub.remove_listener(wake)
             for v in list(self.viewers):
                 await v.ws.close()
             await runner.cleanup()
@@ -302,7 +290,6 @@ class ConsoleServer:
         await ws.prepare(request)
         viewer = _Viewer(ws, f"viewer@{request.remote}")
         self.viewers.add(viewer)
-        self.hub.wanted = True
         await ws.send_str(json.dumps({"type": "hello", "server_wall": time.time(), "arena": self.cfg.name,
                                       "config": self.cfg.file, "fps": self.conf.fps, "actions": list(ACTIONS),
                                       "events": list(self.hub.events)[-50:]}))
@@ -327,7 +314,6 @@ class ConsoleServer:
         kind = m.get("type")
         if kind == "ack":
             viewer.ready.set()
-            self.hub.wanted = True
             self._wake.set()
             return
         if kind == "ping":
@@ -370,7 +356,17 @@ class ConsoleServer:
         last_sent: dict[_Viewer, int] = {}
         next_t = 0.0
         while True:
-            await self._wake.wait()
+            if any(v.ready.is_set() for v in self.viewers):
+                # Someone waits for a frame: look for a new snapshot every few
+                # ms. The loop's publish never wakes this thread itself: a
+                # wake-up from the loop's thread hands the interpreter lock
+                # over in the middle of its step and costs it milliseconds.
+                try:
+                    await asyncio.wait_for(self._wake.wait(), POLL_S)
+                except asyncio.TimeoutError:
+                    pass
+            else:
+                await self._wake.wait()  # a viewer's ack or arrival
             self._wake.clear()
             now = time.monotonic()
             if now < next_t:
@@ -380,7 +376,6 @@ class ConsoleServer:
                 continue
             due = [v for v in self.viewers if v.ready.is_set() and last_sent.get(v) != version]
             if not due:
-                self.hub.wanted = any(v.ready.is_set() for v in self.viewers)
                 continue
             next_t = time.monotonic() + period
             try:
@@ -403,8 +398,6 @@ class ConsoleServer:
             for v in list(last_sent):
                 if v not in self.viewers:
                     del last_sent[v]
-            # Until a viewer acks, the loop's publish does not wake this thread.
-            self.hub.wanted = any(v.ready.is_set() for v in self.viewers)
 
     async def _encoded(self, version: int, snap):
         async with self._encode_lock:
@@ -412,10 +405,8 @@ class ConsoleServer:
                 return self._cache[1], self._cache[2]
             loop = asyncio.get_running_loop()
             jpeg, scale = await loop.run_in_executor(self._pool, self._image, snap)
-            # The view is small Python work: here, at the loop's priority, so
-            # that it never holds the interpreter lock from a thread the OS
-            # puts behind the loop (the image thread runs at a lower priority,
-            # and OpenCV lets go of the lock while it encodes).
+            # The image thread spends its time in OpenCV, which lets go of the
+            # interpreter lock; the view is small Python work, done here.
             view = snapshot_view(snap, self.cfg, self.cam, scale)
             view["scale"] = scale
             view["has_image"] = jpeg is not None

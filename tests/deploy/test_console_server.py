@@ -196,8 +196,7 @@ def test_a_viewer_that_does_not_ack_gets_no_queue(server):
 def test_a_twin_frame_is_drawn_only_for_a_viewer_ready_to_take_it(server):
     """A frame the loop hands over as "draw this scene" is drawn on the
     console's thread, once per frame a viewer takes: none without a viewer,
-    none for a viewer that has not drawn the last one -- and until a viewer is
-    ready, publishing does not even wake the console."""
+    none for a viewer that has not drawn the last one."""
     hub, srv = server
     drawn = []
 
@@ -209,8 +208,6 @@ def test_a_twin_frame_is_drawn_only_for_a_viewer_ready_to_take_it(server):
         s = _snap(i, frame=False)
         return Snapshot(lambda: render(i), s.capture_wall, s.t, s.seq, s.state, s.command, s.status, s.info)
 
-    woken = []
-    hub.add_listener(lambda: woken.append(1))
     for i in range(5):
         hub.publish(snap(i))
     time.sleep(0.2)
@@ -224,20 +221,17 @@ def test_a_twin_frame_is_drawn_only_for_a_viewer_ready_to_take_it(server):
                 assert (await ws.receive(timeout=5)).type == aiohttp.WSMsgType.BINARY
                 # Not acked: the loop goes on, nothing is drawn, nothing is sent.
                 await asyncio.sleep(0.1)
-                del woken[:]
                 for i in range(5, 15):
                     hub.publish(snap(i))
                     await asyncio.sleep(0.01)
-                quiet = len(woken)
                 with pytest.raises(asyncio.TimeoutError):
                     await ws.receive(timeout=0.3)
                 await ws.send_str('{"type":"ack"}')
                 got.append(json.loads((await ws.receive(timeout=5)).data))
-                return got, quiet
+                return got
 
-    got, quiet = asyncio.run(run())
+    got = asyncio.run(run())
     assert [g["seq"] for g in got] == [4, 14] and drawn == [4, 14]
-    assert quiet == 0  # nobody was ready: publish woke nobody
 
 
 def test_bad_messages_are_answered_not_fatal(server):
