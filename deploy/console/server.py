@@ -361,10 +361,7 @@ class ConsoleServer:
                 # ms. The loop's publish never wakes this thread itself: a
                 # wake-up from the loop's thread hands the interpreter lock
                 # over in the middle of its step and costs it milliseconds.
-                try:
-                    await asyncio.wait_for(self._wake.wait(), POLL_S)
-                except asyncio.TimeoutError:
-                    pass
+                await asyncio.sleep(POLL_S)
             else:
                 await self._wake.wait()  # a viewer's ack or arrival
             self._wake.clear()
