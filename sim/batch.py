@@ -43,6 +43,9 @@ _STRIDE = _STEP_STRIDE
 class TwinBatch:
     """``k`` arenas of ``cfg``, stepped together.
 
+    ``solver`` is the C call ``f(space, dt)`` that steps one arena's space
+    (a timing wrapper may stand in for it to see what the solver costs).
+
     Parameters
     ----------
     cfg : ArenaConfig
@@ -53,6 +56,8 @@ class TwinBatch:
         Arena ``j`` starts as ``Twin(cfg, seed=seed + j)``; the batch model's
         own noise (the phototaxis sensor) is seeded from it too.
     """
+
+    solver = lib.cpSpaceStep
 
     def __init__(self, cfg: ArenaConfig, k: int, seed: int = 0):
         if k < 1:
@@ -156,7 +161,7 @@ class TwinBatch:
         for io, (rfa, _e, space, get, rdata), (wfa, _f, _s, put, wdata, wnum) in self._calls:
             straight = io.plain()
             arenas.append((rfa, get, rdata, wfa, put, wdata, wnum, space,
-                           lib.cpSpaceStep if straight else None, None if straight else io.space.step))
+                           self.solver if straight else None, None if straight else io.space.step))
         # each robot's clock, as a single twin computes it: steps * dt; one
         # number while every arena's episode started together
         steps = [tw._steps for tw in self.twins]

@@ -61,17 +61,53 @@ def _batched(k: int, seeds, acts, robots: int) -> tuple[float, float, np.ndarray
     return wall, cpu, np.array(finals), list(envs.values())
 
 
-def solver_us(envs, steps: int = 10) -> float:
-    """CPU microseconds of one ``cpSpaceStep`` per arena in the arenas of
-    ``envs`` as they are now: the floor of a batched physics step."""
+def _timed(solve, acc: list):
+    def timed(*a):
+        c0 = time.process_time()
+        solve(*a)
+        acc[0] += time.process_time() - c0
+    return timed
+
+
+def solver_share(k: int, seeds, acts, robots: int) -> dict:
+    """The same episodes once more with the pymunk solver call timed inside
+    the step (CPU): single env and batch of ``k``. ``solver_us_per_step``
+    is what one arena's solver call costs a physics step, ``solver_share``
+    its part of the whole: the single env's speed over the solver's alone
+    bounds what batching can gain."""
     from pymunk._chipmunk import lib
 
-    spaces = [tw._space._space for env in envs for tw in env.batch.twins]
-    c0 = time.process_time()
-    for _ in range(steps):
-        for p in spaces:
-            lib.cpSpaceStep(p, 0.1)
-    return (time.process_time() - c0) / (steps * len(spaces)) * 1e6
+    out = {}
+    acc = [0.0]
+    env = make_twin_env(robots=robots, shape="square", model="direct")
+    timed = _timed(lib.cpSpaceStep, acc)
+    total = 0.0
+    for s, ep in zip(seeds, acts):
+        env.reset(seed=int(s))
+        ptr = env.twin._space._space
+        env.twin._io.stepper = lambda p=ptr: (lambda dt: timed(p, dt))
+        c0 = time.process_time()
+        for a in ep:
+            env.step(a)
+        total += time.process_time() - c0
+    n_phys = len(seeds) * len(acts[0]) * 10
+    out["single"] = {"step_us": round(total / n_phys * 1e6, 1), "solver_us_per_step": round(acc[0] / n_phys * 1e6, 1),
+                     "solver_share": round(acc[0] / total, 3)}
+    acc[0] = 0.0
+    total = 0.0
+    venv = make_twin_vector_env(num_envs=k, robots=robots, shape="square", model="direct")
+    venv.batch.solver = _timed(lib.cpSpaceStep, acc)
+    for c in range(0, len(seeds) - k + 1, k):
+        venv.reset(seed=[int(x) for x in seeds[c:c + k]])
+        chunk = np.ascontiguousarray(acts[c:c + k].transpose(1, 0, 2))
+        c0 = time.process_time()
+        for a in chunk:
+            venv.step(a)
+        total += time.process_time() - c0
+    n_phys = (len(seeds) // k) * k * len(acts[0]) * 10
+    out[str(k)] = {"step_us": round(total / n_phys * 1e6, 1), "solver_us_per_step": round(acc[0] / n_phys * 1e6, 1),
+                   "solver_share": round(acc[0] / total, 3)}
+    return out
 
 
 def env_throughput(sizes, steps: int, robots: int = ROBOTS, seed: int = 0, rounds: int = 2) -> dict:
@@ -88,7 +124,6 @@ def env_throughput(sizes, steps: int, robots: int = ROBOTS, seed: int = 0, round
     best = {r: (float("inf"), float("inf")) for r in runs}
     same = True
     reference = None
-    last_envs = []
     for rnd in range(rounds):
         # the first round starts with the single env: the reference episodes
         for r in (runs if rnd % 2 == 0 else runs[::-1]):
@@ -97,16 +132,13 @@ def env_throughput(sizes, steps: int, robots: int = ROBOTS, seed: int = 0, round
                 if reference is None:
                     reference = finals
             else:
-                wall, cpu, finals, envs = _batched(r, seeds, acts, robots)
-                if r == max(sizes):
-                    last_envs = envs
+                wall, cpu, finals, _ = _batched(r, seeds, acts, robots)
             same &= bool(np.array_equal(finals, reference))
             best[r] = (min(best[r][0], wall), min(best[r][1], cpu))
     per_s = {str(r): round(total / best[r][0], 1) for r in runs}
     cpu_per_s = {str(r): round(total / max(best[r][1], 1e-9), 1) for r in runs}
-    floor = solver_us(last_envs) if last_envs else None
     return {"steps_per_s": per_s, "cpu_steps_per_s": cpu_per_s, "same_episodes": same,
-            "solver_us_per_arena_step": None if floor is None else round(floor, 1),
+            "solver": solver_share(n_eps, seeds, acts, robots),
             "episodes": n_eps, "steps_per_episode": steps, "rounds": rounds}
 
 

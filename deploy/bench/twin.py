@@ -22,9 +22,9 @@ Each measurement runs ``--warmup`` untimed simulated seconds, then
 single env and of the batched env with ``--batch-sizes`` sub-environments
 (summed over them), both running the same episodes (``same_episodes``
 checks that they came out bit for bit the same), ``batched_speedup`` their
-ratio (``cpu_*`` the same over CPU time), ``solver_us_per_arena_step`` what
-the pymunk solver alone costs per arena and physics step (what batching
-cannot share); ``fixed_cost``: one physics step of an empty arena (no
+ratio (``cpu_*`` the same over CPU time), ``solver`` what a physics step
+of one arena costs in all and inside the pymunk solver (which batching
+cannot share), single and batched; ``fixed_cost``: one physics step of an empty arena (no
 robots, no parts), what a step costs whatever the swarm. ``--env-only``
 measures just these. ``rtf*`` are
 simulated over wall-clock seconds; the machine may be shared, so ``cpu_rtf``
@@ -196,14 +196,16 @@ def _env_throughput(args) -> dict:
     out["batched_speedup"] = {k: round(ps[k] / ps["single"], 2) for k in map(str, sizes)}
     out["cpu_batched_speedup"] = {k: round(cps[k] / cps["single"], 2) for k in map(str, sizes)}
     out["same_episodes"] = r["same_episodes"]
-    out["solver_us_per_arena_step"] = r["solver_us_per_arena_step"]
+    out["solver"] = r["solver"]
     out["steps_per_s_note"] = (
         f"push env steps (one 1 s action = 10 physics steps each, summed over sub-environments) per second, "
         f"{ROBOTS} robots, direct model, square part, default arena, random actions; single and batched run "
         f"the same {r['episodes']} episodes x {r['steps_per_episode']} steps (same_episodes: their final states "
-        f"agree bit for bit), resets not timed, best of {r['rounds']} rounds; solver_us_per_arena_step: CPU time of "
-        "one pymunk solver call per arena at the end, the floor of a batched physics step; fixed_cost: one "
-        "physics step of an arena with no robots and no parts")
+        f"agree bit for bit), resets not timed, best of {r['rounds']} rounds; solver: CPU microseconds per "
+        "physics step of one arena, all of it (step_us) and inside the pymunk solver call (solver_us_per_step), "
+        "timed in one more run of the same episodes, single env and the largest batch: the solver is not "
+        "shared between arenas, so single step_us / solver_us_per_step bounds the batched speed-up; "
+        "fixed_cost: one physics step of an arena with no robots and no parts")
     return out
 
 

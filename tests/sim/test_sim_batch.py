@@ -97,6 +97,7 @@ def test_throughput_bench_runs_the_same_episodes_both_ways():
     r = env_throughput([1, 3], steps=3, robots=6, rounds=1)
     assert r["same_episodes"] is True and r["episodes"] == 3
     assert set(r["steps_per_s"]) == {"single", "1", "3"} and min(r["cpu_steps_per_s"].values()) > 0
-    assert r["solver_us_per_arena_step"] > 0
+    sv = r["solver"]
+    assert set(sv) == {"single", "3"} and 0 < sv["3"]["solver_share"] < 1 and sv["single"]["solver_us_per_step"] > 0
     fixed = empty_step_us(steps=50)
     assert fixed["fixed_solver_cpu_us"] >= 0 and fixed["fixed_step_us"] > 0
