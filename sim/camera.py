@@ -37,6 +37,7 @@ class _RobotSprites:
         self.levels = self._scale_levels(model, opts, radius)
         blur = opts.blur
         self.body = rr.build_robot_sprites(self.levels, radius, opts.headings, opts.subpixel, blur)
+        self.battery = rr.build_battery_sprites(self.levels, radius, opts.headings, opts.subpixel, blur)
         self.shadow = rr.build_shadow_sprites(self.levels, radius, opts.shadow_softness, opts.shadow_strength,
                                               opts.subpixel, blur)
         self.led, self.glow = rr.build_led_sprites(float(np.median(self.levels)), opts.subpixel, blur)
@@ -98,6 +99,7 @@ class SyntheticCamera:
         self._noise = (NoiseBank(self.height, self.width, opts.noise_sigma, np.random.default_rng([self.seed, 2]))
                        if opts.noise_sigma > 0 else None)
         self._rng = np.random.default_rng([self.seed, 1])
+        self.looks = rr.RobotLooks(self.seed, opts.robot_variation, opts.led_mix, opts.led_off)
         self._sprites: dict[float, _RobotSprites] = {}
         self._textures: dict[tuple, object] = {}
         self._sides: dict[int, np.ndarray] = {}
@@ -179,6 +181,10 @@ class SyntheticCamera:
         lxy = np.asarray(scene.light_xy, float).reshape(2)
         lq = m.project(np.array([[lxy[0], lxy[1], 0.0], [lxy[0] + max(scene.light_radius, 1e-6), lxy[1], 0.0]]))
         led = np.asarray(scene.robot_led, float).reshape(n, 3) if n else np.zeros((0, 3))
+        if n:
+            # The colour each LED shows (robots differ), not only the one asked for.
+            led = np.clip(self.looks.led(np.asarray(scene.robot_ids).reshape(n), np.clip(np.nan_to_num(led), 0, 1)),
+                          0, 1)
         return FrameTruth(
             time=float(scene.time), frame=self._frame, camera=m,
             robot_ids=np.asarray(scene.robot_ids, np.int64).reshape(n), robot_xy=xy, robot_heading=th,
@@ -239,6 +245,16 @@ class SyntheticCamera:
                 self._paste_streaked(img, bm[a, h_, b, c], ba[a, h_, b, c], x, y, gl[i], streaks[i])
             else:
                 rr.paste(img, x, y, bm[a, h_, b, c], ba[a, h_, b, c], gl[i])
+        # Coin cells, each robot's own brightness as the paste gain.
+        cx_, cy_, csx, csy = rr.placement(top, sp.battery)
+        cm, ca = sp.battery.mul, sp.battery.add
+        cg = (g * self.looks.battery(truth.robot_ids)).tolist()
+        for i, x, y, a, h_, b, c in zip(draw.tolist(), cx_[draw].tolist(), cy_[draw].tolist(), si[draw].tolist(),
+                                        head[draw].tolist(), csy[draw].tolist(), csx[draw].tolist()):
+            if moving[i]:
+                self._paste_streaked(img, cm[a, h_, b, c], ca[a, h_, b, c], x, y, cg[i], streaks[i])
+            else:
+                rr.paste(img, x, y, cm[a, h_, b, c], ca[a, h_, b, c], cg[i])
         # LED housings (reflective; their glow is added after the light).
         lx, ly, lsx, lsy = rr.placement(truth.robot_led_px, sp.led)
         lm, la = sp.led.mul[0, 0], sp.led.add[0, 0]
@@ -262,6 +278,7 @@ class SyntheticCamera:
 
     def _draw_led_glow(self, img, scene: Scene, sp: _RobotSprites, lx, ly, lsx, lsy, near):
         rgb = np.clip(np.nan_to_num(np.asarray(scene.robot_led, float).reshape(-1, 3)), 0, 1)
+        rgb = np.clip(self.looks.led(np.asarray(scene.robot_ids).reshape(-1), rgb), 0, 2)
         on = np.flatnonzero(near & (rgb.max(1) > 0))
         for i in on.tolist():
             key = (int(lsy[i]), int(lsx[i]), *rgb[i].round(3).tolist())

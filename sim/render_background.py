@@ -116,6 +116,29 @@ def _fill_rotated_rect(img, r: _Raster, c, L, Wd, ang, col, sh):
     cv2.fillConvexPoly(img, r.ipx(corners, sh), np.asarray(col, float).tolist(), cv2.LINE_AA, sh)
 
 
+def projected_pattern(kind: str, X: np.ndarray, Y: np.ndarray, scale: float, rng: np.random.Generator) -> np.ndarray:
+    """A projector's pattern on the table, in [-1, 1], at table points (X, Y):
+    ``specks`` (bright and dark dots of a few mm on a jittered grid),
+    ``stripes`` or ``checker`` with period ``scale`` metres."""
+    if kind == "stripes":
+        return np.sign(np.sin(2 * np.pi * X / scale)).astype(np.float32)
+    if kind == "checker":
+        return (np.sign(np.sin(2 * np.pi * X / scale)) * np.sign(np.sin(2 * np.pi * Y / scale))).astype(np.float32)
+    # Specks: one dot per grid cell, jittered, of random radius and sign.
+    i = np.floor(X / scale).astype(np.int64)
+    j = np.floor(Y / scale).astype(np.int64)
+    lo_i, lo_j = int(i.min()), int(j.min())
+    ni, nj = int(i.max()) - lo_i + 1, int(j.max()) - lo_j + 1
+    jit = rng.uniform(0.2, 0.8, (nj, ni, 2))
+    rad = rng.uniform(0.08, 0.25, (nj, ni)) * scale
+    sign = np.where(rng.random((nj, ni)) < 0.5, -1.0, 1.0)
+    ii, jj = i - lo_i, j - lo_j
+    cx = (i + jit[jj, ii, 0]) * scale
+    cy = (j + jit[jj, ii, 1]) * scale
+    d = np.hypot(X - cx, Y - cy)
+    return (sign[jj, ii] * np.clip((rad[jj, ii] - d) / (0.15 * rad[jj, ii]) + 0.5, 0, 1)).astype(np.float32)
+
+
 def build_background(raymap: RayMap, opts: RenderOptions, rng: np.random.Generator) -> Background:
     W, H = raymap.width, raymap.height
     ax, ay = raymap.full()
@@ -162,6 +185,8 @@ def build_background(raymap: RayMap, opts: RenderOptions, rng: np.random.Generat
     gxy = (float(rng.uniform(-0.35, 0.35) * opts.table_width), float(rng.uniform(-0.35, 0.35) * opts.table_height))
     gs = 0.12 * ext
     light += opts.glare * np.exp(-((Xf - gxy[0]) ** 2 + (Yf - gxy[1]) ** 2) / (2 * gs * gs))
+    if opts.pattern != "none" and opts.pattern_contrast > 0:
+        light *= 1 + opts.pattern_contrast * projected_pattern(opts.pattern, Xf, Yf, opts.pattern_scale, rng)
     K = raymap.model.K
     cx, cy = K[0, 2], K[1, 2]
     u = (np.arange(W, dtype=np.float32) - cx)[None, :]

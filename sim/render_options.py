@@ -11,6 +11,9 @@ from dataclasses import dataclass, fields, replace
 from arena.config import ArenaConfig, Section
 
 
+PATTERNS = ("none", "specks", "stripes", "checker")
+
+
 @dataclass(frozen=True)
 class RenderOptions:
     # Board and room light (static, precomputed once per camera model).
@@ -32,6 +35,16 @@ class RenderOptions:
     marked_parts: bool = True            # draw the ArUco markers of parts that have one
     marker_size: float = 0.0             # marker side in metres; 0 = fit to the part
     led_brightness: float = 1.0
+    # Robots differ as real ones do: coin cells darker or brighter than the
+    # board, LED brightness; led_mix of them show another LED colour than
+    # the configured one, led_off none at all.
+    robot_variation: bool = True
+    led_mix: float = 0.5
+    led_off: float = 0.05
+    # A pattern projected onto the board (and the robots): none, specks, stripes, checker.
+    pattern: str = "none"
+    pattern_contrast: float = 0.3      # relative brightness swing of the pattern
+    pattern_scale: float = 0.03        # metres: speck spacing, stripe or checker period
     # The light source.
     light_gain: float = 0.5              # relative brightening at the spot centre, intensity 1
     # Sensor and optics.
@@ -70,6 +83,12 @@ class RenderOptions:
             marked_parts=sec.bool("marked_parts", d.marked_parts),
             marker_size=sec.float("marker_size", d.marker_size, min=0.0, max=1.0),
             led_brightness=sec.float("led_brightness", d.led_brightness, min=0.0, max=4.0),
+            robot_variation=sec.bool("robot_variation", d.robot_variation),
+            led_mix=sec.float("led_mix", d.led_mix, **unit),
+            led_off=sec.float("led_off", d.led_off, **unit),
+            pattern=sec.choice("pattern", PATTERNS, d.pattern),
+            pattern_contrast=sec.float("pattern_contrast", d.pattern_contrast, **unit),
+            pattern_scale=sec.float("pattern_scale", d.pattern_scale, min=0.002, max=1.0),
             light_gain=sec.float("light_gain", d.light_gain, min=0.0, max=4.0),
             blur=sec.float("blur", d.blur, min=0.0, max=10.0),
             motion_blur=sec.bool("motion_blur", d.motion_blur),
@@ -98,9 +117,9 @@ class RenderOptions:
 
     @classmethod
     def clean(cls, **kw) -> "RenderOptions":
-        """No nuisances: flat light, no shadows, clutter, blur or noise."""
+        """No nuisances: flat light, no shadows, clutter, blur or noise; every robot alike."""
         base = dict(vignetting=0.0, illumination_gradient=0.0, glare=0.0, clutter=False, shadows=False,
-                    blur=0.0, motion_blur=False, noise_sigma=0.0, jpeg_quality=0)
+                    blur=0.0, motion_blur=False, noise_sigma=0.0, jpeg_quality=0, robot_variation=False)
         base.update(kw)
         return cls(**base)
 

@@ -18,7 +18,8 @@ def _scenario():
            "light": {"radius": 0.08, "x": 0.1, "y": -0.05, "profile": "gaussian"},
            "parts": [{"id": 0, "shape": "square", "size": 0.1, "x": -0.15, "y": 0.1, "marker": 2}],
            "goal": {"part": 0},
-           "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2}}
+           "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2},
+           "render": {"led_off": 0.0}}
     return Scenario("clip", cfg, frames=8)
 
 
