@@ -72,6 +72,14 @@ def scenarios(quick: bool = False) -> list[Scenario]:
                  render={"blur": 1.6, "noise_sigma": 6.0, "jpeg_quality": 55, "exposure": 0.05}),
         Scenario("lens_distortion", _base(robots={"count": 25, "spawn_spread": 0.4}, parts=_SQUARE,
                                           camera={"distortion": [-0.28, 0.09, 0.0, 0.0, 0.0]}), frames=n),
+        # The honest look at the ends of real footage: robots of 8 px in a compressed low-resolution
+        # frame, of 40 px through a soft webcam lens, and over a projected pattern.
+        Scenario("small_jpeg", _base(640, 480, 0.5, robots={"count": 40, "spawn_spread": 0.4}, parts=_SQUARE),
+                 frames=n, render={"blur": 1.0, "noise_sigma": 3.0, "jpeg_quality": 45}),
+        Scenario("large", _base(1280, 960, 2.35, table=(0.5, 0.38), robots={"count": 12, "spawn_spread": 0.15}),
+                 frames=n, render={"blur": 1.5, "jpeg_quality": 80}),
+        Scenario("pattern", _base(robots={"count": 25, "spawn_spread": 0.35}, parts=_SQUARE), frames=n,
+                 render={"pattern": "specks", "pattern_contrast": 0.3}),
     ]
     del big
     return out

@@ -4,9 +4,10 @@ overhead camera would see it, with the ground truth of the frame.
 Per frame: copy the precomputed background (board, room light, vignetting,
 clutter), draw the parts (shadow, sides, top face with its ArUco marker) by
 warping their textures through the camera's ray map, paste the robots' soft
-shadows, bodies and LED housings as pre-rendered sprites for all robots at
-once, brighten what the light spot falls on, add the LEDs' own glow, then
-sensor noise from a precomputed bank and, when asked, a JPEG round trip.
+shadows, bodies, coin cells and LED housings as pre-rendered sprites for all
+robots at once, brighten what the light spot falls on, multiply in a projected
+pattern when there is one, add the LEDs' own glow, then sensor noise from a
+precomputed bank and, when asked, a JPEG round trip.
 Robot tops are drawn where the camera sees them, at ``robot_height`` above
 the table, and shadows lie on the table plane.
 """
@@ -133,6 +134,8 @@ class SyntheticCamera:
         if scene.light_intensity > 0:
             apply_light(img, self.raymap, np.asarray(scene.light_xy, float), float(scene.light_radius),
                         float(scene.light_intensity), scene.light_profile, opts.light_gain)
+        if self.background.pattern is not None:
+            cv2.multiply(img, self.background.pattern, dst=img, scale=1.0 / 128)
         if n and opts.led_brightness > 0:
             self._draw_led_glow(img, scene, sprites, *leds)
         if self._noise is not None:
@@ -239,16 +242,17 @@ class SyntheticCamera:
         bm, ba = sp.body.mul, sp.body.add
         draw = np.flatnonzero(near)
         gl = g.tolist()
+        gb = (g * sp.body.add_scale * self.looks.body(truth.robot_ids)).tolist()
         for i, x, y, a, h_, b, c in zip(draw.tolist(), tx[draw].tolist(), ty[draw].tolist(), si[draw].tolist(),
                                         head[draw].tolist(), sy[draw].tolist(), sx[draw].tolist()):
             if moving[i]:
-                self._paste_streaked(img, bm[a, h_, b, c], ba[a, h_, b, c], x, y, gl[i], streaks[i])
+                self._paste_streaked(img, bm[a, h_, b, c], ba[a, h_, b, c], x, y, gb[i], streaks[i])
             else:
-                rr.paste(img, x, y, bm[a, h_, b, c], ba[a, h_, b, c], gl[i])
+                rr.paste(img, x, y, bm[a, h_, b, c], ba[a, h_, b, c], gb[i])
         # Coin cells, each robot's own brightness as the paste gain.
         cx_, cy_, csx, csy = rr.placement(top, sp.battery)
         cm, ca = sp.battery.mul, sp.battery.add
-        cg = (g * self.looks.battery(truth.robot_ids)).tolist()
+        cg = (g * sp.battery.add_scale * self.looks.battery(truth.robot_ids)).tolist()
         for i, x, y, a, h_, b, c in zip(draw.tolist(), cx_[draw].tolist(), cy_[draw].tolist(), si[draw].tolist(),
                                         head[draw].tolist(), csy[draw].tolist(), csx[draw].tolist()):
             if moving[i]:
@@ -290,10 +294,11 @@ class SyntheticCamera:
             rr.paste(img, int(lx[i]), int(ly[i]), None, glow, 255.0)
 
     def _glow(self, sp: _RobotSprites, sy, sx, rgb) -> np.ndarray:
-        """The LED's own light: a saturating white core tinted by the colour, and a coloured halo."""
+        """The LED's own light: a core that saturates the sensor (white in the middle, the
+        LED's colour around it) and a coloured halo past the robot's edge."""
         prof = sp.glow[sy, sx]
         bgr = rgb[::-1]
-        glow = (prof[..., 0:1] * (0.9 * bgr + 0.7 * bgr.max()) + prof[..., 1:2] * (0.35 * bgr))
+        glow = (prof[..., 0:1] * (rr.LED_CORE_GAIN * (bgr + 0.45 * bgr.max())) + prof[..., 1:2] * (0.35 * bgr))
         return np.clip(glow * 255.0 * self.options.led_brightness, 0, 255).astype(np.uint8)
 
     # -- parts ------------------------------------------------------------------------------------

@@ -30,6 +30,9 @@ class Background:
     image: np.ndarray   # (H, W, 3) uint8: what the camera sees with no objects and no lamp
     gain: np.ndarray    # (H, W) float32: static light x vignetting x exposure, times 255
     glare_xy: tuple[float, float]
+    # (H, W, 3) uint8, 128 = 1: a projected pattern's light, multiplied into the whole frame
+    # (board, parts and robots alike) after they are drawn; None without one.
+    pattern: np.ndarray | None = None
 
 
 def value_noise(rng: np.random.Generator, shape: tuple[int, int], cells: int) -> np.ndarray:
@@ -185,8 +188,13 @@ def build_background(raymap: RayMap, opts: RenderOptions, rng: np.random.Generat
     gxy = (float(rng.uniform(-0.35, 0.35) * opts.table_width), float(rng.uniform(-0.35, 0.35) * opts.table_height))
     gs = 0.12 * ext
     light += opts.glare * np.exp(-((Xf - gxy[0]) ** 2 + (Yf - gxy[1]) ** 2) / (2 * gs * gs))
+    pattern = None
     if opts.pattern != "none" and opts.pattern_contrast > 0:
-        light *= 1 + opts.pattern_contrast * projected_pattern(opts.pattern, Xf, Yf, opts.pattern_scale, rng)
+        pat = 1 + opts.pattern_contrast * projected_pattern(opts.pattern, Xf, Yf, opts.pattern_scale, rng)
+        if opts.blur > 0:
+            pat = cv2.GaussianBlur(pat, (0, 0), opts.blur)
+        pat = np.clip(np.rint(128 * pat), 0, 255).astype(np.uint8)
+        pattern = cv2.merge([pat, pat, pat])
     K = raymap.model.K
     cx, cy = K[0, 2], K[1, 2]
     u = (np.arange(W, dtype=np.float32) - cx)[None, :]
@@ -197,4 +205,4 @@ def build_background(raymap: RayMap, opts: RenderOptions, rng: np.random.Generat
     img = refl * gain[..., None]
     if opts.blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), opts.blur)
-    return Background(np.clip(np.rint(img), 0, 255).astype(np.uint8), gain, gxy)
+    return Background(np.clip(np.rint(img), 0, 255).astype(np.uint8), gain, gxy, pattern)

@@ -11,6 +11,7 @@ from arena import calibfile
 from arena.config import PartConfig, config_from_dict
 from arena.errors import ConfigError
 from arena.models import CameraModel
+from sim import render_robots as rr
 from sim.camera import SyntheticCamera
 from sim.render_options import RenderOptions
 from sim.render_parts import marker_corners
@@ -54,6 +55,14 @@ def detect_markers(img):
     return {int(i): c.reshape(4, 2) for c, i in zip(corners, ids.ravel())}
 
 
+def silhouette_centre(gray, top, r, mask=True):
+    """Centre of the pixels darker than the board within 1.3 radii of ``top``: the robot's
+    outline (its inside is not symmetric: parts, clip, legs, specular spot)."""
+    yy, xx = np.mgrid[0:gray.shape[0], 0:gray.shape[1]]
+    body = (gray < 0.8 * np.median(gray)) & (np.hypot(xx - top[0], yy - top[1]) < 1.3 * r) & mask
+    return np.array([xx[body].mean(), yy[body].mean()])
+
+
 def zoomed(dist=(0, 0, 0, 0, 0)) -> CameraModel:
     """640 x 480 px over the middle 0.64 m x 0.48 m: markers ~50 px, as on a full-HD arena camera."""
     return model(dist=dist, px_per_m=1000.0)
@@ -84,7 +93,7 @@ def test_truth_agrees_with_camera_model(real_cam):
     # Robot tops seen at their height: back on the table plane at z = h they land on the robot.
     np.testing.assert_allclose(m.pixel_to_table(tr.robot_top_px, z=h), xy, atol=1e-6)
     fwd = np.c_[np.cos(sc.robot_heading), np.sin(sc.robot_heading)]
-    np.testing.assert_allclose(m.pixel_to_table(tr.robot_led_px, z=h), xy + 0.0125 * fwd, atol=1e-6)
+    np.testing.assert_allclose(m.pixel_to_table(tr.robot_led_px, z=h), xy + rr.LED_OFFSET * fwd, atol=1e-6)
     corners = marker_corners(part, (0.2, 0.1, 0.4))
     np.testing.assert_allclose(tr.marker_corners_px[0], m.project(np.c_[corners, np.full(4, tr.part_height)]),
                                atol=1e-9)
@@ -103,31 +112,34 @@ def test_robots_are_dark_rings_where_truth_says(clean_cam):
     yy, xx = np.mgrid[0:H, 0:W]
     for i, (top, floor, r) in enumerate(zip(tr.robot_top_px, tr.robot_px, tr.robot_radius_px)):
         d = np.hypot(xx - top[0], yy - top[1])
+        # The PCB band around the cell: as dark as real robots' (0.3-0.45 of the board).
         ring = gray[(d > 0.75 * r) & (d < 0.9 * r)]
-        assert ring.mean() < 0.3 * board, f"robot {i}: ring not dark ({ring.mean():.0f} vs board {board:.0f})"
+        assert ring.mean() < 0.5 * board, f"robot {i}: ring not dark ({ring.mean():.0f} vs board {board:.0f})"
         assert gray[(d > 1.6 * r) & (d < 2.0 * r)].mean() > 0.6 * board
-        # The dark outline is centred on the top pixel, not on the floor point.
+        # The outline is centred on the top pixel, not on the floor point.
         nearest = np.argmin([np.hypot(xx - t[0], yy - t[1]) for t in tr.robot_top_px], axis=0)
-        dark = (gray < 0.5 * board) & (d < 1.3 * r) & (nearest == i)
-        c = np.array([xx[dark].mean(), yy[dark].mean()])
-        assert np.linalg.norm(c - top) < 0.6, f"robot {i}: dark centroid {c} vs top {top}"
+        c = silhouette_centre(gray, top, r, nearest == i)
+        assert np.linalg.norm(c - top) < 0.6, f"robot {i}: outline centre {c} vs top {top}"
     assert np.linalg.norm(tr.robot_top_px[0] - tr.robot_px[0]) > 4  # parallax is visible there
 
 
-def test_led_shows_the_heading(clean_cam):
+def test_led_shows_the_heading():
+    # Dimmed so that nothing saturates: the glow alone (LEDs on minus off) is centred on the LED.
+    cam = SyntheticCamera(model(), RenderOptions.clean(led_brightness=0.05), seed=0)
     headings = np.array([0.0, 1.0, 2.5, -2.0])
     robots = [(-0.3, 0.2), (0.2, 0.2), (-0.2, -0.2), (0.25, -0.15)]
-    img, tr = clean_cam.render(scene(robots, headings=headings, led=[[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]]))
+    led = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]], float)
+    img, tr = cam.render(scene(robots, headings=headings, led=led))
+    dark, _ = cam.render(scene(robots, headings=headings, led=0 * led))
+    glow = img.astype(float) - dark
     for i in range(4):
-        x, y = np.rint(tr.robot_top_px[i]).astype(int)
-        r = int(math.ceil(tr.robot_radius_px[i])) + 2
-        win = img[y - r:y + r + 1, x - r:x + r + 1].astype(float)
-        colour = tr.robot_led[i][::-1]  # BGR
-        score = (win * colour).sum(-1) - (win * (1 - colour)).sum(-1)
-        w = np.clip(score - 0.8 * score.max(), 0, None)
+        x, y = np.rint(tr.robot_led_px[i]).astype(int)
+        r = int(math.ceil(tr.robot_radius_px[i]))
+        w = glow[y - r:y + r + 1, x - r:x + r + 1] @ tr.robot_led[i][::-1]  # BGR
+        w = np.clip(w - 0.2 * w.max(), 0, None)
         yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
         found = np.array([x + (xx * w).sum() / w.sum(), y + (yy * w).sum() / w.sum()])
-        assert np.linalg.norm(found - tr.robot_led_px[i]) < 0.7
+        assert np.linalg.norm(found - tr.robot_led_px[i]) < 0.5
         d = tr.robot_led_px[i] - tr.robot_top_px[i]
         # Image y points down, table y up: the image direction of the LED is the heading mirrored.
         assert abs(math.remainder(math.atan2(-d[1], d[0]) - headings[i], 2 * math.pi)) < 1e-6
@@ -222,10 +234,8 @@ def test_distortion_moves_points_as_the_model_says():
     # Robots move with the lens too.
     for img, tr in ((img_on, tr_on), (img_off, tr_off)):
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(float)
-        yy, xx = np.mgrid[0:H, 0:W]
         top = tr.robot_top_px[0]
-        dark = (gray < 0.5 * np.median(gray)) & (np.hypot(xx - top[0], yy - top[1]) < 1.3 * tr.robot_radius_px[0])
-        assert np.hypot(xx[dark].mean() - top[0], yy[dark].mean() - top[1]) < 0.6
+        assert np.linalg.norm(silhouette_centre(gray, top, tr.robot_radius_px[0]) - top) < 0.6
     assert np.linalg.norm(tr_on.robot_top_px[0] - tr_off.robot_top_px[0]) > 3
 
 
@@ -264,7 +274,7 @@ def test_robots_at_and_beyond_the_image_border_and_moving():
     yy, xx = np.mgrid[0:H, 0:W]
     d = np.hypot(xx - tr.robot_top_px[0, 0], yy - tr.robot_top_px[0, 1])
     ring = (d > 0.75 * tr.robot_radius_px[0]) & (d < 0.9 * tr.robot_radius_px[0])
-    assert gray[ring].mean() < 0.3 * np.median(gray)
+    assert gray[ring].mean() < 0.5 * np.median(gray)
     # The moving robot (2.5 cm during the exposure) is smeared along x, the still one is not.
     def width(row, x0):
         return int((row[x0 - 40:x0 + 40] < 0.9 * np.median(gray)).sum())
