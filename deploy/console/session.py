@@ -31,12 +31,15 @@ class ConsoleSession:
     speed : float
         Arena seconds per wall second when the arena is the twin (1 = real
         time, so an operator can watch); ``inf`` runs as fast as it can.
+    hub : ConsoleHub, optional
+        Where the page's controls go (default: a hub the loop in this process
+        reads; the console node's forwards them over zenoh).
     """
 
     def __init__(self, cfg: ArenaConfig, camera: CameraModel, estop: Callable[[bool, str], object] | None,
-                 conf: ConsoleConfig | None = None, speed: float = 1.0):
+                 conf: ConsoleConfig | None = None, speed: float = 1.0, hub: ConsoleHub | None = None):
         self.cfg = cfg
-        self.hub = ConsoleHub(estop_handler=estop)
+        self.hub = hub or ConsoleHub(estop_handler=estop)
         self.conf = conf or ConsoleConfig.from_config(cfg)
         self.server = ConsoleServer(self.hub, cfg, camera, self.conf)
         self.speed = speed
@@ -76,14 +79,14 @@ class ConsoleSession:
         return self.controller is not None and self.controller.stopped
 
     def publish(self, frame, capture_wall: float, t: float, seq: int, state, command=None, status=None,
-                info: dict | None = None) -> None:
+                info: dict | None = None, jpeg: bytes | None = None) -> None:
         info = dict(info or {})
         if self.controller is not None:
             info.setdefault("controller", self.controller.name)
             info.setdefault("phase", self.controller.phase)
             info.setdefault("mode", self.controller.mode)
             info.setdefault("choices", list(self.controller.choices))
-        self.hub.publish(Snapshot(frame, capture_wall, t, seq, state, command, status, info))
+        self.hub.publish(Snapshot(frame, capture_wall, t, seq, state, command, status, info, jpeg))
 
     def pace(self, t: float) -> None:
         """Hold the twin to ``speed`` x real time from the first call on."""
