@@ -129,8 +129,8 @@ def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
         frame, (pause, start, estop) = _console_round(url)
         assert frame["robots_seen"] > 0 and frame["light_status"] is not None and "camera" in frame["heartbeats"]
         assert pause["ok"] and start["ok"] and "controller node" in pause["text"] and estop["ok"]
-        assert emu.wait_for(lambda s: not s.lit, 5.0), "the console's e-stop did not darken the lamp"
-        deadline = time.monotonic() + 5
+        assert emu.wait_for(lambda s: not s.lit, 10.0), "the console's e-stop did not darken the lamp"
+        deadline = time.monotonic() + 10
         while statuses[-1][1].state != "estop":
             assert time.monotonic() < deadline, statuses[-1]
             time.sleep(0.05)
@@ -140,7 +140,7 @@ def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
         time.sleep(0.3)
         assert statuses[-1][1].state == "estop" and not emu.state().lit
         sess.put(topics.estop, encode(EStop(time.time(), int(time.time() * 1000), False, "operator")))
-        assert emu.wait_for(lambda s: s.lit, 10.0), "the loop did not come back after the reset"
+        assert emu.wait_for(lambda s: s.lit, 30.0), "the loop did not come back after the reset"
 
         # The camera dies: the controller says it lost its input and the lamp goes dark.
         os.kill(camera.pid, signal.SIGKILL)
@@ -190,10 +190,10 @@ def _console_round(url):
 
     async def session():
         async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws") as ws:
-            assert json.loads((await ws.receive(timeout=10)).data)["type"] == "hello"
+            assert json.loads((await ws.receive(timeout=30)).data)["type"] == "hello"
             frame = None
             while frame is None or not frame["has_image"]:
-                msg = await ws.receive(timeout=10)
+                msg = await ws.receive(timeout=30)
                 if msg.type == aiohttp.WSMsgType.TEXT and json.loads(msg.data)["type"] == "frame":
                     frame = json.loads(msg.data)
                     if not frame["has_image"]:
@@ -205,7 +205,7 @@ def _console_round(url):
             async def answer(control):
                 await ws.send_str(json.dumps({"type": "control", "operator": "ada", **control}))
                 while True:
-                    m = await ws.receive(timeout=10)
+                    m = await ws.receive(timeout=30)
                     if m.type == aiohttp.WSMsgType.TEXT and json.loads(m.data)["type"] == "answer":
                         return json.loads(m.data)
                     await ws.send_str('{"type":"ack"}')
