@@ -4,10 +4,10 @@ overhead camera would see it, with the ground truth of the frame.
 Per frame: copy the precomputed background (board, room light, vignetting,
 clutter), draw the parts (shadow, sides, top face with its ArUco marker) by
 warping their textures through the camera's ray map, paste the robots' soft
-shadows, bodies, coin cells and LED housings as pre-rendered sprites for all
-robots at once, brighten what the light spot falls on, multiply in a projected
-pattern when there is one, add the LEDs' own glow, then sensor noise from a
-precomputed bank and, when asked, a JPEG round trip.
+shadows, bodies (LED housings included) and coin cells as pre-rendered sprites
+for all robots at once, brighten what the light spot falls on, multiply in a
+projected pattern when there is one, add the LEDs' own glow, then sensor noise
+from a precomputed bank and, when asked, a JPEG round trip.
 Robot tops are drawn where the camera sees them, at ``robot_height`` above
 the table, and shadows lie on the table plane.
 """
@@ -241,7 +241,6 @@ class SyntheticCamera:
         moving = (np.hypot(streaks[:, 0], streaks[:, 1]) >= 1.0).tolist()
         bm, ba = sp.body.mul, sp.body.add
         draw = np.flatnonzero(near)
-        gl = g.tolist()
         gb = (g * sp.body.add_scale * self.looks.body(truth.robot_ids)).tolist()
         for i, x, y, a, h_, b, c in zip(draw.tolist(), tx[draw].tolist(), ty[draw].tolist(), si[draw].tolist(),
                                         head[draw].tolist(), sy[draw].tolist(), sx[draw].tolist()):
@@ -259,12 +258,8 @@ class SyntheticCamera:
                 self._paste_streaked(img, cm[a, h_, b, c], ca[a, h_, b, c], x, y, cg[i], streaks[i])
             else:
                 rr.paste(img, x, y, cm[a, h_, b, c], ca[a, h_, b, c], cg[i])
-        # LED housings (reflective; their glow is added after the light).
+        # Where the LEDs' glow goes (added after the light; the bodies draw the housings).
         lx, ly, lsx, lsy = rr.placement(truth.robot_led_px, sp.led)
-        lm, la = sp.led.mul[0, 0], sp.led.add[0, 0]
-        for i, x, y, b, c in zip(draw.tolist(), lx[draw].tolist(), ly[draw].tolist(), lsy[draw].tolist(),
-                                 lsx[draw].tolist()):
-            rr.paste(img, x, y, lm[b, c], la[b, c], gl[i])
         return lx, ly, lsx, lsy, near
 
     @staticmethod

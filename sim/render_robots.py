@@ -97,7 +97,8 @@ class RobotLooks:
         rng = np.random.default_rng([self.seed, 7])
         glossy = rng.random(n) < 0.15
         self._battery = np.where(glossy, rng.uniform(1.0, 1.4, n), rng.uniform(0.25, 0.75, n))
-        self._led_gain = rng.uniform(0.4, 1.6, n)
+        # In steps of 0.1: the glow sprites are cached per colour, and a swarm shows a few brightnesses.
+        self._led_gain = np.round(rng.uniform(0.4, 1.6, n), 1)
         u = rng.random(n)
         self._own = u >= self.led_mix + self.led_off
         self._led_rgb = LED_PALETTE[rng.integers(0, len(LED_PALETTE), n)]
@@ -207,6 +208,9 @@ def _robot_layers(X, Y, radius, aa):
     ridge = 1 + 0.10 * np.exp(-((X - BATTERY_C[0] - 0.0008) / (0.5 * CLIP_HALF_WIDTH)) ** 2)
     ms = _strap(X, Y, radius, aa)[..., None]
     col = col * (1 - ms) + (CLIP * ridge[..., None]) * ms
+    # The LED's diffuser (its glow is added after the light, see build_led_sprites).
+    m = _disc(X, Y, LED_OFFSET, 0.0, LED_HOUSING_R, aa)[..., None]
+    col = col * (1 - m) + LED_HOUSING * m
     alpha = np.maximum(a_pcb, a_leg)
     return np.concatenate([col * alpha[..., None], alpha[..., None]], -1)
 
@@ -363,7 +367,8 @@ def build_led_sprites(scale_px_per_m, n_sub, blur_px) -> tuple[SpriteBank, np.nd
     """LED diffuser housing (reflective sprite) and its glow profiles.
 
     Returns the housing bank and glow (n_sub, n_sub, S, S, 2) float32 [core, halo]
-    on the same footprint; the glow is coloured per robot when pasted.
+    on the same footprint; the glow is coloured per robot when pasted. (The
+    body sprites draw the housing themselves; the bank places the glow.)
     """
     s = scale_px_per_m
     size = int(math.ceil(2 * 2.6 * LED_HALO_SIGMA * s + 4 * blur_px + 3)) | 1
