@@ -202,12 +202,12 @@ def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: 
         # The controller first, so it listens before the first state is published.
         start("controller", "--connect", eps["light"], "--connect", eps["camera"],
               *(["--controller", controller] if controller else []))
+        if console_args is not None:  # before the camera, so the page has the first frames too
+            start("console", "--connect", eps["light"], "--connect", eps["camera"], *console_args)
         cam_args = ["--listen", eps["camera"], "--connect", eps["light"], *extra_camera_args]
         if camera is not None:
             cam_args += ["--camera", str(camera)]
         start("camera", *cam_args)
-        if console_args is not None:
-            start("console", "--connect", eps["light"], "--connect", eps["camera"], *console_args)
         end = None if duration is None else time.monotonic() + duration
         while not stop.wait(0.1):
             if end is not None and time.monotonic() >= end:
