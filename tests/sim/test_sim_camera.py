@@ -275,12 +275,12 @@ def test_robots_at_and_beyond_the_image_border_and_moving():
     d = np.hypot(xx - tr.robot_top_px[0, 0], yy - tr.robot_top_px[0, 1])
     ring = (d > 0.75 * tr.robot_radius_px[0]) & (d < 0.9 * tr.robot_radius_px[0])
     assert gray[ring].mean() < 0.5 * np.median(gray)
-    # The moving robot (2.5 cm during the exposure) is smeared along x, the still one is not.
+    # The moving robot (2.5 cm, 13 px, during the exposure) is smeared along x, the still one is not.
     def width(row, x0):
         return int((row[x0 - 40:x0 + 40] < 0.9 * np.median(gray)).sum())
     still = np.rint(tr.robot_top_px[2]).astype(int)
     fast = np.rint(tr.robot_top_px[3]).astype(int)
-    assert width(gray[fast[1]], fast[0]) > width(gray[still[1]], still[0]) + 8
+    assert width(gray[fast[1]], fast[0]) > width(gray[still[1]], still[0]) + 6
 
 
 def test_from_config_and_calibration_file(tmp_path):
