@@ -157,3 +157,18 @@ def test_the_learned_pusher_hands_the_final_turn_to_the_hand_coded_one():
     assert pusher.router.final_turn and pusher.router.phase == "push" and pusher.phase == "final turn"
     assert pusher.mover.last_step is None
     assert cmd.intensity > 0 and cmd.seq == 100
+
+
+def test_the_rectangle_clamp_is_the_polygon_clamp():
+    from arena.geometry import clamp_to_polygon
+    from controller.baseline import BaselineController, Goal
+
+    table = ((-0.6, -0.45), (0.6, -0.45), (0.6, 0.45), (-0.6, 0.45))
+    skew = ((-0.6, -0.45), (0.6, -0.3), (0.5, 0.45), (-0.6, 0.45))
+    pts = np.random.default_rng(0).uniform(-1.0, 1.0, (200, 2))
+    for bound in (table, skew):
+        ctrl = BaselineController(Goal(0, 0.0, 0.0, 0.0), bound=bound)
+        want = clamp_to_polygon(pts, np.asarray(bound))[0]
+        got = np.array([ctrl._clamp(p) for p in pts])
+        assert np.allclose(got, want, atol=1e-12)
+    assert ctrl._box == ()
