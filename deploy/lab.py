@@ -151,10 +151,14 @@ def free_port() -> int:
 
 def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: str | None = None,
               out_dir: Path | None = None, record: bool | None = None, duration: float | None = None,
-              extra_camera_args=(), stop: threading.Event | None = None, log_level: str = "info") -> dict:
+              extra_camera_args=(), stop: threading.Event | None = None, log_level: str = "info",
+              console_args: list | None = None) -> dict:
     """Every node as a child process on loopback; returns when ``duration``
     passes, a node exits, SIGINT/SIGTERM, or ``stop``. Nodes stop in the
-    order controller, camera, recorder, light (the light node goes safe)."""
+    order console, controller, camera, recorder, light (the light node goes
+    safe). With ``console_args`` (a list, maybe empty: ``--host``, ``--port``,
+    ``--token``) the console runs as a node of its own
+    (:mod:`deploy.console.remote`); if it dies the others run on."""
     from arena.light_config import ZenohConfig
     from arena.topics import Topics
 
@@ -198,6 +202,8 @@ def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: 
         # The controller first, so it listens before the first state is published.
         start("controller", "--connect", eps["light"], "--connect", eps["camera"],
               *(["--controller", controller] if controller else []))
+        if console_args is not None:  # before the camera, so the page has the first frames too
+            start("console", "--connect", eps["light"], "--connect", eps["camera"], *console_args)
         cam_args = ["--listen", eps["camera"], "--connect", eps["light"], *extra_camera_args]
         if camera is not None:
             cam_args += ["--camera", str(camera)]
@@ -207,14 +213,15 @@ def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: 
             if end is not None and time.monotonic() >= end:
                 out["reason"] = "duration"
                 break
-            dead = [k for k, p in procs.items() if p.poll() is not None]
+            # The loop does not need its console: one that dies is only reported.
+            dead = [k for k, p in procs.items() if p.poll() is not None and k != "console"]
             if dead:
                 out["reason"] = f"the {dead[0]} node exited ({procs[dead[0]].returncode})"
                 break
         else:
             out["reason"] = "stopped"
     finally:
-        for kind in ("controller", "camera", "recorder", "light"):
+        for kind in ("console", "controller", "camera", "recorder", "light"):
             p = procs.get(kind)
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)

@@ -30,6 +30,9 @@ class Background:
     image: np.ndarray   # (H, W, 3) uint8: what the camera sees with no objects and no lamp
     gain: np.ndarray    # (H, W) float32: static light x vignetting x exposure, times 255
     glare_xy: tuple[float, float]
+    # (H, W, 3) uint8, 128 = 1: a projected pattern's light, multiplied into the whole frame
+    # (board, parts and robots alike) after they are drawn; None without one.
+    pattern: np.ndarray | None = None
 
 
 def value_noise(rng: np.random.Generator, shape: tuple[int, int], cells: int) -> np.ndarray:
@@ -116,6 +119,29 @@ def _fill_rotated_rect(img, r: _Raster, c, L, Wd, ang, col, sh):
     cv2.fillConvexPoly(img, r.ipx(corners, sh), np.asarray(col, float).tolist(), cv2.LINE_AA, sh)
 
 
+def projected_pattern(kind: str, X: np.ndarray, Y: np.ndarray, scale: float, rng: np.random.Generator) -> np.ndarray:
+    """A projector's pattern on the table, in [-1, 1], at table points (X, Y):
+    ``specks`` (bright and dark dots of a few mm on a jittered grid),
+    ``stripes`` or ``checker`` with period ``scale`` metres."""
+    if kind == "stripes":
+        return np.sign(np.sin(2 * np.pi * X / scale)).astype(np.float32)
+    if kind == "checker":
+        return (np.sign(np.sin(2 * np.pi * X / scale)) * np.sign(np.sin(2 * np.pi * Y / scale))).astype(np.float32)
+    # Specks: one dot per grid cell, jittered, of random radius and sign.
+    i = np.floor(X / scale).astype(np.int64)
+    j = np.floor(Y / scale).astype(np.int64)
+    lo_i, lo_j = int(i.min()), int(j.min())
+    ni, nj = int(i.max()) - lo_i + 1, int(j.max()) - lo_j + 1
+    jit = rng.uniform(0.2, 0.8, (nj, ni, 2))
+    rad = rng.uniform(0.08, 0.25, (nj, ni)) * scale
+    sign = np.where(rng.random((nj, ni)) < 0.5, -1.0, 1.0)
+    ii, jj = i - lo_i, j - lo_j
+    cx = (i + jit[jj, ii, 0]) * scale
+    cy = (j + jit[jj, ii, 1]) * scale
+    d = np.hypot(X - cx, Y - cy)
+    return (sign[jj, ii] * np.clip((rad[jj, ii] - d) / (0.15 * rad[jj, ii]) + 0.5, 0, 1)).astype(np.float32)
+
+
 def build_background(raymap: RayMap, opts: RenderOptions, rng: np.random.Generator) -> Background:
     W, H = raymap.width, raymap.height
     ax, ay = raymap.full()
@@ -162,6 +188,13 @@ def build_background(raymap: RayMap, opts: RenderOptions, rng: np.random.Generat
     gxy = (float(rng.uniform(-0.35, 0.35) * opts.table_width), float(rng.uniform(-0.35, 0.35) * opts.table_height))
     gs = 0.12 * ext
     light += opts.glare * np.exp(-((Xf - gxy[0]) ** 2 + (Yf - gxy[1]) ** 2) / (2 * gs * gs))
+    pattern = None
+    if opts.pattern != "none" and opts.pattern_contrast > 0:
+        pat = 1 + opts.pattern_contrast * projected_pattern(opts.pattern, Xf, Yf, opts.pattern_scale, rng)
+        if opts.blur > 0:
+            pat = cv2.GaussianBlur(pat, (0, 0), opts.blur)
+        pat = np.clip(np.rint(128 * pat), 0, 255).astype(np.uint8)
+        pattern = cv2.merge([pat, pat, pat])
     K = raymap.model.K
     cx, cy = K[0, 2], K[1, 2]
     u = (np.arange(W, dtype=np.float32) - cx)[None, :]
@@ -172,4 +205,4 @@ def build_background(raymap: RayMap, opts: RenderOptions, rng: np.random.Generat
     img = refl * gain[..., None]
     if opts.blur > 0:
         img = cv2.GaussianBlur(img, (0, 0), opts.blur)
-    return Background(np.clip(np.rint(img), 0, 255).astype(np.uint8), gain, gxy)
+    return Background(np.clip(np.rint(img), 0, 255).astype(np.uint8), gain, gxy, pattern)

@@ -36,9 +36,11 @@ class Snapshot:
 
     Parameters
     ----------
-    frame : ndarray or None
-        The camera image (BGR, H×W×3, uint8) the state was tracked from. The
-        loop must not write into it afterwards.
+    frame : ndarray, callable or None
+        The camera image (BGR, H×W×3, uint8) the state was tracked from (the
+        loop must not write into it afterwards), or a callable that makes it
+        (the twin's render of a scene taken at this step): called on the
+        console's thread, and only when a viewer is ready for a frame.
     capture_wall : float
         Wall-clock time (``time.time()``, s) the frame was captured; the page
         shows its delay against this.
@@ -54,6 +56,9 @@ class Snapshot:
         (``{part_id: {"mm", "deg"}}``), ``heartbeats`` (``{node: age_s}``),
         ``recording`` (``{"on", "file"}``), ``choices`` (controllers or plans
         the operator may select).
+    jpeg : bytes or None
+        The JPEG ``frame`` was decoded from, when the camera delivered one: the
+        console scales it down while decoding instead of resizing the pixels.
     """
     frame: np.ndarray | None
     capture_wall: float
@@ -63,6 +68,7 @@ class Snapshot:
     command: LightCommand | None = None
     status: LightStatus | None = None
     info: dict = field(default_factory=dict)
+    jpeg: bytes | None = None
 
 
 @dataclass(frozen=True)

@@ -113,6 +113,10 @@ _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".
 _STATIC = ("index.html", "calibration.html", "console.js", "calibration.js", "console.css")
 
 
+#: How often the console looks for a new snapshot while a viewer waits for one, s.
+POLL_S = 0.005
+
+
 class _Viewer:
     def __init__(self, ws: web.WebSocketResponse, who: str):
         self.ws = ws
@@ -203,9 +207,6 @@ class ConsoleServer:
         self._stop = asyncio.Event()
         self._wake = asyncio.Event()
         self._encode_lock = asyncio.Lock()
-        loop = asyncio.get_running_loop()
-        wake = lambda: loop.call_soon_threadsafe(self._wake.set)  # noqa: E731
-        self.hub.add_listener(wake)
         app = web.Application(middlewares=[self._auth], client_max_size=MAX_MESSAGE)
         app.router.add_get("/", self._page("index.html"))
         app.router.add_get("/calibration", self._page("calibration.html"))
@@ -230,7 +231,6 @@ class ConsoleServer:
             await self._stop.wait()
         finally:
             broadcaster.cancel()
-            self.hub.remove_listener(wake)
             for v in list(self.viewers):
                 await v.ws.close()
             await runner.cleanup()
@@ -356,7 +356,14 @@ class ConsoleServer:
         last_sent: dict[_Viewer, int] = {}
         next_t = 0.0
         while True:
-            await self._wake.wait()
+            if any(v.ready.is_set() for v in self.viewers):
+                # Someone waits for a frame: look for a new snapshot every few
+                # ms. The loop's publish never wakes this thread itself: a
+                # wake-up from the loop's thread hands the interpreter lock
+                # over in the middle of its step and costs it milliseconds.
+                await asyncio.sleep(POLL_S)
+            else:
+                await self._wake.wait()  # a viewer's ack or arrival
             self._wake.clear()
             now = time.monotonic()
             if now < next_t:
@@ -394,16 +401,20 @@ class ConsoleServer:
             if self._cache is not None and self._cache[0] == version:
                 return self._cache[1], self._cache[2]
             loop = asyncio.get_running_loop()
-            jpeg, view = await loop.run_in_executor(self._pool, self._encode, snap)
+            jpeg, scale = await loop.run_in_executor(self._pool, self._image, snap)
+            # The image thread spends its time in OpenCV, which lets go of the
+            # interpreter lock; the view is small Python work, done here.
+            view = snapshot_view(snap, self.cfg, self.cam, scale)
+            view["scale"] = scale
+            view["has_image"] = jpeg is not None
             self._cache = (version, jpeg, view)
             return jpeg, view
 
-    def _encode(self, snap):
-        if snap.frame is not None:
-            jpeg, scale = encode_frame(snap.frame, self.conf.image_width, self.conf.jpeg_quality)
-        else:
-            jpeg, scale = None, min(1.0, self.conf.image_width / self.cam.width)
-        view = snapshot_view(snap, self.cfg, self.cam, scale)
-        view["scale"] = scale
-        view["has_image"] = jpeg is not None
-        return jpeg, view
+    def _image(self, snap):
+        """The JPEG a viewer gets and its scale (image px per camera px); on the image thread."""
+        frame = snap.frame() if callable(snap.frame) else snap.frame
+        if frame is not None and snap.jpeg is not None and frame.shape[1] <= self.conf.image_width:
+            return snap.jpeg, 1.0  # the camera's own JPEG is small enough: sent as it came
+        if frame is not None:
+            return encode_frame(frame, self.conf.image_width, self.conf.jpeg_quality)
+        return None, min(1.0, self.conf.image_width / self.cam.width)
