@@ -192,7 +192,13 @@ def _console_round(url):
         async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws") as ws:
             assert json.loads((await ws.receive(timeout=30)).data)["type"] == "hello"
             frame = None
-            while frame is None or not frame["has_image"]:
+
+            def ready(f):
+                # An image, and the camera node's heartbeat seen (it beats about once a second,
+                # so the first frames may come before it).
+                return (f is not None and f["has_image"] and f["light_status"] is not None
+                        and "camera" in f["heartbeats"])
+            while not ready(frame):
                 msg = await ws.receive(timeout=30)
                 if msg.type == aiohttp.WSMsgType.TEXT and json.loads(msg.data)["type"] == "frame":
                     frame = json.loads(msg.data)
