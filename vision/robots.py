@@ -83,6 +83,7 @@ class RobotDetectorParams:
     led_offset: float = 0.76   # LED distance from the centre, in robot radii (12.5 mm of 16.5 mm)
     peel_rounds: int = 6       # rounds of painting found robots out to reach those packed inside clusters
     polish: bool = True        # refit packed robots once more with all their neighbours painted out
+    min_inliers: float = 0.36  # fraction of the rays whose edge lies on the fitted outline
 
 
 # ---------------------------------------------------------------------------------------------- stage 1
@@ -440,29 +441,90 @@ def _painted(sample, uv_found, r_found, own=None):
     its own index among those found (it is not painted over itself), -1
     for none."""
     from scipy.spatial import cKDTree
+    uv_found = np.asarray(uv_found, np.float64)
     tree = cKDTree(uv_found)
-    rmax = float(np.max(r_found)) + 0.7
-    k = 1 if own is None else 2
+    r_paint = (np.asarray(r_found, np.float64) + 0.7).astype(np.float32)
+    rmax = float(np.max(r_paint))
+    k = min(len(uv_found), 8)
+    cf = np.vstack([uv_found, [[np.inf, np.inf]]]).astype(np.float32)   # row n: no robot
+    rf = np.r_[r_paint, np.float32(0.0)]
 
     def painted(uv, radius, rho, angles):
         v = sample(uv, radius, rho, angles)
-        ca, sa = np.cos(angles), np.sin(angles)
-        r = radius[:, None] * rho[None, :]
-        px = uv[:, 0, None, None] + ca[None, :, None] * r[:, None, :]
-        py = uv[:, 1, None, None] + sa[None, :, None] * r[:, None, :]
-        d, j = tree.query(np.stack([px.ravel(), py.ravel()], 1), k=k, distance_upper_bound=rmax)
+        # Only the few robots within reach of a sampled circle can cover it.
+        reach = float(np.max(radius) * np.max(rho)) + rmax
+        _, j = tree.query(uv, k=k, distance_upper_bound=reach)
+        j = np.asarray(j).reshape(len(uv), k)
         if own is not None:
-            # The nearest robot that is not the one sampled.
-            me = np.repeat(np.asarray(own), px[0].size)
-            first_is_me = j[:, 0] == me
-            d = np.where(first_is_me, d[:, 1], d[:, 0])
-            j = np.where(first_is_me, j[:, 1], j[:, 0])
-        hit = np.isfinite(d)
-        hit[hit] = d[hit] < r_found[j[hit]] + 0.7
+            j = np.where(j == np.asarray(own)[:, None], len(uv_found), j)
+        ca, sa = np.cos(angles).astype(np.float32), np.sin(angles).astype(np.float32)
+        r = radius.astype(np.float32)[:, None] * rho.astype(np.float32)[None, :]
+        px = uv[:, 0, None, None].astype(np.float32) + ca[None, :, None] * r[:, None, :]     # (N, A, J)
+        py = uv[:, 1, None, None].astype(np.float32) + sa[None, :, None] * r[:, None, :]
+        hit = np.zeros(px.shape, bool)
+        for m in range(k):
+            c = cf[j[:, m]]
+            rr = rf[j[:, m]][:, None, None]
+            dx = px - c[:, 0, None, None]
+            dy = py - c[:, 1, None, None]
+            hit |= dx * dx + dy * dy < rr * rr
         v = v.copy()
-        v.reshape(-1)[hit] = 1.0
+        v[hit] = 1.0
         return v
     return painted
+
+
+_ANG12 = np.arange(12) * (2 * np.pi / 12)
+
+
+def neighbour_hypotheses(rel: np.ndarray, uv: np.ndarray, radius: float, mask: np.ndarray | None = None,
+                         min_contrast: float = 0.25) -> np.ndarray:
+    """Where an unfound robot touching one already found may sit.
+
+    In a packed cluster the outline between two touching robots is a dark
+    rim against a dark rim: hardly an edge, so the middle of a cluster
+    casts almost no votes. Its robots are where the packing puts them: a
+    diameter from a robot already found. Each found robot proposes the 12
+    points a diameter away; those whose PCB annulus is dark against what
+    lies around it in ``rel`` (found robots painted out as board) are kept.
+
+    Parameters
+    ----------
+    rel : (H, W) float32
+        Board-relative detection image with the robots found painted as board (1).
+    uv : (N, 2)
+        Centres of the robots found, detection pixels.
+    radius : float
+        Robot radius, detection pixels.
+    mask : (H, W) bool, optional
+        Where robot centres may be.
+
+    Returns
+    -------
+    (M, 2) float
+        Candidate centres, detection pixels, at least a radius apart.
+    """
+    if len(uv) == 0:
+        return np.zeros((0, 2))
+    h, w = rel.shape
+    c = (uv[:, None, :] + 2.05 * radius * np.stack([np.cos(_ANG12), np.sin(_ANG12)], 1)[None]).reshape(-1, 2)
+    inside = (c[:, 0] >= radius) & (c[:, 0] < w - radius) & (c[:, 1] >= radius) & (c[:, 1] < h - radius)
+    c = c[inside]
+    if mask is not None and len(c):
+        c = c[mask[np.rint(c[:, 1]).astype(int), np.rint(c[:, 0]).astype(int)]]
+    if len(c) == 0:
+        return c
+    # Not on a robot already found.
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(uv).query(c)
+    c = c[d > 1.6 * radius]
+
+    def on_rel(uv_, r_, rho, angles):
+        return _ring_samples(rel, uv_, r_, rho, angles)
+    con = ring_contrast(on_rel, c, np.full(len(c), radius))
+    c, con = c[con >= 0.6 * min_contrast], con[con >= 0.6 * min_contrast]
+    keep = merge_close(c, con, 0.9 * radius)
+    return c[keep]
 
 
 def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None):
@@ -472,36 +534,52 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
     R = float(p.radius)
     f = p.ref_factor
     x0, y0 = 0, 0
+    rel_all = rel
     if roi is not None:
         x0, y0, x1, y1 = roi
         rel = rel[y0:y1, x0:x1]
-        mask = None if mask is None else mask[y0:y1, x0:x1]
+        mask_roi = None if mask is None else mask[y0:y1, x0:x1]
+    else:
+        mask_roi = mask
     score = vote(rel, R, p.radius_tolerance, p.min_edge)
     # Inside a cluster only the arcs facing robots already painted out vote:
     # a robot there needs less support, and must sit a diameter from one.
-    u, v = find_peaks(score, R, p.min_support * (0.4 if found else 1.0), mask)
-    if len(u) == 0:
-        return None
-    s0 = score[v, u]
-    u, v = u + x0, v + y0
-    uv = np.stack([u, v], 1).astype(np.float64)
-    s = s0.astype(np.float64)
-    keep = merge_close(uv, s, 1.0 * R)
-    uv, s = uv[keep] * f + (f - 1) / 2.0, s[keep]
+    u, v = find_peaks(score, R, p.min_support * (0.4 if found else 1.0), mask_roi)
+    s = score[v, u].astype(np.float64)
+    uv = np.stack([u + x0, v + y0], 1).astype(np.float64)
+    # Whether a candidate touches a robot found by construction.
+    touching = np.zeros(len(uv), bool)
     if found:
         from scipy.spatial import cKDTree
+        prev_det = (np.concatenate([g[0] for g in found]) - (f - 1) / 2.0) / f
+        hyp = neighbour_hypotheses(rel_all, prev_det, R, mask, p.min_contrast)
+        if len(hyp) and len(uv):
+            # Where both propose one robot the vote peak stands for both.
+            touching = cKDTree(hyp).query(uv)[0] <= 0.8 * R
+            hyp = hyp[cKDTree(uv).query(hyp)[0] > 0.8 * R]
+        hs = score[np.clip(np.rint(hyp[:, 1]).astype(int) - y0, 0, score.shape[0] - 1),
+                   np.clip(np.rint(hyp[:, 0]).astype(int) - x0, 0, score.shape[1] - 1)]
+        uv = np.concatenate([uv, hyp])
+        s = np.concatenate([s, hs.astype(np.float64)])
+        touching = np.concatenate([touching, np.ones(len(hyp), bool)])
+    if len(uv) == 0:
+        return None
+    keep = merge_close(uv, s, 1.0 * R)
+    uv, s, touching = uv[keep] * f + (f - 1) / 2.0, s[keep], touching[keep]
+    if found:
         prev = np.concatenate([g[0] for g in found])
         d, _ = cKDTree(prev).query(uv)
         keep = (d > 1.4 * R * f) & (d < 2.6 * R * f)
-        uv, s = uv[keep], s[keep]
+        uv, s, touching = uv[keep], s[keep], touching[keep]
         if len(uv) == 0:
             return None
     rad = (np.full(len(uv), R * f) if radius_ref is None else np.asarray(radius_ref(uv), float))
     if found:
         # Only robots hidden among dark neighbours are looked for in these
-        # rounds: much of the way round them is darker than board in the frame.
+        # rounds: much of the way round them is darker than board in the frame
+        # (a neighbour hypothesis touches a robot found by construction).
         outer = sample(uv, rad, _RING_OUT, _ANG16).max(axis=2)
-        keep = (outer < 0.85).mean(axis=1) >= 0.4
+        keep = ((outer < 0.85).mean(axis=1) >= 0.4) | touching
         uv, s, rad = uv[keep], s[keep], rad[keep]
         if len(uv) == 0:
             return None
@@ -511,7 +589,7 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
     black = black_contrast(colour, uv, rad)
     if black is not None:
         con = np.minimum(con, black)
-    keep = (con >= p.min_contrast) & fitted
+    keep = (con >= p.min_contrast) & fitted & (inl >= p.min_inliers)
     uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
     # Two peaks that converged on the same robot.
     keep = merge_close(uv, s + fitted, 1.2 * float(np.median(rad)) if len(rad) else 1.0)
@@ -526,25 +604,97 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
     return uv, s, fitted, rad, rfit, con
 
 
-def _polish_packed(sample, uv, rad, rfit, rel, f, R, p):
-    """Refit every robot with a dark neighbour once more, with all the
-    others painted out: a robot packed on all sides was found against
-    neighbours that were still unrefined or unfound, and its first fit
-    carries their errors."""
+def _explain_packed(sample, colour, rel, mask, radius_ref, uv, s, fitted, rad, rfit, con, p, rounds: int = 6):
+    """Packed clusters, explained robot by robot against all the others.
+
+    Each robot with a dark neighbour is refitted with every other robot
+    painted out as board; what then shows no PCB annulus of its own, or
+    no outline, was a gap between robots or a fit across two and goes.
+    Rigid discs cannot overlap: of two closer than 1.75 radii the weaker
+    goes. The holes this leaves, and robots packed too deep for the
+    votes, are looked for a diameter from the robots kept, against the
+    same painted neighbours. A few rounds, until nothing changes."""
+    R = float(p.radius)
+    f = p.ref_factor
+    cols = [uv, s, fitted, rad, rfit, con]
+    for k in range(rounds + 1):
+        uv, s, fitted, rad, rfit, con = cols
+        n0 = len(uv)
+        uv_det = (uv - (f - 1) / 2.0) / f
+        near = np.flatnonzero(_has_dark_neighbour(rel, uv_det, R))
+        drop = np.zeros(n0, bool)
+        if len(near):
+            r_paint = np.where(np.isfinite(rfit), rfit, rad)
+            smp = _painted(sample, uv, r_paint, own=near)
+            new, ok, rf, inl = refine_centres(smp, uv[near], rad[near], p.rays, p.min_rays, iters=1)
+            # Only small corrections: a packed robot cannot move far.
+            ok &= np.hypot(*(new - uv[near]).T) < 0.3 * rad[near]
+            uv, rfit = uv.copy(), rfit.copy()
+            uv[near[ok]] = new[ok]
+            rfit[near[ok]] = rf[ok]
+            own = ring_contrast(_painted(sample, uv, np.where(np.isfinite(rfit), rfit, rad), own=near),
+                                uv[near], rad[near])
+            drop[near] = (own < p.min_contrast) | (inl < p.min_inliers)
+            con = con.copy()
+            con[near] = np.minimum(con[near], own)
+        cols = [a[~drop] for a in (uv, s, fitted, rad, rfit, con)]
+        keep = merge_close(cols[0], cols[1] + cols[5] + cols[2], 1.75 * float(np.median(cols[3])))
+        cols = [a[keep] for a in cols]
+        if k == rounds:
+            break
+        added = _fill_holes(sample, colour, rel, mask, radius_ref, cols, p)
+        if added is not None:
+            cols = [np.concatenate([a, b]) for a, b in zip(cols, added)]
+        if added is None and len(cols[0]) == n0 and not drop.any():
+            break
+    return tuple(cols)
+
+
+def _fill_holes(sample, colour, rel, mask, radius_ref, cols, p):
+    """Robots a diameter from those found, against them painted out; None if none."""
+    uv, s, fitted, rad, rfit, con = cols
+    if len(uv) == 0:
+        return None
+    R = float(p.radius)
+    f = p.ref_factor
     uv_det = (uv - (f - 1) / 2.0) / f
-    near = np.flatnonzero(_has_dark_neighbour(rel, uv_det, R))
-    if len(near) == 0:
-        return uv, rfit
+    near = _has_dark_neighbour(rel, uv_det, R)
+    if not near.any():
+        return None
+    rel_p = rel.copy()
+    for (x, y) in uv_det:
+        cv2.circle(rel_p, (int(round(x * 16)), int(round(y * 16))), int(round((R + 0.7) * 16)), 1.0, -1,
+                   cv2.LINE_8, shift=4)
+    hyp = neighbour_hypotheses(rel_p, uv_det[near], R, mask, p.min_contrast)
+    if len(hyp) == 0:
+        return None
+    from scipy.spatial import cKDTree
+    hyp = hyp[cKDTree(uv_det).query(hyp)[0] > 1.6 * R]
+    if len(hyp) == 0:
+        return None
+    c = hyp * f + (f - 1) / 2.0
+    r = np.full(len(c), R * f) if radius_ref is None else np.asarray(radius_ref(c), float)
     r_paint = np.where(np.isfinite(rfit), rfit, rad)
-    sampler = _painted(sample, uv, r_paint, own=near)
-    new, ok, rf, _ = refine_centres(sampler, uv[near], rad[near], p.rays, p.min_rays, iters=1)
-    # Only small corrections: a packed robot cannot move far.
-    ok &= np.hypot(*(new - uv[near]).T) < 0.3 * rad[near]
-    uv = uv.copy()
-    rfit = rfit.copy()
-    uv[near[ok]] = new[ok]
-    rfit[near[ok]] = rf[ok]
-    return uv, rfit
+    smp = _painted(sample, uv, r_paint)
+    c, ok, rf, inl = refine_centres(smp, c, r, p.rays, p.min_rays)
+    cc = ring_contrast(smp, c, r)
+    black = black_contrast(colour, c, r)
+    if black is not None:
+        cc = np.minimum(cc, black)
+    ok &= (cc >= p.min_contrast) & (inl >= p.min_inliers)
+    ok &= cKDTree(uv).query(c)[0] > 1.75 * R * f
+    if mask is not None:
+        cd = np.rint((c - (f - 1) / 2.0) / f).astype(int)
+        h, w = mask.shape
+        inside = (cd[:, 0] >= 0) & (cd[:, 0] < w) & (cd[:, 1] >= 0) & (cd[:, 1] < h)
+        ok[inside] &= mask[cd[inside, 1], cd[inside, 0]]
+        ok &= inside
+    if not ok.any():
+        return None
+    c, cc, inl, r, rf = c[ok], cc[ok], inl[ok], r[ok], rf[ok]
+    keep = merge_close(c, cc + inl, 1.75 * R * f)
+    c, cc, inl, r, rf = c[keep], cc[keep], inl[keep], r[keep], rf[keep]
+    return c, inl, np.ones(len(c), bool), r, rf, cc
 
 
 def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorParams,
@@ -621,10 +771,8 @@ def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorPara
         return RobotDetections.empty()
     uv, s, fitted, rad, rfit, con = (np.concatenate(a) for a in zip(*found))
     if len(found) > 1 and p.polish:
-        uv, rfit = _polish_packed(sample, uv, rad, rfit, rel, f, R, p)
-        # Two robots refitted onto one.
-        keep = merge_close(uv, s + fitted, 1.2 * float(np.median(rad)))
-        uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
+        uv, s, fitted, rad, rfit, con = _explain_packed(sample, colour, rel, mask, radius_ref,
+                                                        uv, s, fitted, rad, rfit, con, p)
     cell = centre_level(ref_img, uv, rad)
     if p.led:
         d = led_directions(colour, uv, rad, p.led_offset, p.led_min)

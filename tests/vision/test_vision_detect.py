@@ -239,17 +239,10 @@ def test_dense_cluster_under_a_clipping_spot_is_fully_found():
     st = [pipe.process(f) for f in CallableSource(feed, fps=15.0)][-1]
     truth = feed.truths[-1]
     d, ok = _match(st.robot_xy, truth.robot_xy, 0.005)
-    # With the twin's real-robot look (grey PCBs, glossy cells that clip under the spot, LEDs
-    # spilling onto neighbours) the outline detector loses the middle of the cluster: a known
-    # gap, kept visible here; what it finds stays a hard floor, and nothing may be invented.
-    assert ok.sum() >= 18 and st.n_robots <= truth.n_robots
-    if not ok.all():
-        pytest.xfail(f"packed cluster under a clipping spot: {int(ok.sum())}/{len(ok)} robots found")
-    rms = float(np.sqrt(np.mean(d ** 2)))
-    if rms >= 0.001:
-        # Every robot is found; centring in a packed cluster is the outline
-        # detector's known gap (1.2-1.9 mm rms against the 1 mm goal).
-        pytest.xfail(f"packed-cluster centres {rms * 1000:.2f} mm rms, goal < 1 mm")
+    # The twin's real-robot look: grey PCBs, glossy cells that clip under the spot, LEDs spilling
+    # onto the neighbours' rims. Every robot is found, none is invented, centres within a millimetre.
+    assert ok.all() and st.n_robots == truth.n_robots, f"{int(ok.sum())}/{len(ok)} found, {st.n_robots} reported"
+    assert float(np.sqrt(np.mean(d ** 2))) < 0.001
 
 
 def test_a_robot_on_the_marker_keeps_the_part_at_its_last_pose():
@@ -280,8 +273,6 @@ def test_the_gap_between_three_robots_is_no_robot():
     assert ok.all() and len(det) == 3
 
 
-@pytest.mark.xfail(reason="robot-top gains under a packed cluster scatter more with the outline detector's "
-                          "centres (5-8 mm instead of 1 mm); under investigation", strict=False)
 def test_light_under_a_cluster_is_read_off_the_robot_tops():
     from vision.pipeline import Pipeline
     from vision.sources import CallableSource
