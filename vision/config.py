@@ -51,6 +51,12 @@ class RobotDetectConfig:
     # brightest channel, where only black things are dark: for footage with
     # coloured ink, overlays or saturated coloured light on the board).
     channel: str = "grey"
+    # Robots already tracked are refitted where the tracker expects them and
+    # the full search runs on a band of the image that sweeps it every
+    # ``sweep_frames`` frames (plus windows around robots not confirmed in
+    # place and lost ones); off: the whole image is searched every frame.
+    incremental: bool = True
+    sweep_frames: int = 8
 
 
 @dataclass(frozen=True)
@@ -139,6 +145,8 @@ def vision_config(cfg: ArenaConfig) -> VisionConfig:
         led_min=rs.float("led_min", d.led_min, min=0.0, max=255.0),
         led_offset=rs.float("led_offset", d.led_offset, min=0.0, max=1.0),
         channel=rs.choice("channel", ("grey", "max"), d.channel),
+        incremental=rs.bool("incremental", d.incremental),
+        sweep_frames=rs.int("sweep_frames", d.sweep_frames, min=1, max=1000),
     )
     rs.finish()
     t = TrackConfig()

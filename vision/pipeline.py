@@ -30,6 +30,7 @@ from arena.shapes import outline_on_table
 
 from .background import BackgroundModel, halve
 from .config import VisionConfig, camera_model, vision_config
+from .incremental import IncrementalDetector
 from .light import LightDetector
 from .mapping import PixelMap
 from .outline import OutlineTracker
@@ -111,6 +112,8 @@ class Pipeline:
                                     self.vcfg.light.min_excess) if self.vcfg.light.enabled else None)
         self.background = BackgroundModel((self.det_size[1], self.det_size[0]), self.light_h,
                                           self.vcfg.background.rate)
+        self.incremental = (IncrementalDetector(self.robot_params, self.det_size, rc.sweep_frames, self._radius_ref,
+                                                self._entry_mask()) if rc.incremental else None)
         self.last_state: ArenaState | None = None
         self._part_seen_at: dict[int, float] = {}  # part id -> stamp of the frame it was last seen in
         self.last_detections: RobotDetections | None = None
@@ -141,6 +144,23 @@ class Pipeline:
         g = self._radius_grid
         return cv2.remap(g, px[:, 0].astype(np.float32)[None], px[:, 1].astype(np.float32)[None], cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
+
+    def _entry_mask(self) -> np.ndarray | None:
+        """Detection pixels near the image border over the table, where a
+        robot comes into view (None when the whole table is in view)."""
+        w, h = self.det_size
+        u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+        b = 2.0 * self.robot_params.radius
+        strip = (u < b) | (v < b) | (u > w - 1 - b) | (v > h - 1 - b)
+        px = self.det_map.work_to_camera(np.c_[u[strip], v[strip]])
+        xy = self.full_map.to_table(px, self.vcfg.robots.z)
+        r = self.cfg.robots.radius
+        inside = ((np.abs(xy[:, 0]) < self.cfg.table.width / 2 - r) & (np.abs(xy[:, 1]) < self.cfg.table.height / 2 - r))
+        if not inside.any():
+            return None
+        m = np.zeros((h, w), np.uint8)
+        m[v[strip][inside].astype(int), u[strip][inside].astype(int)] = 1
+        return m
 
     def _det_grid_xy(self) -> np.ndarray:
         if self._det_xy is None:
@@ -320,10 +340,17 @@ class Pipeline:
         pm = self._part_mask(parts)
         t = self._tick("parts", t)
         p = self.robot_params
-        dets = detect_robots(det, ref_grey, p, colour, None if pm is None else pm == 0, self._radius_ref,
-                             board=bg.board)
-        t = self._tick("robots", t)
         z = self.vcfg.robots.z
+        free = None if pm is None else pm == 0
+        live, lost = self.tracker.predicted(frame.stamp)
+        if self.incremental is not None and len(live):
+            to_ref = self.ref_map.camera_to_work
+            dets = self.incremental.detect(det, ref_grey, colour, free, bg.board,
+                                           to_ref(self.full_map.to_pixels(live, z)),
+                                           to_ref(self.full_map.to_pixels(lost, z)))
+        else:
+            dets = detect_robots(det, ref_grey, p, colour, free, self._radius_ref, board=bg.board)
+        t = self._tick("robots", t)
         xy = self.ref_map.to_table(self.ref_map.work_to_camera(dets.uv), z)
         # Walls keep every robot on the table: anything beyond is clutter.
         hw = self.cfg.table.width / 2 - 0.4 * self.cfg.robots.radius

@@ -136,6 +136,22 @@ class Tracker:
         self.last_seen = np.concatenate([self.last_seen, np.full(n, stamp)])
         self.heading = np.concatenate([self.heading, heading])
 
+    def predicted(self, stamp: float):
+        """Where the tracks are expected at ``stamp``, without changing them.
+
+        Returns
+        -------
+        live : (M, 2) float
+            Table metres of the tracks still followed (tentative and
+            confirmed, coasting ones too), constant-velocity prediction.
+        lost : (L, 2) float
+            Table metres where the lost tracks were last seen.
+        """
+        dt = 0.0 if self.stamp is None else max(0.0, stamp - self.stamp)
+        on = self.status != LOST
+        live = self.x[on, :2] + dt * self.x[on, 2:]
+        return live, self.x[~on, :2].copy()
+
     def update(self, stamp: float, xy, heading=None) -> TrackOutput:
         xy = np.asarray(xy, float).reshape(-1, 2)
         heading = np.full(len(xy), np.nan) if heading is None else np.asarray(heading, float).reshape(-1)
