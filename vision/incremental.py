@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .robots import _ANG16, _RING_IN, _RING_OUT
-from .robots import (RobotDetections, RobotDetectorParams, centre_level, edge_points, find_peaks, led_directions,
+from .robots import (RobotDetections, RobotDetectorParams, centre_level, find_peaks, led_directions,
                      merge_close, vote)
 
 
@@ -75,32 +75,37 @@ def neighbours(uv: np.ndarray, reach: float, others: np.ndarray | None = None, k
     return np.where((j >= 0)[..., None], pool[np.maximum(j, 0)], 1e9)
 
 
-def painted_sampler(sample, q: np.ndarray, r_paint: np.ndarray):
+def painted_sampler(sample, q: np.ndarray, r_paint: float):
     """A sampler that reads, for robot i, its neighbours' discs (centres
-    ``q[i]`` (M, 2), radii ``r_paint[i]`` (M,), refinement px) as bare board
-    (1), from the robot's own radius outwards. Exact per ray: where the ray
+    ``q[i]`` (M, 2), radius ``r_paint``, refinement px) as bare board (1),
+    from the robot's own radius outwards. Exact per ray: where the ray
     enters and leaves each disc."""
     if q.shape[1] == 0:
         return sample
-    r2 = (r_paint ** 2)[:, :, None]
+    rows = np.flatnonzero((q[..., 0] < 1e8).any(axis=1))
+    q = q[rows].astype(np.float32)
+    r2 = np.float32(r_paint ** 2)
 
     def painted(uv, radius, rho, angles):
         v = sample(uv, radius, rho, angles)
-        c, s = np.cos(angles), np.sin(angles)
-        d = q - uv[:, None, :]                                   # (N, M, 2)
-        along = d[..., 0, None] * c + d[..., 1, None] * s        # (N, M, A)
+        c, s = np.cos(angles).astype(np.float32), np.sin(angles).astype(np.float32)
+        d = q - uv[rows, None, :].astype(np.float32)             # (R, M, 2)
+        along = d[..., 0, None] * c + d[..., 1, None] * s        # (R, M, A)
         h2 = r2 - ((d ** 2).sum(-1)[..., None] - along ** 2)
-        hit = h2 > 0
-        h = np.sqrt(np.where(hit, h2, 0.0))
-        t_in = np.where(hit, along - h, np.inf).min(axis=1)      # (N, A)
-        t_out = np.where(hit, along + h, -np.inf).max(axis=1)
+        h = np.sqrt(np.maximum(h2, 0))
+        miss = h2 <= 0
+        t_in = np.where(miss, np.inf, along - h).min(axis=1)     # (R, A)
+        t_out = np.where(miss, -np.inf, along + h).max(axis=1)
         # Never inside the robot's own outline: a neighbour predicted too
         # close (or a false one) must not wipe the robot out.
-        t_in = np.maximum(t_in, radius[:, None])
-        t = radius[:, None] * np.asarray(rho)[None, :]           # (N, J)
+        rr = radius[rows].astype(np.float32)
+        t_in = np.maximum(t_in, rr[:, None])
+        t = rr[:, None] * np.asarray(rho, np.float32)[None, :]   # (R, J)
         paint = (t[:, None, :] >= t_in[..., None]) & (t[:, None, :] <= t_out[..., None])
         v = v.copy()
-        v[paint] = 1.0
+        sub = v[rows]
+        sub[paint] = 1.0
+        v[rows] = sub
         return v
     return painted
 
@@ -127,6 +132,32 @@ def _fit_circles(e, w, B):
     dx = (c01 * be + c11 * bc + c12 * bs) / det
     dy = (c02 * be + c12 * bc + c22 * bs) / det
     return dx, dy, r, good
+
+
+_RHO = np.arange(0.55, 1.5, 1.0 / 20.0).astype(np.float32)   # ray samples, in robot radii (as the full search)
+_RHO_OUT = _RHO >= 1.2
+
+
+def edge_steps(sample, uv: np.ndarray, radius: np.ndarray, rays: int):
+    """:func:`vision.robots.edge_points` (distance to the steepest
+    dark-to-light step along each ray, sub-sample, and its height), with
+    gathers along the last axis instead of index grids."""
+    ang = np.arange(rays) * (2 * np.pi / rays)
+    P = sample(uv, radius, _RHO, ang).astype(np.float32, copy=False)     # (N, K, J)
+    # Above the board level is a lit LED, glare or a glossy battery: clipped.
+    top = np.maximum(P[..., _RHO_OUT].mean(axis=(1, 2)), 1.0)
+    P = np.minimum(P, (1.05 * top)[:, None, None])
+    d = P[..., 2:] - P[..., :-2]                                           # centred at j + 1
+    j = d.argmax(axis=2)[..., None]
+    dm = np.take_along_axis(d, j, 2)[..., 0]
+    dl = np.take_along_axis(d, np.maximum(j - 1, 0), 2)[..., 0]
+    dr = np.take_along_axis(d, np.minimum(j + 1, d.shape[2] - 1), 2)[..., 0]
+    den = dl - 2 * dm + dr
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = np.where(den < 0, 0.5 * (dl - dr) / den, 0.0)
+    off = np.clip(off, -0.5, 0.5)
+    e = (_RHO[0] + (j[..., 0] + 1 + off) * (1.0 / 20.0)) * radius[:, None]
+    return e, dm, np.cos(ang)[None, :], np.sin(ang)[None, :]
 
 
 def fit_outlines(sample, uv: np.ndarray, radius: np.ndarray, rays: int = 32, min_rays: int = 6,
@@ -160,7 +191,7 @@ def fit_outlines(sample, uv: np.ndarray, radius: np.ndarray, rays: int = 32, min
     inliers : (N,) float
         Fraction of the rays whose edge lies on the fitted circle.
     """
-    e, h, cos, sin = edge_points(sample, uv, radius, rays)
+    e, h, cos, sin = edge_steps(sample, uv, radius, rays)
     c, s = cos[0], sin[0]
     B = np.stack([np.ones_like(c), c, s, c * c, c * s, s * s], 1)
     e = e.astype(np.float64)
@@ -263,15 +294,18 @@ def refine_tracked(sample, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
     if n == 0:
         z = np.zeros(0)
         return np.zeros((0, 2)), np.zeros(0, bool), z, z, z
-    q = neighbours(uv, 3.0 * float(rad.max()) + 1.0, others)
-    r_paint = np.full(q.shape[:2], float(np.median(rad)) + 0.7)
+    # Only touching neighbours are painted (as the full search paints only
+    # packed robots): a ray into one shows no step of its own robot's edge.
+    # Painting a robot a gap away would cut its blurred edge short.
+    q = neighbours(uv, 2.2 * float(rad.max()) + 1.0, others, k=6)
+    r_paint = float(np.median(rad)) + 0.7
     smp = painted_sampler(sample, q, r_paint)
     new, fitted, rfit, inl = fit_outlines(smp, uv, rad, p.rays, p.min_rays)
     # Where the first fit moved far (a fast robot, a poor prediction) the
     # edges are read once more from the new centre.
-    far = np.flatnonzero(fitted & (np.hypot(*(new - uv).T) > 0.1 * rad))
+    far = np.flatnonzero(fitted & (np.hypot(*(new - uv).T) > 0.0 * rad))
     if len(far):
-        smp_f = painted_sampler(sample, q[far], r_paint[far])
+        smp_f = painted_sampler(sample, q[far], r_paint)
         n2, f2, r2, i2 = fit_outlines(smp_f, new[far], rad[far], p.rays, p.min_rays, (0.15, 0.08))
         new[far] = np.where(f2[:, None], n2, new[far])
         fitted[far] = f2
@@ -421,7 +455,16 @@ class IncrementalDetector:
               (predicted_uv[:, 1] >= 0) & (predicted_uv[:, 1] <= hr - 1))
         pred = predicted_uv[on]
         rad = self._radius(pred)
-        sample = board_sampler(ref_img, board, f)
+        if len(pred) * 2000 > ref_img.size:
+            # Many robots: dividing the whole image once costs less than
+            # sampling the board at every ray sample.
+            b = board if f == 1 else cv2.resize(board, (wr, hr), interpolation=cv2.INTER_LINEAR)
+            rel = cv2.divide(ref_img, cv2.max(b, 1e-3), dtype=cv2.CV_32F)
+
+            def sample(uv_, r_, rho, angles):
+                return _ring_samples(rel, uv_, r_, rho, angles)
+        else:
+            sample = board_sampler(ref_img, board, f)
         uv, ok, rfit, inl, con = refine_tracked(sample, colour, pred, rad, p, self.max_shift, self.min_inliers)
         ok &= self._allowed(uv, mask, W, H)
         ok &= self._distinct(uv, inl + con, ok, rad)

@@ -76,14 +76,23 @@ class LightDetector:
         d = np.hypot(xy[..., 0] - f.x, xy[..., 1] - f.y)
         return (1.0 + f.gain * profile(self.kind, d, f.radius)).astype(np.float32)
 
+    def _inside(self, xy: np.ndarray) -> np.ndarray:
+        """Cells of the grid ``xy`` on the table, a centimetre in from the walls
+        (kept for the grid last asked about: it is the same every frame)."""
+        if getattr(self, "_inside_xy", None) is not xy:
+            w, h = self.table
+            self._inside_mask = (np.abs(xy[..., 0]) < w / 2 - 0.01) & (np.abs(xy[..., 1]) < h / 2 - 0.01)
+            self._inside_xy = xy
+        return self._inside_mask
+
     def detect(self, gain: np.ndarray, xy: np.ndarray, valid: np.ndarray, extra=None) -> LightObs | None:
         """``gain``: frame / board (h, w); ``xy``: table xy of those cells
         (h, w, 2); ``valid``: cells showing bare, unclipped board. ``extra``:
         optional (xy (M, 2), gain (M,), weight (M,)) samples taken elsewhere
         (the lamp's gain on robot tops, where robots hide the board)."""
-        w, h = self.table
-        inside = (np.abs(xy[..., 0]) < w / 2 - 0.01) & (np.abs(xy[..., 1]) < h / 2 - 0.01)
-        ok = valid & inside
+        # Only cells above the excess can count: they are picked out first,
+        # on the grid, so the cost follows the spot and not the grid.
+        ok = valid & self._inside(xy) & (gain.astype(np.float64) - 1.0 > self.min_excess)
         e = gain[ok].astype(np.float64) - 1.0
         p = xy[ok].reshape(-1, 2).astype(np.float64)
         wx = np.ones(len(e))

@@ -1,0 +1,103 @@
+"""The incremental robot search: tracked robots are refitted in place, the
+full search runs on a band that sweeps the image and around robots not
+confirmed in place."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from arena.config import config_from_dict
+
+
+def _case(sweep_frames=4, incremental=True, count=10, seed=3):
+    from sim.camera import SyntheticCamera
+    from sim.world import Twin
+    d = {"table": {"width": 0.5, "height": 0.4},
+         "robots": {"count": count, "spawn_x": 0.0, "spawn_y": 0.0, "spawn_spread": 0.16},
+         "light": {"radius": 0.08, "x": 0.1, "y": -0.05},
+         "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2},
+         "vision": {"robots": {"incremental": incremental, "sweep_frames": sweep_frames}}}
+    cfg = config_from_dict(d, "incremental.toml")
+    return cfg, Twin(cfg, seed=seed), SyntheticCamera.from_config(cfg, seed=seed)
+
+
+def _without(scene, hide):
+    keep = ~np.isin(scene.robot_ids, hide)
+    return replace(scene, robot_ids=scene.robot_ids[keep], robot_xy=scene.robot_xy[keep],
+                   robot_heading=scene.robot_heading[keep], robot_led=scene.robot_led[keep],
+                   robot_velocity=scene.robot_velocity[keep])
+
+
+def _run(cfg, twin, cam, frames, hide_at=lambda k: ()):
+    """Track ``frames`` frames; robots ``hide_at(k)`` are left out of frame k.
+    Yields (k, state, truth xy by robot id, pipeline)."""
+    from vision.pipeline import Pipeline
+    from vision.sources import Frame
+    pipe = Pipeline(cfg, camera=cam.model)
+    pipe.learn_background([cam.render(_without(twin.scene(), twin.robot_ids))[0]])
+    for k in range(frames):
+        if k:
+            twin.advance(1.0 / 15.0)
+        scene = _without(twin.scene(), list(hide_at(k)))
+        img, truth = cam.render(scene)
+        st = pipe.process(Frame(img, twin.time, k))
+        assert pipe.stats.errors == 0, pipe.stats.last_error
+        yield k, st, dict(zip(truth.robot_ids.tolist(), truth.robot_xy)), pipe
+
+
+def _nearest(st, xy):
+    if st.n_robots == 0:
+        return None, np.inf
+    d = np.hypot(*(st.robot_xy - xy).T)
+    i = int(np.argmin(d))
+    return int(st.robot_ids[i]), float(d[i])
+
+
+def test_tracked_robots_are_refitted_in_place_and_stay_exact():
+    cfg, twin, cam = _case(sweep_frames=30)
+    refined, errs = [], []
+    for k, st, truth, pipe in _run(cfg, twin, cam, 8):
+        for xy in truth.values():
+            errs.append(_nearest(st, xy)[1])
+        assert st.n_robots == len(truth)
+        if k:
+            refined.append(pipe.incremental.last_refined)
+    # Every robot confirmed where the tracker expected it, none searched for.
+    assert refined == [len(truth)] * 7
+    assert max(errs) < 0.001, max(errs)
+
+
+@pytest.mark.parametrize("sweep", [3, 6])
+def test_a_robot_put_down_is_found_within_one_sweep(sweep):
+    cfg, twin, cam = _case(sweep_frames=sweep)
+    new = int(twin.robot_ids[0])
+    appear = 3
+    seen_at = None
+    for k, st, truth, pipe in _run(cfg, twin, cam, appear + sweep + 3,
+                                   hide_at=lambda k: [new] if k < appear else []):
+        if k == appear - 1:
+            assert _nearest(st, twin.scene().robot_xy[0])[1] > 0.02
+            # The frames before ran incrementally: no whole-image search.
+            assert pipe.incremental.last_refined == len(truth)
+        if k >= appear and seen_at is None and _nearest(st, truth[new])[1] < 0.002:
+            seen_at = k
+    # Found by the band within one sweep, reported once confirmed (2 hits).
+    assert seen_at is not None and seen_at - appear <= sweep + 1, seen_at
+
+
+def test_a_robot_lost_for_a_while_is_searched_for_where_it_was():
+    # A sweep too slow to find it in time: the window around the lost track does.
+    cfg, twin, cam = _case(sweep_frames=200)
+    gone = int(twin.robot_ids[1])
+    back = 14          # after max_coast (8 frames): the track is lost by then
+    ids = {}
+    for k, st, truth, pipe in _run(cfg, twin, cam, back + 3,
+                                   hide_at=lambda k: [gone] if 3 <= k < back else []):
+        if gone in truth:
+            i, d = _nearest(st, truth[gone])
+            ids[k] = i if d < 0.002 else None
+    assert ids[2] is not None
+    # Back where it was: the same track, at once.
+    assert ids[back] == ids[2] and ids[back + 1] == ids[2], ids
