@@ -40,6 +40,13 @@ FACE_RESELECT = 0.02
 # The swarm must be this much nearer (rad, seen from the part) to another
 # face's spot before that face is pushed instead.
 FACE_NEAREST = 0.3
+# With a prior that walks the swarm round the part one way only, a spot this
+# far behind the swarm (rad) still counts as near (it steps back to it).
+FACE_BEHIND = 0.5
+# With the one-way walk, beyond the reselect radius a face counts as closing
+# the position error when its push has at least this cosine with the error
+# (1: only the face that closes it best).
+FACE_CLOSING_COS = 1.0
 # Hysteresis of the choice of policy by w_des.
 W_HYSTERESIS = 0.0
 # Within this many position tolerances of the goal, a heading still out of
@@ -134,12 +141,26 @@ class MovementPolicies:
         spot = _swarm_spot(policy, len(swarm_rel))
         centre = np.mean(swarm_rel, axis=0)
         a_swarm = math.atan2(centre[1], centre[0])
-        gap = np.array([abs(wrap_angle(math.atan2(*f.to_world(spot)[::-1]) - a_swarm)) for f in frames])
+        delta = np.array([float(wrap_angle(math.atan2(*f.to_world(spot)[::-1]) - a_swarm)) for f in frames])
+        gap = np.abs(delta)
+        if _routes_ccw(policy):
+            # The swarm only goes round the part the way the part turns (policy
+            # frame counter-clockwise, clockwise when mirrored): a spot behind
+            # it is nearly a full circle away, unless it is only just behind.
+            ahead = -delta if mirror else delta
+            gap = np.where(ahead >= -FACE_BEHIND, np.abs(ahead), 2 * math.pi + ahead)
         tol = self.position_tolerance
         reselect = FACE_RESELECT if tol is None else FACE_RESELECT_FRACTION * tol
-        if float(np.linalg.norm(e_pos)) > reselect:
-            along = [float(np.dot(f.to_world(np.array([0.0, 1.0])), e_pos)) for f in frames]
-            self._face = int(np.argmax(along))
+        e_norm = float(np.linalg.norm(e_pos))
+        if e_norm > reselect:
+            along = np.array([float(np.dot(f.to_world(np.array([0.0, 1.0])), e_pos)) for f in frames])
+            if _routes_ccw(policy) and FACE_CLOSING_COS < 1.0:
+                # Of the faces whose push closes the error, the first one the
+                # one-way walk reaches.
+                ok = along >= min(FACE_CLOSING_COS * e_norm, float(along.max()))
+                self._face = int(np.argmin(np.where(ok, gap, np.inf)))
+            else:
+                self._face = int(np.argmax(along))
         else:
             best = int(np.argmin(gap))
             if self._face is None or gap[best] < gap[self._face] - FACE_NEAREST:
@@ -204,6 +225,11 @@ def _swarm_spot(policy: GPPolicy, n_robots: int) -> np.ndarray:
     if prior is None:
         prior = PushPrior(w=1.0)
     return prior.swarm_spot(max(1, n_robots))
+
+
+def _routes_ccw(policy: GPPolicy) -> bool:
+    """A prior mean that walks the swarm round the part only the way it turns it."""
+    return policy.prior_mean is not None and policy.prior_mean.route_ccw > 0.5
 
 
 def _turns_in_part_frame(policy: GPPolicy) -> bool:

@@ -54,6 +54,11 @@ class PushPrior:
     centre_gain: float = 2.0
     # Fraction of the field that is used (0 turns the prior off).
     gain: float = 1.0
+    # 1: the swarm always goes round the part counter-clockwise (the way a w = 1
+    # policy turns it), 0: on the side it is already on.  A swarm walking round
+    # the part in contact drags it the way it walks; a slow, spread (phototaxis)
+    # swarm walking clockwise turned the part back by 40-140 deg.
+    route_ccw: float = 0.0
     max_action: float = 0.015
 
     def to_dict(self) -> dict:
@@ -108,7 +113,7 @@ class PushPrior:
         # A swarm right opposite its goal would flip sides from one step to the
         # next and stall; there it always goes counter-clockwise.
         side = np.sin(a_g - a_c)
-        turn = np.where((side >= 0) | (np.cos(a_g - a_c) < -0.95), 1.0, -1.0)
+        turn = np.where((side >= 0) | (np.cos(a_g - a_c) < -0.95) | (self.route_ccw > 0.5), 1.0, -1.0)
         r_c = np.maximum(np.linalg.norm(centre, axis=1), clear)
         a_w = a_c + turn * np.minimum(0.6, 3 * self.lead / r_c)
         around = clear[:, None] * np.stack([np.cos(a_w), np.sin(a_w)], 1)

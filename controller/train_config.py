@@ -10,7 +10,8 @@
 [acreps]  gamma = 0.975, n_features = 300, next_actions = 5, lstd_ridge = 1e-6,
           lstd_projection_ridge = 1e-8, epsilon = 0.5, kl_tolerance = 0.05, max_samples = 5000
 [gp]      n_support = 300, prior_variance = 0.1, noise_variance = 0.05,
-          action_scale = 0.015, max_action = 0.015, prior_mean = "zero" | "push", prior_gain = 1.0
+          action_scale = 0.015, max_action = 0.015, prior_mean = "zero" | "push", prior_gain = 1.0,
+          prior_turn_fraction = 0.625, prior_route_ccw = false
 [kernel]  swarm_weight = 0.5, other_weight = 0.5, bandwidth_factor = 1.0,
           robot_bandwidth_points = 500, mmd_method = "auto", grid_spacing = 0.25
 ```
@@ -88,6 +89,13 @@ class GPConfig:
     # residual on the hand-made push field of controller.prior.PushPrior.
     prior_mean: str = "zero"
     prior_gain: float = 1.0
+    # Sideways offset of the field's push line at w = 1, as a fraction of the
+    # part radius (PushPrior.turn_fraction): further off-centre turns faster,
+    # but a spread swarm spills round the corner and turns the part back.
+    prior_turn_fraction: float = 0.625
+    # The field walks the swarm round the part counter-clockwise only
+    # (PushPrior.route_ccw), not on the side it is already on.
+    prior_route_ccw: bool = False
 
 
 @dataclass(frozen=True)
@@ -183,7 +191,9 @@ def train_config_from_dict(data: dict, file: str | None = None) -> TrainConfig:
             action_scale=s.float("action_scale", x.action_scale, min=0.0, min_exclusive=True),
             max_action=s.float("max_action", x.max_action, min=0.0, min_exclusive=True),
             prior_mean=s.choice("prior_mean", ("zero", "push"), x.prior_mean),
-            prior_gain=s.float("prior_gain", x.prior_gain, min=0.0, max=2.0))
+            prior_gain=s.float("prior_gain", x.prior_gain, min=0.0, max=2.0),
+            prior_turn_fraction=s.float("prior_turn_fraction", x.prior_turn_fraction, min=0.0, max=1.0),
+            prior_route_ccw=s.bool("prior_route_ccw", x.prior_route_ccw))
 
     def kernel(s, x):
         return KernelConfig(

@@ -106,3 +106,58 @@ def test_close_to_the_goal_only_the_turner_turns(monkeypatch):
     # Far from the goal, the paper's w_des chooses.
     mp.act((0, 0, 0), (0.3, 0.0, math.radians(20.0)), robots.mean(0), robots)
     assert mp.ws[mp._idx] == 0.0
+
+
+def test_a_one_way_router_walks_round_the_part_the_way_it_turns():
+    ccw = PushPrior(w=1.0, turn_fraction=0.35, route_ccw=1.0)
+    both = PushPrior(w=1.0, turn_fraction=0.35)
+    spot = ccw.swarm_spot(15)
+    a_spot = math.atan2(spot[1], spot[0])
+    # A swarm a little counter-clockwise of its spot, out of the push, beyond the part.
+    a = a_spot + 1.2
+    robots = _blob(0.2 * np.array([math.cos(a), math.sin(a)]))
+    light = robots.mean(0)
+    from controller.embedding import SwarmBatch
+    from controller.kernels import StateBatch
+    s = StateBatch(light.reshape(1, 2), SwarmBatch.single(robots))
+    def moved_by(prior):  # angle the light moves round the part (rad, + counter-clockwise)
+        t = prior.targets(s)[0]
+        return math.remainder(math.atan2(t[1], t[0]) - math.atan2(light[1], light[0]), 2 * math.pi)
+    assert moved_by(both) < 0.0 < moved_by(ccw)
+    # The face choice counts the walk the same way: 0.7 rad counter-clockwise of
+    # face 0's spot, face 0 is nearly a full circle away for the one-way router.
+    one_way = MovementPolicies([GPPolicy.prior(metadata=TURN, prior_mean=ccw)])
+    nearest = MovementPolicies([GPPolicy.prior(metadata=TURN, prior_mean=both)])
+    at = PushFrame(0.0, False).to_world(spot)
+    b = math.atan2(at[1], at[0]) + 0.7
+    robots = _blob(np.linalg.norm(at) * np.array([math.cos(b), math.sin(b)]))
+    for mp in (one_way, nearest):
+        mp.act((0.0, 0.0, 0.0), (0.0, 0.0, 1.5), robots.mean(0), robots)
+    assert nearest._face == 0 and one_way._face == 1
+
+
+def test_a_one_way_walker_can_take_the_first_face_that_closes_the_error(monkeypatch):
+    prior = PushPrior(w=1.0, turn_fraction=0.35, route_ccw=1.0)
+    spot = prior.swarm_spot(15)
+    at = PushFrame(0.0, False).to_world(spot)
+    robots = _blob(at * 1.1)                      # at face 0's spot
+    err = np.array([0.03, 0.05])                  # face 0 pushes +y, face 1 -x, face 3 +x
+    for cos, want in ((1.0, 0), (0.5, 0), (0.0, 0)):
+        monkeypatch.setattr(mv, "FACE_CLOSING_COS", cos)
+        mp = MovementPolicies([GPPolicy.prior(metadata=TURN, prior_mean=prior)])
+        mp.position_tolerance = 0.03
+        mp.act((0.0, 0.0, 0.0), (err[0], err[1], 1.5), robots.mean(0), robots)
+        assert mp._face == want
+    # An error along +x: the best face (3, pushing +x) is three quarters of the
+    # one-way walk away; with a loose cosine the walker takes face 2 (half way
+    # round, pushing -y), which still closes the error a little.
+    err = np.array([0.05, -0.01])
+    picks = {}
+    for cos in (1.0, 0.0):
+        monkeypatch.setattr(mv, "FACE_CLOSING_COS", cos)
+        mp = MovementPolicies([GPPolicy.prior(metadata=TURN, prior_mean=prior)])
+        mp.position_tolerance = 0.03
+        step = mp.act((0.0, 0.0, 0.0), (err[0], err[1], 1.5), robots.mean(0), robots)
+        picks[cos] = (mp._face, float(np.dot(step.frame.to_world(np.array([0.0, 1.0])), err)))
+    assert picks[1.0][0] == 3 and picks[0.0][0] == 2
+    assert all(along > 0.0 for _, along in picks.values())

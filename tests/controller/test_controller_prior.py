@@ -135,3 +135,23 @@ def test_turning_policies_choose_the_face_that_closes_the_position_error():
         step = mp.act((0.0, 0.0, 0.0), (e_pos[0], e_pos[1], 1.5), robots.mean(0), robots)
         push = step.frame.to_world(np.array([0.0, 1.0]))
         assert np.dot(push, e_pos) > 0.04
+
+
+def test_config_turn_fraction_sets_the_turning_push_line():
+    from arena.errors import ConfigError
+    from controller.acreps import prior_mean_for
+    from controller.train_config import train_config_from_dict
+
+    cfgs = {f: train_config_from_dict({"task": {"w": 1.0, "frame": "part"},
+                                       "gp": {"prior_mean": "push", "prior_turn_fraction": f}})
+            for f in (0.35, 0.625)}
+    priors = {f: prior_mean_for(c) for f, c in cfgs.items()}
+    assert priors[0.35].turn_fraction == 0.35 and priors[0.625].turn_fraction == 0.625
+    # The swarm waits below the -y face, nearer its middle with the smaller fraction.
+    spots = {f: p.swarm_spot(15) for f, p in priors.items()}
+    assert spots[0.35][1] < -0.1 and spots[0.625][1] < -0.1
+    assert 0.0 < spots[0.35][0] < spots[0.625][0]
+    np.testing.assert_allclose(spots[0.35][0], 0.35 * priors[0.35].part_radius)
+    assert train_config_from_dict({}).gp.prior_turn_fraction == PushPrior().turn_fraction
+    with pytest.raises(ConfigError, match="prior_turn_fraction"):
+        train_config_from_dict({"gp": {"prior_turn_fraction": 1.5}})
