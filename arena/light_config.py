@@ -150,6 +150,8 @@ class ZenohAccess:
     controllers: tuple[str, ...] = ("controller",)
     operators: tuple[str, ...] = ("operator",)
     observers: tuple[str, ...] = ()
+    # May steer the controller (console/control): start, pause, stop, jog, select.
+    consoles: tuple[str, ...] = ("console",)
 
 
 @dataclass(frozen=True)
@@ -413,6 +415,7 @@ def _zenoh(s: Section, base: Path | None = None) -> ZenohConfig:
         controllers=_names(a, "controllers") if a.has("controllers") else da.controllers,
         operators=_names(a, "operators") if a.has("operators") else da.operators,
         observers=_names(a, "observers"),
+        consoles=_names(a, "consoles") if a.has("consoles") else da.consoles,
     )
     a.finish()
     r = ZenohConfig(

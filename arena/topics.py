@@ -39,6 +39,24 @@ class Topics:
     def estop(self) -> str:
         return f"{self.root}/estop"
 
+    @property
+    def camera_image(self) -> str:
+        return f"{self.root}/camera/image"
+
+    @property
+    def events(self) -> str:
+        return f"{self.root}/events"
+
+    @property
+    def console_control(self) -> str:
+        """The console's start, pause, stop, jog and select, to the controller node."""
+        return f"{self.root}/console/control"
+
+    @property
+    def controller_status(self) -> str:
+        """The controller node's name, mode and phase, for the console."""
+        return f"{self.root}/controller/status"
+
     def heartbeat(self, node: str) -> str:
         if not _NAME.match(node):
             raise ValueError(f"node name '{node}' may only hold letters, digits, '_' and '-'")

@@ -152,13 +152,15 @@ def free_port() -> int:
 def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: str | None = None,
               out_dir: Path | None = None, record: bool | None = None, duration: float | None = None,
               extra_camera_args=(), stop: threading.Event | None = None, log_level: str = "info",
-              console_args: list | None = None) -> dict:
+              console_args: list | None = None, wait_for_start: bool = False) -> dict:
     """Every node as a child process on loopback; returns when ``duration``
     passes, a node exits, SIGINT/SIGTERM, or ``stop``. Nodes stop in the
     order console, controller, camera, recorder, light (the light node goes
     safe). With ``console_args`` (a list, maybe empty: ``--host``, ``--port``,
     ``--token``) the console runs as a node of its own
-    (:mod:`deploy.console.remote`); if it dies the others run on."""
+    (:mod:`deploy.console.remote`); if it dies the others run on. With
+    ``wait_for_start`` the controller node commands the light dark until the
+    console's start."""
     from arena.light_config import ZenohConfig
     from arena.topics import Topics
 
@@ -201,7 +203,8 @@ def run_nodes(config_path: Path, cfg, *, camera: str | None = None, controller: 
             start("recorder", "--out", out["recording"], "--connect", eps["light"], "--connect", eps["camera"])
         # The controller first, so it listens before the first state is published.
         start("controller", "--connect", eps["light"], "--connect", eps["camera"],
-              *(["--controller", controller] if controller else []))
+              *(["--controller", controller] if controller else []),
+              *(["--wait-for-start"] if wait_for_start else []))
         if console_args is not None:  # before the camera, so the page has the first frames too
             start("console", "--connect", eps["light"], "--connect", eps["camera"], *console_args)
         cam_args = ["--listen", eps["camera"], "--connect", eps["light"], *extra_camera_args]

@@ -22,7 +22,14 @@ Topics, under ``kbarena/<arena name>/`` (:class:`arena.topics.Topics`):
 - ``estop`` -- EStop (engage latches the light safe; only a reset unlatches);
 - ``heartbeat/<node>`` -- Heartbeat, ``heartbeat_hz`` per second from every node;
 - ``events`` -- JSON ``{"stamp", "node", "kind", "text"}``: start, stop,
-  lost input, input back, errors.
+  lost input, input back, errors, the controller's phase changes;
+- ``controller/status`` -- JSON ``{"stamp", "seq", "state_seq", "controller",
+  "mode", "phase", "choices"}`` from the controller node, on every change and
+  twice a second (:class:`ControllerStatus`), so the console shows the phase;
+- ``console/control`` -- JSON ``{"action", "who", "args", "wall"}``: the
+  console node's start, pause, stop, jog and select to the controller node
+  (:mod:`deploy.console.remote`). With ``[zenoh.access]`` only the
+  ``consoles`` identities may publish it (:mod:`deploy.zenoh`).
 
 A node that loses its input says so on ``events`` (and in its log): the camera
 when frames stop, the controller when states stop -- and then the controller
@@ -55,11 +62,11 @@ NODE_KINDS = ("camera", "controller", "light", "recorder")
 
 
 def camera_image_topic(topics: Topics) -> str:
-    return f"{topics.root}/camera/image"
+    return topics.camera_image
 
 
 def events_topic(topics: Topics) -> str:
-    return f"{topics.root}/events"
+    return topics.events
 
 
 class NodeShell:
@@ -268,8 +275,63 @@ class RemoteLight:
                 pass
 
 
+class ControllerStatus(Observer):
+    """The controller's name, mode and phase on ``controller/status``, at each
+    change and every ``every`` seconds; a phase change is also an event.
+
+    Parameters
+    ----------
+    controller : object
+        Read for ``name``, ``mode``, ``phase`` and ``choices`` where it has them
+        (a :class:`deploy.console.steer.SteeredController` has all four).
+    every : float
+        Longest gap between two status messages while states come in, s.
+    """
+
+    def __init__(self, controller, session, topics: Topics, shell: NodeShell, every: float = 0.5):
+        self.controller = controller
+        self.shell = shell
+        self.every = every
+        self.seq = 0
+        self._pub = session.declare_publisher(topics.controller_status)
+        self._last: tuple | None = None
+        self._next = 0.0
+
+    def current(self) -> dict:
+        c = self.controller
+        name = getattr(c, "name", None) or type(c).__name__
+        mode = str(getattr(c, "mode", "running"))
+        return {"controller": str(name), "mode": mode, "phase": str(getattr(c, "phase", mode)),
+                "choices": [str(n) for n in getattr(c, "choices", ())]}
+
+    def publish(self, state_seq: int | None = None) -> None:
+        now = time.monotonic()
+        cur = self.current()
+        key = (cur["controller"], cur["mode"], cur["phase"])
+        if key == self._last and now < self._next:
+            return
+        if self._last is not None and key != self._last:
+            self.shell.event("phase", f"{cur['controller']}: {cur['phase']}")
+        self._last, self._next = key, now + self.every
+        self.seq += 1
+        self._pub.put(json.dumps({"stamp": time.time(), "seq": self.seq, "state_seq": state_seq, **cur}))
+
+    def on_start(self, loop) -> None:
+        self.publish()
+
+    def on_tick(self, tick) -> None:
+        self.publish(None if tick.state is None else int(tick.state.seq))
+
+    def on_end(self, result) -> None:
+        try:
+            self._pub.undeclare()
+        except Exception:
+            pass
+
+
 def controller_loop(controller, session, topics: Topics, *, observers=(), lost_after: float = 0.5) -> Loop:
-    """The controller node's loop: state from zenoh -> controller -> light across zenoh."""
+    """The controller node's loop: state from zenoh -> controller -> light across
+    zenoh, its name, mode and phase on ``controller/status``."""
     shell = NodeShell("controller", session, topics)
     perception = ZenohStatePerception(session, topics, shell, lost_after=lost_after)
 
@@ -279,7 +341,8 @@ def controller_loop(controller, session, topics: Topics, *, observers=(), lost_a
                 shell.event(kind, text, logging.ERROR if kind == "error" else logging.INFO)
 
     loop = Loop(perception, controller, RemoteLight(session, topics), plant=NoPlant(), clock=time.monotonic,
-                observers=[_Events(), *observers], strict=False)
+                observers=[_Events(), ControllerStatus(controller, session, topics, shell), *observers],
+                strict=False)
     loop.shell = shell
     return loop
 

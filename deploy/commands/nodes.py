@@ -45,6 +45,8 @@ def register(sub):
                                  "When states stop it says so and sends nothing, so the light goes safe.")
     _common(p)
     p.add_argument("--controller", default=None, help="controller name (default: lab.controller)")
+    p.add_argument("--wait-for-start", action="store_true",
+                   help="command the light dark until a console node sends start (console/control)")
     p.set_defaults(func=run_controller)
 
     p = g.add_parser("recorder", help="record every topic of the arena into run.mcap", formatter_class=fmt,
@@ -143,7 +145,8 @@ def run_controller(args) -> int:
     choices = {n: (lambda n=n: make(n)) for n in (*controller_names(), name)}
     # The console node's start, pause, stop, jog and select arrive on console/control.
     hub = ConsoleHub()
-    steered = SteeredController(hub, choices, name, radius=cfg.light.radius, intensity=cfg.light.intensity)
+    steered = SteeredController(hub, choices, name, wait_for_start=args.wait_for_start, radius=cfg.light.radius,
+                                intensity=cfg.light.intensity)
 
     def body(session, stop):
         sub = steering_from_zenoh(session, topics, hub)

@@ -46,18 +46,19 @@ def run(args) -> int:
     setup_logging(args)
     cfg = load_config(args.config)
     record = False if args.no_record else None
+    if args.wait_for_start and not args.console:
+        raise ConfigError(None, "--wait-for-start", "needs --console: only the console's start button starts the run")
     if args.nodes:
         console_args = None
         if args.console:
-            if args.wait_for_start:
-                raise ConfigError(None, "--wait-for-start", "works with the in-process console only")
             console_args = [a for flag, v in (("--host", args.console_host), ("--port", args.console_port),
                                               ("--token", args.console_token)) if v is not None
                             for a in (flag, str(v))]
         if args.background:
             raise ConfigError(None, "--background", "with --nodes give the reference to the camera node")
         out = run_nodes(args.config, cfg, camera=args.camera, controller=args.controller, out_dir=args.out,
-                        record=record, duration=args.duration, log_level=args.log_level, console_args=console_args)
+                        record=record, duration=args.duration, log_level=args.log_level, console_args=console_args,
+                        wait_for_start=args.wait_for_start)
     else:
         import cv2
 

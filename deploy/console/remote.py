@@ -3,7 +3,7 @@ run --nodes --console``) watches the arena over zenoh instead of sitting in the
 loop's process, so neither its CPU nor its death can touch the loop.
 
 It subscribes to ``state``, ``camera/image``, ``light/cmd``, ``light/status``,
-``heartbeat/*`` and ``events`` (:mod:`deploy.nodes`) and hands each new state
+``controller/status``, ``heartbeat/*`` and ``events`` (:mod:`deploy.nodes`) and hands each new state
 to the console as a snapshot whose image is the camera node's JPEG, decoded
 only when a viewer is ready for a frame. The e-stop and its reset go to the
 light node as ``EStop`` messages (the light node latches them); start, pause,
@@ -32,7 +32,7 @@ MAX_CONTROL_BYTES = 1024
 
 
 def control_topic(topics: Topics) -> str:
-    return f"{topics.root}/console/control"
+    return topics.console_control
 
 
 class ForwardingHub(ConsoleHub):
@@ -102,13 +102,15 @@ class RemoteFeed:
         self._image = None          # (stamp ns, jpeg bytes) of the newest frame
         self._command: LightCommand | None = None
         self._status: LightStatus | None = None
+        self._controller: dict = {}   # the controller node's name, mode, phase, choices
         self._beats: dict[str, float] = {}
         self.bad = 0
         self.states = 0
         on = [(topics.state, self._on_state), (f"{topics.root}/camera/image", self._on_image),
               (topics.light_cmd, self._keep("_command", LightCommand)),
               (topics.light_status, self._keep("_status", LightStatus)),
-              (f"{topics.root}/heartbeat/*", self._on_beat), (f"{topics.root}/events", self._on_event)]
+              (topics.controller_status, self._on_controller),
+              (f"{topics.root}/heartbeat/*", self._on_beat), (topics.events, self._on_event)]
         self._subs = [session.declare_subscriber(key, fn) for key, fn in on]
 
     def _keep(self, name, cls):
@@ -131,6 +133,21 @@ class RemoteFeed:
             return
         with self._lock:
             self._image = (msg.timestamp.seconds * 1_000_000_000 + msg.timestamp.nanos, bytes(msg.data))
+
+    def _on_controller(self, sample) -> None:
+        try:
+            m = json.loads(sample.payload.to_bytes())
+            info = {k: m[k] for k in ("controller", "mode", "phase")}
+            if not all(isinstance(v, str) and len(v) <= 80 for v in info.values()):
+                raise ValueError("controller, mode and phase are short strings")
+            choices = m.get("choices", [])
+            if not isinstance(choices, list) or len(choices) > 64 or not all(isinstance(c, str) for c in choices):
+                raise ValueError("choices is a list of names")
+        except (ValueError, KeyError, TypeError) as e:
+            self.bad += 1
+            log.warning("console ignored a controller status: %s", e)
+            return
+        self._controller = {**info, "choices": [c[:80] for c in choices]}
 
     def _on_beat(self, sample) -> None:
         try:
@@ -166,9 +183,9 @@ class RemoteFeed:
         beats = {node: round(now - t, 2) for node, t in self._beats.items()}
         self.states += 1
         self.console.publish(frame, state.stamp, state.stamp, state.seq, state, self._command, self._status,
-                             {"heartbeats": beats, "recording": {"on": "recorder" in beats and
-                                                                 beats["recorder"] < self.lost_after,
-                                                                 "file": None}},
+                             {**self._controller, "heartbeats": beats,
+                              "recording": {"on": "recorder" in beats and beats["recorder"] < self.lost_after,
+                                            "file": None}},
                              jpeg=jpeg)
 
     def close(self) -> None:

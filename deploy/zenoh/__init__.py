@@ -47,8 +47,10 @@ def access_rules(topics: Topics, zc: ZenohConfig) -> dict:
     """The zenoh ``access_control`` block for the light node.
 
     Deny by default; allow light commands in from controllers, e-stops in from
-    operators, subscriptions and the node's own publications for every named
-    role. Subjects match user names when the node checks passwords and
+    operators, the console's steering (``console/control``) in from consoles
+    only and out to whoever subscribes, the controller's status in from
+    controllers only, subscriptions and the node's own publications for every
+    named role. Subjects match user names when the node checks passwords and
     certificate common names when it runs mutual TLS (both when both).
 
     Parameters
@@ -73,7 +75,9 @@ def access_rules(topics: Topics, zc: ZenohConfig) -> dict:
             s["cert_common_names"] = list(names)
         return s
 
-    everyone = tuple(dict.fromkeys(a.controllers + a.operators + a.observers))
+    everyone = tuple(dict.fromkeys(a.controllers + a.operators + a.observers + a.consoles))
+    # Published by one role, heard by all: the console's steering, the controller's phase.
+    relayed = [topics.console_control, topics.controller_status]
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -84,16 +88,29 @@ def access_rules(topics: Topics, zc: ZenohConfig) -> dict:
              "key_exprs": [topics.estop]},
             {"id": "read", "permission": "allow", "flows": ["ingress", "egress"],
              "messages": ["declare_subscriber", "put"],
-             "key_exprs": [topics.light_status, topics.light_output, f"{topics.root}/heartbeat/**", topics.state]},
+             "key_exprs": [topics.light_status, topics.light_output, f"{topics.root}/heartbeat/**", topics.state,
+                           topics.camera_image, topics.events]},
             {"id": "hear-commands", "permission": "allow", "flows": ["egress"], "messages": ["declare_subscriber"],
              "key_exprs": [topics.light_cmd, topics.estop]},
+            {"id": "steer", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+             "key_exprs": [topics.console_control]},
+            {"id": "controller-status", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+             "key_exprs": [topics.controller_status]},
+            # A put from one session reaches another through this node: in from
+            # the publisher (the two rules above), out to each subscriber (these).
+            {"id": "hear-relayed", "permission": "allow", "flows": ["ingress", "egress"],
+             "messages": ["declare_subscriber"], "key_exprs": relayed},
+            {"id": "relay", "permission": "allow", "flows": ["egress"], "messages": ["put"], "key_exprs": relayed},
         ],
         "subjects": [subject("controllers", a.controllers), subject("operators", a.operators),
-                     subject("everyone", everyone)],
+                     *([subject("consoles", a.consoles)] if a.consoles else []), subject("everyone", everyone)],
         "policies": [
             {"id": "controllers command", "rules": ["command-light"], "subjects": ["controllers"]},
             {"id": "operators stop", "rules": ["estop"], "subjects": ["operators"]},
-            {"id": "everyone reads", "rules": ["read", "hear-commands"], "subjects": ["everyone"]},
+            *([{"id": "consoles steer", "rules": ["steer"], "subjects": ["consoles"]}] if a.consoles else []),
+            {"id": "controllers report", "rules": ["controller-status"], "subjects": ["controllers"]},
+            {"id": "everyone reads", "rules": ["read", "hear-commands", "hear-relayed", "relay"],
+             "subjects": ["everyone"]},
         ],
     }
 

@@ -119,15 +119,18 @@ def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
     try:
         recorder = lab["start"]("recorder", "--out", str(rec_out), connect=(light_ep, camera_ep))
         camera = lab["start"]("camera", *camera_args, listen=camera_ep, connect=(light_ep,))
-        controller = lab["start"]("controller", connect=(light_ep, camera_ep))
+        controller = lab["start"]("controller", "--wait-for-start", connect=(light_ep, camera_ep))
         console = lab["start"]("console", "--port", "0", connect=(light_ep, camera_ep))
         url = _console_url(console)
-        assert emu.wait_for(lambda s: s.lit, 60.0), "the nodes never lit the lamp"
 
         # The console as a node: the camera node's frames and states in the
-        # page, pause and start to the controller node, the e-stop to the light node.
-        frame, (pause, start, estop) = _console_round(url)
-        assert frame["robots_seen"] > 0 and frame["light_status"] is not None and "camera" in frame["heartbeats"]
+        # page with the controller node's phase; the lamp dark until start;
+        # pause and start to the controller node, the e-stop to the light node.
+        waiting, running, (pause, start, estop) = _console_round(url, emu)
+        assert waiting["robots_seen"] > 0 and waiting["light_status"] is not None
+        assert "camera" in waiting["heartbeats"] and waiting["controller"] and waiting["choices"]
+        assert waiting["phase"] == "waiting" and waiting["lamp_lit"] is False
+        assert running["mode"] == "running" and running["phase"] != "waiting"
         assert pause["ok"] and start["ok"] and "controller node" in pause["text"] and estop["ok"]
         assert emu.wait_for(lambda s: not s.lit, 10.0), "the console's e-stop did not darken the lamp"
         deadline = time.monotonic() + 10
@@ -181,9 +184,11 @@ def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
     assert any("controller.lost_input" in k for k in kinds), kinds
 
 
-def _console_round(url):
-    """A viewer on the console node: a frame with its image, then pause,
-    e-stop and a confirmed reset; returns the frame and the answers."""
+def _console_round(url, emu):
+    """A viewer on the console node: a frame with its image while the
+    controller waits (the lamp dark), start and the lamp lit, a frame that
+    shows it running, then pause, start and e-stop; returns both frames and
+    the answers."""
     import asyncio
 
     import aiohttp
@@ -191,22 +196,22 @@ def _console_round(url):
     async def session():
         async with aiohttp.ClientSession() as s, s.ws_connect(url + "ws") as ws:
             assert json.loads((await ws.receive(timeout=30)).data)["type"] == "hello"
-            frame = None
 
-            def ready(f):
-                # An image, and the camera node's heartbeat seen (it beats about once a second,
-                # so the first frames may come before it).
-                return (f is not None and f["has_image"] and f["light_status"] is not None
-                        and "camera" in f["heartbeats"])
-            while not ready(frame):
-                msg = await ws.receive(timeout=30)
-                if msg.type == aiohttp.WSMsgType.TEXT and json.loads(msg.data)["type"] == "frame":
-                    frame = json.loads(msg.data)
-                    if not frame["has_image"]:
+            async def frame_where(pred, seconds=60.0):
+                end = time.monotonic() + seconds
+                while True:
+                    assert time.monotonic() < end, "no such frame in the console"
+                    msg = await ws.receive(timeout=30)
+                    if msg.type == aiohttp.WSMsgType.TEXT and json.loads(msg.data)["type"] == "frame":
+                        f = json.loads(msg.data)
+                        f["lamp_lit"] = emu.state().lit
+                        if not f["has_image"]:
+                            await ws.send_str('{"type":"ack"}')
+                        if f["has_image"] and pred(f):
+                            return f
+                    elif msg.type == aiohttp.WSMsgType.BINARY:
+                        assert msg.data[:2] == b"\xff\xd8"  # the camera node's JPEG
                         await ws.send_str('{"type":"ack"}')
-                elif msg.type == aiohttp.WSMsgType.BINARY:
-                    assert msg.data[:2] == b"\xff\xd8"  # the camera node's JPEG
-                    await ws.send_str('{"type":"ack"}')
 
             async def answer(control):
                 await ws.send_str(json.dumps({"type": "control", "operator": "ada", **control}))
@@ -215,7 +220,17 @@ def _console_round(url):
                     if m.type == aiohttp.WSMsgType.TEXT and json.loads(m.data)["type"] == "answer":
                         return json.loads(m.data)
                     await ws.send_str('{"type":"ack"}')
-            return frame, [await answer(c) for c in ({"action": "pause"}, {"action": "start"}, {"action": "estop"})]
+
+            # The camera node's heartbeat (about once a second) and the controller's
+            # status (twice a second) may come after the first frames.
+            waiting = await frame_where(lambda f: f["light_status"] is not None and "camera" in f["heartbeats"]
+                                        and f["phase"] and f["robots_seen"] > 0)
+            time.sleep(0.5)  # states keep coming: the lamp stays dark while the controller waits
+            waiting["lamp_lit"] = waiting["lamp_lit"] or emu.state().lit
+            assert (await answer({"action": "start"}))["ok"]
+            running = await frame_where(lambda f: f["mode"] == "running" and f["lamp_lit"])
+            return waiting, running, [await answer(c) for c in
+                                      ({"action": "pause"}, {"action": "start"}, {"action": "estop"})]
 
     return asyncio.run(session())
 
