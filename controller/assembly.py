@@ -25,7 +25,7 @@ import numpy as np
 
 from arena.geometry import nearest_on_edges, points_in_polygon, wrap_angle
 from arena.messages import ArenaState, LightCommand
-from arena.shapes import outline_on_table, part_centroid, part_radius
+from arena.shapes import outline_on_table, part_centroid, part_outline, part_radius
 
 from .baseline import BaselineController, BaselineParams, Goal
 from .movement import desired_w
@@ -196,7 +196,8 @@ class AssemblyController:
         bp = BaselineParams(**{**self.base_params.__dict__, "part_radius": part_radius(cfg),
                                "robot_radius": self.robot_radius, "light_radius": self.light_radius,
                                "intensity": self.intensity})
-        bp = dataclasses.replace(bp, centroid=tuple(float(v) for v in part_centroid(cfg)))
+        bp = dataclasses.replace(bp, centroid=tuple(float(v) for v in part_centroid(cfg)),
+                                 outline=tuple(tuple(float(v) for v in q) for q in part_outline(cfg)))
         a = self.params.aim_factor
         ctrl = BaselineController(Goal(w.part, w.x, w.y, w.theta, a * w.position_tolerance, a * w.angle_tolerance,
                                        turn_zone=self.params.turn_zone_factor * w.position_tolerance),

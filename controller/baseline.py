@@ -79,6 +79,13 @@ class BaselineParams:
     # a push's turning sense is judged about it (L, T and C have it off the
     # frame origin).
     centroid: tuple[float, float] = (0.0, 0.0)
+    # The part's outline in its frame (m; None: a disc of ``part_radius``): a
+    # push offset sideways to turn the part is kept this far inside the
+    # outline's extent across the push (``edge_margin``, m), so that the swarm
+    # still meets the part — the end of an L's or a T's 5 cm bar is much
+    # narrower than the part radius.
+    outline: tuple[tuple[float, float], ...] | None = None
+    edge_margin: float = 0.02
     # The swarm is the robots within this distance of the light (m; None: the
     # light radius): robots that lost a faint light do not drag the swarm
     # position away. Below ``follow_min`` of the robots, all of them count.
@@ -142,6 +149,57 @@ class BaselineController:
         c, s = math.cos(part.theta), math.sin(part.theta)
         return np.array([part.x + c * cx - s * cy, part.y + s * cx + c * cy])
 
+    def lateral_span(self, part, u) -> tuple[float, float]:
+        """How far (m) the swarm's line of push along unit ``u`` may be offset
+        sideways (along ``u`` turned +90°) from the centre of mass and still
+        meet the part, ``edge_margin`` inside its extent; ``(-inf, inf)``
+        without an outline."""
+        p = self.params
+        if p.outline is None:
+            return -math.inf, math.inf
+        c, s = math.cos(part.theta), math.sin(part.theta)
+        # ``u`` turned +90° and into the part frame.
+        n_local = np.array([c * -u[1] + s * u[0], -s * -u[1] + c * u[0]])
+        across = (np.asarray(p.outline, float) - np.asarray(p.centroid, float)) @ n_local
+        lo, hi = float(across.min()) + p.edge_margin, float(across.max()) - p.edge_margin
+        return (min(lo, 0.0), max(hi, 0.0))
+
+    def contact_depth(self, part, u, lateral: float) -> float | None:
+        """Where (m along unit ``u``, from the centre of mass) a swarm pushing
+        along ``u`` at ``lateral`` (m, along ``u`` turned +90°) first meets
+        the part's outline: negative, the face it meets being behind the
+        centre of mass. None without an outline or if the line misses it."""
+        p = self.params
+        if p.outline is None:
+            return None
+        c, s = math.cos(part.theta), math.sin(part.theta)
+        u_l = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1]])
+        a = np.asarray(p.centroid, float) + np.array([-u_l[1], u_l[0]]) * lateral
+        poly = np.asarray(p.outline, float)
+        e = np.roll(poly, -1, axis=0) - poly
+        w = poly - a
+        # a + t u = poly + r e  ->  t (u x e) = w x e,  r (u x e) = w x u
+        den = u_l[0] * e[:, 1] - u_l[1] * e[:, 0]
+        ok = np.abs(den) > 1e-12
+        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0])[ok] / den[ok]
+        r = (w[:, 0] * u_l[1] - w[:, 1] * u_l[0])[ok] / den[ok]
+        t = t[(r >= 0.0) & (r <= 1.0)]
+        return float(t.min()) if len(t) else None
+
+    def front(self, part, u) -> float:
+        """The part's rearmost point along unit ``u`` (m from the centre of
+        mass; negative); ``-part_radius`` without an outline."""
+        p = self.params
+        if p.outline is None:
+            return -p.part_radius
+        c, s = math.cos(part.theta), math.sin(part.theta)
+        u_l = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1]])
+        return float(((np.asarray(p.outline, float) - np.asarray(p.centroid, float)) @ u_l).min())
+
+    def _lateral(self, part, u, lateral: float) -> float:
+        lo, hi = self.lateral_span(part, u)
+        return float(np.clip(lateral, lo, hi))
+
     def _update_final_turn(self, e_pos: np.ndarray, e_rot: float) -> None:
         g = self.goal
         if g.turn_zone is None:
@@ -170,7 +228,8 @@ class BaselineController:
         if w_des < p.rotate_above and dist > self.goal.position_tolerance:
             # Pushing along u with the swarm offset to the right of the line of
             # action turns the part counter-clockwise.
-            return e_pos / dist, float(-np.clip(p.turn_gain * e_rot, -cap, cap)), False
+            u = e_pos / dist
+            return u, self._lateral(part, u, float(-np.clip(p.turn_gain * e_rot, -cap, cap))), False
         normals = part.theta + np.arange(4) * (math.pi / 2)
         faces = np.stack([np.cos(normals), np.sin(normals)], 1)
         if dist <= 2.0 * self.goal.position_tolerance and swarm is not None:
@@ -179,16 +238,17 @@ class BaselineController:
             u = faces[int(np.argmax(faces @ (np.array([part.x, part.y]) - swarm)))]
         else:
             u = faces[int(np.argmax(faces @ e_pos))] if dist > 1e-3 else faces[0]
-        return u, float(-math.copysign(cap, e_rot)), True
+        return u, self._lateral(part, u, float(-math.copysign(cap, e_rot))), True
 
     def _final_turn_push(self, state: ArenaState, part, e_pos: np.ndarray, e_rot: float, swarm, cap: float):
         """The final turn: of the four faces, pushed at the end that turns the
         part the right way, the one whose approach is clear of other parts,
-        preferring the face the swarm is already behind and a push that also
-        closes what is left of the position error."""
+        preferring a face whose end is far from the centre of mass (a
+        bar's narrow end turns the part little), the face the swarm is already
+        behind and a push that also closes what is left of the position error."""
         p = self.params
         com = self.centre_of_mass(part)
-        lateral = float(-math.copysign(cap, e_rot))
+        want = float(-math.copysign(cap, e_rot))
         packed = p.robot_radius * math.sqrt(max(state.n_robots, 1) / 0.85)
         reach = p.part_radius + p.robot_radius + p.standoff + packed
         to_part = com - np.asarray(swarm, float)
@@ -199,17 +259,24 @@ class BaselineController:
         best, best_score = None, -math.inf
         for u in faces:
             n = np.array([-u[1], u[0]])
+            lateral = self._lateral(part, u, want)
             start = com - u * reach + n * lateral
-            end = com - u * (0.5 * p.part_radius) + n * lateral
+            depth = self.contact_depth(part, u, lateral)
+            end = com + u * (-0.5 * p.part_radius if depth is None else depth) + n * lateral
             corridor = start + np.linspace(0.0, 1.0, 8)[:, None] * (end - start)
             if self.blocked is not None and self.blocked(state, u, corridor, packed):
                 continue
-            score = float(u @ to_part) + 3.0 * float(u @ e_pos) / zone
+            score = float(u @ to_part) + 3.0 * float(u @ e_pos) / zone + 2.0 * abs(lateral) / max(cap, 1e-9)
+            if depth is not None:
+                # A face sunk in a crook (an L's inner corner) takes the swarm
+                # in between two bars, where it jams and pushes both.
+                score -= 3.0 * (depth - self.front(part, u)) / p.part_radius
             if score > best_score:
-                best, best_score = u, score
+                best, best_score, best_lateral = u, score, lateral
         if best is None:
             best = faces[int(np.argmax(faces @ to_part))]
-        return best, lateral, True
+            best_lateral = self._lateral(part, best, want)
+        return best, best_lateral, True
 
     def _enter(self, phase: str, centre=None):
         self.phase = phase
@@ -258,8 +325,18 @@ class BaselineController:
         u, lateral, rotating = self._push_direction(state, e_pos, e_rot, centre)
         n = np.array([-u[1], u[0]])
         behind_point = c_part - u * (p.part_radius + p.robot_radius + p.standoff + packed) + n * lateral
-        frac_behind = float(np.mean((xy - c_part) @ u < -0.5 * p.part_radius))
-        to_part = c_part - centre
+        depth = self.contact_depth(part, u, lateral)
+        if depth is None:
+            frac_behind = float(np.mean((xy - c_part) @ u < -0.5 * p.part_radius))
+            to_part = c_part - centre
+        else:
+            # With the outline known: behind the face the push line meets
+            # (the square's -0.5 part radius is 0.2 part radius in front of
+            # its face), and aligned with that line rather than with the
+            # centre of mass, from which an offset push on a narrow face or
+            # into an L's crook is far off.
+            frac_behind = float(np.mean((xy - c_part) @ u < depth + 0.2 * p.part_radius))
+            to_part = c_part + n * lateral - centre
         misalign = abs(math.atan2(float(u[0] * to_part[1] - u[1] * to_part[0]), float(np.dot(u, to_part))))
 
         if self.phase == "push":

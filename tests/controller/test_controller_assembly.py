@@ -172,3 +172,66 @@ def test_the_rectangle_clamp_is_the_polygon_clamp():
         got = np.array([ctrl._clamp(p) for p in pts])
         assert np.allclose(got, want, atol=1e-12)
     assert ctrl._box == ()
+
+
+def _lone_l_turn(theta_deg, swarm_centre):
+    """The l-and-l plan's first L on its place, ``theta_deg`` off its heading,
+    the other L far away: the hand pusher's final-turn push."""
+    from controller.plan import load_plan
+    from deploy.commands.assemble import resolve_plan
+
+    plan = load_plan(resolve_plan("l-and-l"))
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    swarm = _swarm(swarm_centre)
+    state = _state(0.0, [(-0.05, 0.0, math.radians(theta_deg)), (0.3, 0.05, math.pi)], swarm, swarm.mean(0))
+    ctrl.decide(state)
+    push = ctrl._router_ctrl
+    assert ctrl.k == 0 and push.final_turn
+    e_pos, e_rot = push.errors(state)
+    return push, state, push._push_direction(state, e_pos, e_rot, swarm.mean(0))
+
+
+def test_a_turning_push_on_an_l_meets_the_part_and_keeps_out_of_its_crook():
+    # The L's bar is 5 cm wide, its centre of mass 2.4 cm off each bar's
+    # inside: the part radius's 7.9 cm lateral offset would miss the bar's
+    # end altogether, and the crook between the bars is where a swarm jams.
+    for theta, swarm_centre in ((-17.0, (-0.13, 0.2)), (-22.0, (0.0, -0.3)), (15.0, (-0.3, 0.0)), (-20.0, (0.3, 0.0))):
+        push, state, (u, lateral, rotating) = _lone_l_turn(theta, swarm_centre)
+        part = state.part(0)
+        assert rotating
+        depth = push.contact_depth(part, u, lateral)
+        assert depth is not None, (theta, u, lateral)
+        # It meets the outermost face, not one sunk in the crook.
+        assert depth <= push.front(part, u) + 0.005, (theta, u, lateral, depth)
+        # And it turns the part towards its heading: the moment of a push
+        # along u at n * lateral from the centre of mass has e_rot's sign.
+        n = np.array([-u[1], u[0]])
+        arm = n * lateral
+        moment = arm[0] * u[1] - arm[1] * u[0]
+        assert np.sign(moment) == np.sign(-theta) and abs(lateral) > 0.04, (theta, u, lateral)
+
+
+def test_lateral_span_and_contact_depth_on_an_l_outline():
+    from arena.messages import PartState
+    from controller.baseline import BaselineController, BaselineParams, Goal
+
+    outline = ((-0.07, -0.105), (0.07, -0.105), (0.07, -0.055), (-0.02, -0.055), (-0.02, 0.105), (-0.07, 0.105))
+    c = BaselineController(Goal(0, 0.0, 0.0, 0.0), BaselineParams(outline=outline, centroid=(-0.024, -0.024),
+                                                                  edge_margin=0.02))
+    part = PartState(0, "L", 0.0, 0.0, 0.0)
+    down, left = np.array([0.0, -1.0]), np.array([-1.0, 0.0])
+    # Pushing down onto the bar's end: across is +x, the L spans x -0.07 .. 0.07.
+    assert np.allclose(c.lateral_span(part, down), (-0.07 + 0.024 + 0.02, 0.07 + 0.024 - 0.02))
+    assert c.contact_depth(part, down, -0.079) is None          # beside the bar
+    assert math.isclose(c.contact_depth(part, down, 0.0), -0.129)
+    # Pushing left: across is -y; low down it meets the foot's end, higher up
+    # the bar's inside face in the crook.
+    assert math.isclose(c.contact_depth(part, left, 0.079), -0.094)
+    assert math.isclose(c.contact_depth(part, left, -0.05), -0.004)
+    assert math.isclose(c.front(part, left), -0.094)
+    # Turned a quarter round, pushing down is pushing left in the part frame.
+    turned = PartState(0, "L", 0.0, 0.0, math.pi / 2)
+    assert math.isclose(c.contact_depth(turned, down, 0.079), -0.094)
+    # No outline: the old disc, unlimited.
+    disc = BaselineController(Goal(0, 0.0, 0.0, 0.0))
+    assert disc.lateral_span(part, down) == (-math.inf, math.inf) and disc.contact_depth(part, down, 0.0) is None
