@@ -6,7 +6,7 @@ import pytest
 
 from controller.movement import MovementPolicies
 from controller.policy import load_policy
-from controller.train_config import load_train_config
+from controller.train_config import load_train_config, train_config_from_dict
 
 POLICIES = Path(__file__).resolve().parents[2] / "deploy" / "policies"
 CONFIGS = POLICIES.parent / "configs"
@@ -26,7 +26,9 @@ def test_shipped_policy_loads_and_acts(name):
     # The shipped file is what its config in deploy/configs/ trains (all but the output path).
     tag = name.removeprefix("square_").removesuffix(".npz")
     cfg = load_train_config(CONFIGS / f"train_{tag}.toml").to_dict()
-    stored = p.metadata["config"]
+    # Read back through the loader: keys added since the file was trained take
+    # their defaults, which is what the file's own prior mean holds.
+    stored = train_config_from_dict(p.metadata["config"]).to_dict()
     for section in ("task", "init", "acreps", "gp", "kernel", "env"):
         assert stored[section] == cfg[section], section
     assert {k: v for k, v in stored["run"].items() if k != "output"} == \
