@@ -46,7 +46,7 @@ class RobotDetectConfig:
     rays: int = 32
     led: bool = True
     led_min: float = 40.0
-    led_offset: float = 0.76     # LED distance from the centre in robot radii
+    led_offset: float = 0.85     # LED distance from the centre in robot radii (real robots: 0.84-0.92)
     # The image robots are found in: "grey" (luminance) or "max" (the
     # brightest channel, where only black things are dark: for footage with
     # coloured ink, overlays or saturated coloured light on the board).

@@ -80,7 +80,7 @@ class RobotDetectorParams:
     min_rays: int = 6
     led: bool = True
     led_min: float = 40.0      # LED chroma (max - min over BGR) above the ring's median
-    led_offset: float = 0.76   # LED distance from the centre, in robot radii (12.5 mm of 16.5 mm)
+    led_offset: float = 0.85   # LED distance from the centre, in robot radii (its glow on real robots: 0.84-0.92)
     peel_rounds: int = 6       # rounds of painting found robots out to reach those packed inside clusters
     polish: bool = True        # refit packed robots once more with all their neighbours painted out
     min_inliers: float = 0.36  # fraction of the rays whose edge lies on the fitted outline

@@ -54,7 +54,7 @@ def test_led_offset_gives_the_heading():
     centres = np.array([[60.0, 60.0], [160.0, 60.0], [60.0, 160.0], [160.0, 160.0]])
     ang = np.array([0.0, math.pi / 2, -2.0, 2.6])
     # Image y is down: a heading up the image is -y in pixels.
-    leds = centres + 0.76 * R * np.c_[np.cos(ang), -np.sin(ang)]
+    leds = centres + 0.85 * R * np.c_[np.cos(ang), -np.sin(ang)]
     img = draw_frame((220, 220), centres, R, leds=leds)
     det = _detect(img, R)
     order = np.argmin(np.linalg.norm(det.uv[:, None] - centres[None], axis=2), axis=0)
