@@ -140,47 +140,98 @@ def mmd2(a, b, sigma) -> float:
     return float(mmd2_gram(A, B, sigma)[0, 0])
 
 
-def _pair_sums(xa, wa, xb, wb, chunk_elems: int = 262_144) -> np.ndarray:
-    """sum_{p,q} wa[i,p] wb[j,q] exp(-|xa[i,p]-xb[j,q]|^2/2) for all i, j.
+# Kernel blocks are formed about this many values at a time (float64, 1 MiB,
+# a core's L2 cache), so the exponents, their exp and the sums stay in cache.
+_BLOCK = 1 << 17
+# Exponent of a padding slot: exp() of it is exactly 0, so padding needs no mask.
+_FAR = -1e300
 
-    xa (Ba, n, 2) scaled, wa (Ba, n); xb (Bb, m, 2), wb (Bb, m).  Kernel values
-    are formed in float32 in cache-sized chunks (the exp dominates and is several
-    times faster in float32; sums are taken in float64).
+
+def _rows(x: np.ndarray, counts: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Scaled points (B, n, 2) as rows ``[x0, x1, -|x|^2/2, 1]`` (B*n, 4), about ``centre``."""
+    B, n, _ = x.shape
+    c = x - centre
+    r = np.empty((B, n, 4))
+    r[..., :2] = c
+    r[..., 2] = -0.5 * np.einsum("bnd,bnd->bn", c, c)
+    r[..., 3] = 1.0
+    pad = np.arange(n)[None, :] >= counts[:, None]
+    r[pad] = (0.0, 0.0, _FAR, 1.0)
+    return r.reshape(B * n, 4)
+
+
+class _ExactCross:
+    """Exact kernel sums against a fixed batch of swarms ``y`` (scaled points).
+
+    ``sums(x, counts)`` is ``sum_{p, q} exp(-|x_ip - y_jq|^2 / 2)`` over the robots
+    of every pair (i, j).  The exponent of a whole block of pairs is one matrix
+    product, ``[x, -|x|^2/2, 1] . [y, 1, -|y|^2/2]``, taken in float64 (the
+    expansion loses about ``|x|^2`` ulps, which float32 could not afford), then
+    one exp and two sums; the columns are laid out robot-major so that the sum
+    over a support swarm's robots adds contiguous rows.
     """
-    Ba, n, _ = xa.shape
-    Bb, m, _ = xb.shape
-    out = np.empty((Ba, Bb))
-    yb = xb.reshape(-1, 2).astype(np.float32)
-    y0, y1 = yb[None, :, 0], yb[None, :, 1]
-    wbf = wb.reshape(Bb, m)
-    rows = max(1, chunk_elems // max(1, n * Bb * m))
-    xa32 = xa.astype(np.float32)
-    for s in range(0, Ba, rows):
-        xs = xa32[s : s + rows].reshape(-1, 2)
-        d = np.subtract(xs[:, 0, None], y0)
-        d *= d
-        e = np.subtract(xs[:, 1, None], y1)
-        e *= e
-        d += e
-        d *= -0.5
-        np.exp(d, out=d)
-        # robots of b weighted, then robots of a weighted
-        k = np.einsum("pbm,bm->pb", d.reshape(-1, Bb, m), wbf, dtype=np.float64)
-        out[s : s + rows] = np.einsum("rnb,rn->rb", k.reshape(-1, n, Bb), wa[s : s + rows])
-    return out
+
+    def __init__(self, y: np.ndarray, counts: np.ndarray):
+        S, m, _ = y.shape
+        self.S, self.m = S, m
+        mask = np.arange(m)[None, :] < counts[:, None]
+        self.centre = y[mask].mean(axis=0) if mask.any() else np.zeros(2)
+        c = y - self.centre
+        cols = np.empty((S, m, 4))
+        cols[..., :2] = c
+        cols[..., 2] = 1.0
+        cols[..., 3] = -0.5 * np.einsum("bnd,bnd->bn", c, c)
+        cols[~mask] = (0.0, 0.0, 1.0, _FAR)
+        # Column groups of whole swarms, each (4, m * group) robot-major.
+        # (a query swarm is assumed about as large as a support swarm)
+        self.group = min(S, max(1, _BLOCK // (m * max(m, 16))))
+        self.blocks = [np.ascontiguousarray(cols[j:j + self.group].transpose(2, 1, 0).reshape(4, -1))
+                       for j in range(0, S, self.group)]
+
+    def sums(self, x: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        B, n, _ = x.shape
+        rows = _rows(x, counts, self.centre)
+        m, g = self.m, self.group
+        out = np.empty((B, self.S))
+        per = max(1, _BLOCK // max(1, n * m * g))  # query swarms a block
+        buf = np.empty(min(B, per) * n * m * g)
+        ones = np.ones(n)
+        for jb, cols in enumerate(self.blocks):
+            j0 = jb * g
+            gj = cols.shape[1] // m
+            for i0 in range(0, B, per):
+                r = min(per, B - i0)
+                e = buf[: r * n * m * gj].reshape(r * n, m * gj)
+                np.matmul(rows[i0 * n:(i0 + r) * n], cols, out=e)
+                np.exp(e, out=e)
+                # over the query robots (a matrix-vector product), then the support robots
+                k = np.matmul(ones, e.reshape(r, n, m * gj))
+                out[i0:i0 + r, j0:j0 + gj] = k.reshape(r, m, gj).sum(axis=1)
+        return out
 
 
 def self_terms(batch: SwarmBatch, sigma) -> np.ndarray:
     """``1/n^2 sum_{p,q} k(b_p, b_q)`` for every swarm of the batch, (B,)."""
     x = _scaled(batch.points, sigma)
-    w = batch.weights
-    d2 = ((x[:, :, None, :] - x[:, None, :, :]) ** 2).sum(-1)
-    return np.einsum("bp,bpq,bq->b", w, np.exp(-0.5 * d2), w)
+    B, n, _ = x.shape
+    if B == 0:
+        return np.zeros(0)
+    centre = x[batch.mask].mean(axis=0)
+    rows = _rows(x, batch.counts, centre).reshape(B, n, 4)
+    cols = rows[..., [0, 1, 3, 2]].transpose(0, 2, 1)  # [x, 1, -|x|^2/2] per swarm
+    out = np.empty(B)
+    per = max(1, _BLOCK // max(1, n * n))
+    for i0 in range(0, B, per):
+        e = np.matmul(rows[i0:i0 + per], cols[i0:i0 + per])
+        np.exp(e, out=e)
+        out[i0:i0 + per] = e.sum(axis=(1, 2))
+    return out / batch.counts.astype(np.float64) ** 2
 
 
 def cross_terms(a: SwarmBatch, b: SwarmBatch, sigma) -> np.ndarray:
     """``1/(n m) sum_{p,q} k(a_p, b_q)`` for all pairs, (Ba, Bb)."""
-    return _pair_sums(_scaled(a.points, sigma), a.weights, _scaled(b.points, sigma), b.weights)
+    sums = _ExactCross(_scaled(b.points, sigma), b.counts).sums(_scaled(a.points, sigma), a.counts)
+    return sums / (a.counts[:, None].astype(np.float64) * b.counts[None, :])
 
 
 def mmd2_gram(a: SwarmBatch, b: SwarmBatch, sigma, *, self_a=None, self_b=None) -> np.ndarray:
@@ -358,10 +409,9 @@ class SupportEmbedding:
         self.spacing = spacing
         self.grid_min_robots = grid_min_robots
         self.self_support = self_terms(support, self.sigma)
-        xs = _scaled(support.points, self.sigma)
-        self._flat = xs.reshape(-1, 2).astype(np.float32)
-        self._w = support.weights.astype(np.float64)
-        self._S, self._m = support.points.shape[:2]
+        self._cross = _ExactCross(_scaled(support.points, self.sigma), support.counts)
+        self._S = len(support)
+        self._counts = support.counts.astype(np.float64)
         lo, hi = _bbox(support)
         # Robots farther than the margin from every support robot add less than
         # exp(-margin^2/2) to a cross term, so they are simply left out.
@@ -378,19 +428,18 @@ class SupportEmbedding:
         return self._gridded(q)
 
     def _exact(self, q: np.ndarray) -> np.ndarray:
-        x = (q / self.sigma).astype(np.float32)
-        d = np.subtract(x[:, 0, None], self._flat[None, :, 0])
-        d *= d
-        e = np.subtract(x[:, 1, None], self._flat[None, :, 1])
-        e *= e
-        d += e
-        d *= -0.5
-        np.exp(d, out=d)
-        col = d.sum(axis=0, dtype=np.float64) / len(q)
-        cross = (col.reshape(self._S, self._m) * self._w).sum(1)
-        dq = (x[:, None, :] - x[None, :, :]).astype(np.float64)
-        self_q = np.exp(-0.5 * (dq ** 2).sum(-1)).mean()
+        x = (q / self.sigma)[None]
+        n = np.array([len(q)])
+        cross = self._cross.sums(x, n)[0] / (len(q) * self._counts)
+        self_q = self_terms(SwarmBatch.single(q), self.sigma)[0]
         return np.maximum(self_q + self.self_support - 2.0 * cross, 0.0)
+
+    def gram(self, batch: SwarmBatch, *, self_query=None) -> np.ndarray:
+        """Exact squared MMD between every swarm of ``batch`` and each support swarm, (B, S)."""
+        sq = self_terms(batch, self.sigma) if self_query is None else self_query
+        cross = self._cross.sums(_scaled(batch.points, self.sigma), batch.counts)
+        cross /= batch.counts[:, None].astype(np.float64) * self._counts[None, :]
+        return np.maximum(sq[:, None] + self.self_support[None, :] - 2.0 * cross, 0.0)
 
     def _gridded(self, q: np.ndarray) -> np.ndarray:
         x = q / self.sigma

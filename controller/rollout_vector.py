@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from controller.embedding import SwarmBatch
 from controller.kernels import StateBatch
 from controller.policy import clip_norm
 
@@ -23,9 +24,11 @@ def run_vector_chunk(factory, env, policy, specs, n_steps: int, mean_action: boo
     """``specs`` episodes, ``n_steps`` steps at most each, from the batched
     env ``env`` made by ``factory`` (remade with ``num_envs = len(specs)``
     when it holds another number; ``env_pool(factory, 1)`` caches it).
-    Returns one dict of arrays per episode, as ``controller.rollout`` does."""
-    from controller.rollout import parse_observation
+    Returns one dict of arrays per episode, as ``controller.rollout`` does.
 
+    The episodes are kept in arrays with a row per sub-environment, written a
+    step at a time for every running episode at once: a step costs the same
+    few numpy calls however many episodes the chunk holds."""
     k = len(specs)
     if env.num_envs != k:
         factory = replace(factory, kwargs={**factory.kwargs, "num_envs": k})
@@ -38,37 +41,71 @@ def run_vector_chunk(factory, env, policy, specs, n_steps: int, mean_action: boo
     part_frame = policy.metadata.get("frame") == "part"
     heading = _headings(info, k) if part_frame else np.zeros(k)
     rngs = [np.random.default_rng([s.seed, 7]) for s in specs]
-    lights, robots = [[None] for _ in specs], [[None] for _ in specs]
-    actions, rewards, terminal = [[] for _ in specs], [[] for _ in specs], [[] for _ in specs]
-    for i in range(k):
-        l, r = parse_observation({"light": obs["light"][i], "robots": obs["robots"][i]})
-        lights[i][0], robots[i][0] = _turn(l, -heading[i]), _turn(r, -heading[i])
-    active = list(range(k))
+    everyone = np.arange(k)
+    light0, robots0 = _observed(obs, k, everyone)
+    n = robots0.shape[1]
+    lights = np.empty((k, n_steps + 1, 2))
+    robots = np.empty((k, n_steps + 1, n, 2))
+    actions = np.empty((k, n_steps, 2))
+    rewards = np.empty((k, n_steps))
+    terminal = np.zeros((k, n_steps), dtype=bool)
+    if part_frame:
+        light0, robots0 = _turn(light0, -heading), _turn(robots0, -heading[:, None])
+    lights[:, 0], robots[:, 0] = light0, robots0
+    steps = np.zeros(k, dtype=np.int64)
+    running = np.ones(k, dtype=bool)
     act = np.zeros((k, 2))
-    for _ in range(n_steps):
-        if not active:
+    counts = np.full(k, n)
+    for t in range(n_steps):
+        idx = np.flatnonzero(running)
+        if not idx.size:
             break
-        states = StateBatch.from_observations([{"light": lights[i][-1], "robots": robots[i][-1]} for i in active])
+        # every running episode has made t steps: its state is row t
+        states = StateBatch(lights[idx, t], SwarmBatch(robots[idx, t], counts[:idx.size]))
         # The env gets the capped step; training stores the uncapped sample (see GPPolicy.act_batch).
-        acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in active], clip=False)
+        acts = policy.act_batch(states, None if mean_action else [rngs[i] for i in idx], clip=False)
         act[:] = 0.0
-        for i, move in zip(active, clip_norm(acts, policy.max_action)):
-            act[i] = _turn(move, heading[i])
+        moves = clip_norm(acts, policy.max_action)
+        act[idx] = _turn(moves, heading[idx]) if part_frame else moves
         obs, rew, term, trunc, info = env.step(act)
+        light, robot = _observed(obs, k, idx)
         if part_frame:
             heading = _headings(info, k)
-        still = []
-        for i, a in zip(active, acts):
-            l, r = parse_observation({"light": obs["light"][i], "robots": obs["robots"][i]})
-            l, r = _turn(l, -heading[i]), _turn(r, -heading[i])
-            lights[i].append(l); robots[i].append(r); actions[i].append(a)
-            rewards[i].append(float(rew[i])); terminal[i].append(bool(term[i]))
-            if not (term[i] or trunc[i]):
-                still.append(i)
-        active = still
-    return [{"index": spec.index, "light": np.array(lights[i]), "robots": np.array(robots[i]),
-             "actions": np.array(actions[i]).reshape(-1, 2), "rewards": np.array(rewards[i]),
-             "terminal": np.array(terminal[i], dtype=bool)} for i, spec in enumerate(specs)]
+            h = heading[idx]
+            light, robot = _turn(light, -h), _turn(robot, -h[:, None])
+        lights[idx, t + 1], robots[idx, t + 1] = light, robot
+        actions[idx, t] = acts
+        rewards[idx, t] = np.asarray(rew, dtype=np.float64)[idx]
+        ended = np.asarray(term, dtype=bool)[idx]
+        terminal[idx, t] = ended
+        steps[idx] += 1
+        running[idx] = ~(ended | np.asarray(trunc, dtype=bool)[idx])
+    return [{"index": spec.index, "light": lights[i, :steps[i] + 1].copy(),
+             "robots": robots[i, :steps[i] + 1].copy(), "actions": actions[i, :steps[i]].copy(),
+             "rewards": rewards[i, :steps[i]].copy(), "terminal": terminal[i, :steps[i]].copy()}
+            for i, spec in enumerate(specs)]
+
+
+def _observed(obs, k: int, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Light (len idx, 2) and robots (len idx, N, 2) of sub-environments
+    ``idx`` from a batched observation, checked as
+    ``controller.rollout.parse_observation`` checks a single one."""
+    if not isinstance(obs, dict):
+        raise ValueError(f"observation must be a dict with 'light' and 'robots', got {type(obs).__name__}")
+    for key in ("light", "robots"):
+        if key not in obs:
+            raise ValueError(f"observation has no key {key!r}")
+    light = np.asarray(obs["light"], dtype=np.float64)
+    robots = np.asarray(obs["robots"], dtype=np.float64)
+    if light.shape != (k, 2):
+        raise ValueError(f"batched observation 'light' must have shape ({k}, 2), got {light.shape}")
+    if robots.ndim != 3 or robots.shape[0] != k or robots.shape[2] != 2 or robots.shape[1] == 0:
+        raise ValueError(f"batched observation 'robots' must have shape ({k}, N, 2) with N >= 1, "
+                         f"got {robots.shape}")
+    light, robots = light[idx], robots[idx]
+    if not (np.isfinite(light).all() and np.isfinite(robots).all()):
+        raise ValueError("observation holds NaN or infinite positions")
+    return light, robots
 
 
 def _headings(info, k: int) -> np.ndarray:
@@ -80,8 +117,9 @@ def _headings(info, k: int) -> np.ndarray:
     return pose[:, 2].copy()
 
 
-def _turn(v, angle: float) -> np.ndarray:
-    """Row vectors ``v`` (..., 2) turned counter-clockwise by ``angle`` rad."""
+def _turn(v, angle) -> np.ndarray:
+    """Row vectors ``v`` (..., 2) turned counter-clockwise by ``angle`` rad
+    (a number, or an array that broadcasts against ``v[..., 0]``)."""
     c, s = np.cos(angle), np.sin(angle)
     v = np.asarray(v, dtype=np.float64)
     return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)

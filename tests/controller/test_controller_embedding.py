@@ -113,3 +113,36 @@ def test_bad_inputs_are_named():
         SwarmBatch(np.zeros((2, 3, 2)), np.array([1, 4]))
     with pytest.raises(ValueError, match="spacing"):
         GridEmbedding([1, 1], [0, 0], [1, 1], spacing=0.0)
+
+
+def _brute_gram64(A, B, sigma):
+    """Squared MMD of every pair of padded swarms, summed pair by pair in float64."""
+    def k(x, y):
+        d = (x[:, None, :] - y[None, :, :]) / sigma
+        return np.exp(-0.5 * (d ** 2).sum(-1)).mean()
+    a = [A.points[i, :A.counts[i]] for i in range(len(A))]
+    b = [B.points[j, :B.counts[j]] for j in range(len(B))]
+    return np.array([[k(x, x) + k(y, y) - 2 * k(x, y) for y in b] for x in a])
+
+
+@pytest.mark.parametrize("block", [1, 50, 1 << 17])
+def test_exact_gram_is_float64_exact_however_it_is_blocked(monkeypatch, block):
+    # Exact means exact: the sums are taken in float64 (no float32 kernel
+    # values), whether the kernel blocks hold one pair of swarms or all of them.
+    import controller.embedding as emb
+
+    monkeypatch.setattr(emb, "_BLOCK", block)
+    rng = np.random.default_rng(8)
+    A = pad_swarms([rng.normal(0.3, 0.2, (n, 2)) for n in (1, 4, 15, 9, 15)])
+    B = pad_swarms([rng.normal(0.25, 0.15, (n, 2)) for n in (15, 2, 7, 15)])
+    ref = _brute_gram64(A, B, SIGMA)
+    np.testing.assert_allclose(mmd2_gram(A, B, SIGMA), ref, rtol=1e-11, atol=1e-13)
+    own = [np.exp(-0.5 * (((A.points[i, :c, None] - A.points[i, None, :c]) / SIGMA) ** 2).sum(-1)).mean()
+           for i, c in enumerate(A.counts)]
+    np.testing.assert_allclose(self_terms(A, SIGMA), own, rtol=1e-12)
+    support = SupportEmbedding(B, SIGMA)
+    np.testing.assert_allclose(support.gram(A), ref, rtol=1e-11, atol=1e-13)
+    for i, c in enumerate(A.counts):
+        np.testing.assert_allclose(support.mmd2(A.points[i, :c]), ref[i], rtol=1e-11, atol=1e-13)
+    # identical swarms are at distance 0 (up to rounding)
+    assert np.abs(mmd2_gram(A, A, SIGMA).diagonal()).max() < 1e-12
