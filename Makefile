@@ -34,10 +34,8 @@ avr-toolchain:
 	      gcc-avr avr-libc binutils-avr >/dev/null) || echo "make: gcc-avr not installed; the AVR check is skipped"; \
 	  else echo "make: avr-gcc not found (apt-get install gcc-avr avr-libc); the firmware's AVR check is skipped"; fi; }
 
-# Truth state: on the twin's real-robot look the tracker loses half the packed swarm and the
-# push does not start (README, "Where it stands"); `kbarena demo` alone runs it on the tracker.
 demo: setup
-	$(VENV)/bin/kbarena demo --state truth
+	$(VENV)/bin/kbarena demo
 
 # The console's browser tests drive Debian's Chromium through chromedriver.
 CHROMEDRIVER := /usr/bin/chromedriver

@@ -88,10 +88,6 @@ def test_demo_loop_on_the_tracker_reaches_goal(tmp_path):
     assert tr["frames_without_part"] == 0
     assert tr["median_robot_mm"] < 1.0 and tr["median_part_mm"] < 1.0
     assert report["light_final_state"] == "safe"
-    # The robots pack behind the part and at the light; on the twin's real-robot look the outline
-    # detector loses robots in the pack (a known gap), and with half the swarm unseen the pusher
-    # does not push: reported as the gap it is until the detector finds packed robots again.
-    assert tr["mean_robots_seen"] > 0.4 * cfg.robots.count
-    if not report["success"] or tr["mean_robots_seen"] <= 0.99 * cfg.robots.count:
-        pytest.xfail(f"packed robots: {tr['mean_robots_seen']} of {cfg.robots.count} seen on average; "
-                     f"success {report['success']}, final error {report['final_position_error_mm']} mm")
+    # The robots pack behind the part and at the light, on the twin's real-robot look.
+    assert tr["mean_robots_seen"] > 0.99 * cfg.robots.count, tr
+    assert report["success"], report
