@@ -79,33 +79,29 @@ def painted_sampler(sample, q: np.ndarray, r_paint: float):
     """A sampler that reads, for robot i, its neighbours' discs (centres
     ``q[i]`` (M, 2), radius ``r_paint``, refinement px) as bare board (1),
     from the robot's own radius outwards. Exact per ray: where the ray
-    enters and leaves each disc."""
+    enters and leaves each disc. ``sample`` must return a new array."""
     if q.shape[1] == 0:
         return sample
-    rows = np.flatnonzero((q[..., 0] < 1e8).any(axis=1))
-    q = q[rows].astype(np.float32)
+    q = q.astype(np.float32)
     r2 = np.float32(r_paint ** 2)
 
     def painted(uv, radius, rho, angles):
         v = sample(uv, radius, rho, angles)
         c, s = np.cos(angles).astype(np.float32), np.sin(angles).astype(np.float32)
-        d = q - uv[rows, None, :].astype(np.float32)             # (R, M, 2)
-        along = d[..., 0, None] * c + d[..., 1, None] * s        # (R, M, A)
+        d = q - uv[:, None, :].astype(np.float32)                # (N, M, 2)
+        along = d[..., 0, None] * c + d[..., 1, None] * s        # (N, M, A)
         h2 = r2 - ((d ** 2).sum(-1)[..., None] - along ** 2)
         h = np.sqrt(np.maximum(h2, 0))
         miss = h2 <= 0
-        t_in = np.where(miss, np.inf, along - h).min(axis=1)     # (R, A)
+        t_in = np.where(miss, np.inf, along - h).min(axis=1)     # (N, A)
         t_out = np.where(miss, -np.inf, along + h).max(axis=1)
         # Never inside the robot's own outline: a neighbour predicted too
         # close (or a false one) must not wipe the robot out.
-        rr = radius[rows].astype(np.float32)
+        rr = radius.astype(np.float32)
         t_in = np.maximum(t_in, rr[:, None])
-        t = rr[:, None] * np.asarray(rho, np.float32)[None, :]   # (R, J)
+        t = rr[:, None] * np.asarray(rho, np.float32)[None, :]   # (N, J)
         paint = (t[:, None, :] >= t_in[..., None]) & (t[:, None, :] <= t_out[..., None])
-        v = v.copy()
-        sub = v[rows]
-        sub[paint] = 1.0
-        v[rows] = sub
+        np.copyto(v, np.float32(1.0), where=paint)
         return v
     return painted
 
@@ -135,7 +131,7 @@ def _fit_circles(e, w, B):
 
 
 _RHO = np.arange(0.55, 1.5, 1.0 / 20.0).astype(np.float32)   # ray samples, in robot radii (as the full search)
-_RHO_OUT = _RHO >= 1.2
+_RHO_K = int(np.argmax(_RHO >= 1.2))   # the samples from 1.2 R out: the board beyond
 
 
 def edge_steps(sample, uv: np.ndarray, radius: np.ndarray, rays: int):
@@ -145,7 +141,7 @@ def edge_steps(sample, uv: np.ndarray, radius: np.ndarray, rays: int):
     ang = np.arange(rays) * (2 * np.pi / rays)
     P = sample(uv, radius, _RHO, ang).astype(np.float32, copy=False)     # (N, K, J)
     # Above the board level is a lit LED, glare or a glossy battery: clipped.
-    top = np.maximum(P[..., _RHO_OUT].mean(axis=(1, 2)), 1.0)
+    top = np.maximum(P[..., _RHO_K:].mean(axis=(1, 2)), 1.0)
     P = np.minimum(P, (1.05 * top)[:, None, None])
     d = P[..., 2:] - P[..., :-2]                                           # centred at j + 1
     j = d.argmax(axis=2)[..., None]
@@ -527,13 +523,14 @@ class IncrementalDetector:
         for x0, y0, x1, y1 in boxes:
             rel0 = cv2.divide(det[y0:y1, x0:x1].astype(np.float32), board[y0:y1, x0:x1], dtype=cv2.CV_32F)
             rel = rel0
-            if tree is not None:
-                idx = tree.query_ball_point([(x0 + x1) / 2, (y0 + y1) / 2],
-                                            0.5 * math.hypot(x1 - x0, y1 - y0) + 2 * R)
-                if len(idx):
+            if len(kept_det):
+                m2 = 2 * R
+                near = ((kept_det[:, 0] > x0 - m2) & (kept_det[:, 0] < x1 + m2) &
+                        (kept_det[:, 1] > y0 - m2) & (kept_det[:, 1] < y1 + m2))
+                if near.any():
                     rel = rel0.copy()
                 rp = int(round((R + 0.7) * 16))
-                for x, y in np.round((kept_det[idx] - [x0, y0]) * 16).astype(np.int64):
+                for x, y in np.round((kept_det[near] - [x0, y0]) * 16).astype(np.int64):
                     cv2.circle(rel, (int(x), int(y)), rp, 1.0, -1, cv2.LINE_8, shift=4)
             score = vote(rel, R, p.radius_tolerance, p.min_edge)
             m = centre[y0:y1, x0:x1]

@@ -37,8 +37,16 @@ def _gated_pairs(a: np.ndarray, b: np.ndarray, gate: float):
     if len(a) == 0 or len(b) == 0:
         e = np.zeros(0, np.int64)
         return e, e, np.zeros(0)
-    sm = cKDTree(a).sparse_distance_matrix(cKDTree(b), gate, output_type="coo_matrix")
-    return sm.row.astype(np.int64), sm.col.astype(np.int64), sm.data ** 2
+    # Kilobots are 33 mm across: a gate holds a few detections at most, so
+    # the nearest k answer it, unless the k-th is inside the gate too.
+    k = min(4, len(b))
+    d, j = cKDTree(b).query(a, k=k, distance_upper_bound=gate)
+    d, j = d.reshape(len(a), k), j.reshape(len(a), k)
+    if k < len(b) and np.isfinite(d[:, -1]).any():
+        sm = cKDTree(a).sparse_distance_matrix(cKDTree(b), gate, output_type="coo_matrix")
+        return sm.row.astype(np.int64), sm.col.astype(np.int64), sm.data ** 2
+    r, c = np.nonzero(np.isfinite(d))
+    return r.astype(np.int64), j[r, c].astype(np.int64), d[r, c] ** 2
 
 
 def assign(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, n_rows: int, n_cols: int):
@@ -95,22 +103,28 @@ class Tracker:
         if dt <= 0 or len(self.x) == 0:
             return
         moving = self.status != LOST
-        x, P = self.x[moving], self.P[moving]
+        every = bool(moving.all())
+        x, P = (self.x, self.P) if every else (self.x[moving], self.P[moving])
         x[:, :2] += dt * x[:, 2:]
-        F = np.eye(4)
-        F[0, 2] = F[1, 3] = dt
         q = self.cfg.accel_noise ** 2
-        Q = q * np.array([[dt ** 4 / 4, 0, dt ** 3 / 2, 0], [0, dt ** 4 / 4, 0, dt ** 3 / 2],
-                          [dt ** 3 / 2, 0, dt ** 2, 0], [0, dt ** 3 / 2, 0, dt ** 2]])
-        P = F @ P @ F.T + Q
-        self.x[moving], self.P[moving] = x, P
+        # F P F^T + Q in 2x2 blocks, F = [[I, dt I], [0, I]] (white acceleration).
+        A, B, C, D = P[:, :2, :2], P[:, :2, 2:], P[:, 2:, :2], P[:, 2:, 2:]
+        I2 = np.eye(2)
+        A += dt * (B + C) + dt * dt * D + (q * dt ** 4 / 4) * I2
+        B += dt * D + (q * dt ** 3 / 2) * I2
+        C += dt * D + (q * dt ** 3 / 2) * I2
+        D += (q * dt ** 2) * I2
+        if not every:
+            self.x[moving], self.P[moving] = x, P
 
     def _correct(self, idx: np.ndarray, z: np.ndarray):
         if len(idx) == 0:
             return
         x, P = self.x[idx], self.P[idx]
         S = P[:, :2, :2] + np.eye(2) * self.cfg.meas_noise ** 2
-        K = P[:, :, :2] @ np.linalg.inv(S)
+        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+        Si = np.stack([np.stack([S[:, 1, 1], -S[:, 0, 1]], -1), np.stack([-S[:, 1, 0], S[:, 0, 0]], -1)], -2)
+        K = P[:, :, :2] @ (Si / det[:, None, None])
         x += np.einsum("nij,nj->ni", K, z - x[:, :2])
         P = P - K @ P[:, :2, :]
         self.x[idx], self.P[idx] = x, P
