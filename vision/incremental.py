@@ -33,9 +33,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .robots import _ANG16, _RING_IN, _RING_OUT
-from .robots import (RobotDetections, RobotDetectorParams, centre_level, find_peaks, led_directions,
-                     merge_close, vote)
+from .robots import (_ANG16, _RING_IN, _RING_OUT, RobotDetections, RobotDetectorParams, centre_level, find_peaks,
+                     led_directions, merge_close, vote)
 
 
 def _ring_samples(img, uv, radius, rho, angles):
@@ -297,9 +296,10 @@ def refine_tracked(sample, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
     r_paint = float(np.median(rad)) + 0.7
     smp = painted_sampler(sample, q, r_paint)
     new, fitted, rfit, inl = fit_outlines(smp, uv, rad, p.rays, p.min_rays)
-    # Where the first fit moved far (a fast robot, a poor prediction) the
-    # edges are read once more from the new centre.
-    far = np.flatnonzero(fitted & (np.hypot(*(new - uv).T) > 0.0 * rad))
+    # The edges are read once more from the new centre, as the full search
+    # does (a second reading takes the rms from 0.198 to 0.187 mm on the
+    # light sweep).
+    far = np.flatnonzero(fitted)
     if len(far):
         smp_f = painted_sampler(sample, q[far], r_paint)
         n2, f2, r2, i2 = fit_outlines(smp_f, new[far], rad[far], p.rays, p.min_rays, (0.15, 0.08))
@@ -332,9 +332,6 @@ class SearchPlan:
         self.w, self.h = int(size[0]), int(size[1])
         self.radius = float(radius)
         self.sweep = max(1, int(sweep_frames))
-        # Context around a centre region: votes from the outline (1 R),
-        # neighbours for the ring checks and peel rounds (about 3.5 R).
-        self.margin = int(math.ceil(4.0 * self.radius))
         self.entry = entry
         self.entry_boxes = []
         if entry is not None and entry.any():

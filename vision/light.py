@@ -56,6 +56,18 @@ def _circle_fit(p: np.ndarray, w: np.ndarray):
     return cx, cy, float(np.sqrt(max(r2, 0.0)))
 
 
+def _weighted_lstsq(A: np.ndarray, t: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """argmin_c sum w (A c - t)^2 through the normal equations (a few
+    columns over thousands of cells: far cheaper than an SVD); lstsq
+    where they are singular."""
+    Aw = A * w[:, None]
+    try:
+        return np.linalg.solve(Aw.T @ A, Aw.T @ t)
+    except np.linalg.LinAlgError:
+        sw = np.sqrt(w)[:, None]
+        return np.linalg.lstsq(A * sw, t * sw[:, 0], rcond=None)[0]
+
+
 class LightDetector:
     def __init__(self, kind: str, nominal_radius: float, table_w: float, table_h: float,
                  min_excess: float = 0.05):
@@ -147,8 +159,7 @@ class LightDetector:
         # var(ln e) ~ sigma^2 / e^2: weight by e^2.
         wgt = e * e * (1.0 if wx is None else wx)
         for _ in range(3):
-            sw = np.sqrt(wgt)[:, None]
-            c, *_ = np.linalg.lstsq(A * sw, t * sw[:, 0], rcond=None)
+            c = _weighted_lstsq(A, t, wgt)
             cc3 = c[3] if c3 is None else c3
             if cc3 >= 0:
                 return None
