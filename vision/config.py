@@ -55,7 +55,9 @@ class RobotDetectConfig:
     # the full search runs on a band of the image that sweeps it every
     # ``sweep_frames`` frames (plus windows around robots not confirmed in
     # place and lost ones); off: the whole image is searched every frame.
-    incremental: bool = True
+    # Off by default: on packed clusters the full search centres robots
+    # better (dense rms 1.6 mm against 2.1), though it loses more of them.
+    incremental: bool = False
     sweep_frames: int = 8
 
 
