@@ -55,6 +55,9 @@ class RobotDetectConfig:
     # the full search runs on a band of the image that sweeps it every
     # ``sweep_frames`` frames (plus windows around robots not confirmed in
     # place and lost ones); off: the whole image is searched every frame.
+    # On by default: it keeps every robot of a packed cluster once found and
+    # their identities, where the full search alone loses some (it centres
+    # them a little better: dense rms 1.6 mm against 2.1).
     incremental: bool = True
     sweep_frames: int = 8
 
