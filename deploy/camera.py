@@ -29,6 +29,9 @@ def open_camera(cfg, camera: str | None = None, *, fps: float | None = None):
             from vision.config import vision_config
 
             s = vision_config(cfg).source
+            if s.kind == "camera" and (s.fourcc or "").upper() == "MJPG":
+                return _mjpeg_camera(s.device, lambda: source_from_config(cfg), width=s.width, height=s.height,
+                                     fps=s.fps, exposure=s.exposure)
             mjpeg = _mjpeg_source(s.path, None) if s.kind == "video" and s.path else None
             return mjpeg if mjpeg is not None else source_from_config(cfg)
         if str(camera).endswith(".mcap"):
@@ -36,11 +39,28 @@ def open_camera(cfg, camera: str | None = None, *, fps: float | None = None):
 
             return McapFrameSource(camera)
         if str(camera).isdigit() and not os.path.exists(str(camera)):
-            return open_source("camera", int(camera), fps=fps)
+            return _mjpeg_camera(int(camera), lambda: open_source("camera", int(camera), fps=fps), fps=fps)
         mjpeg = _mjpeg_source(str(camera), fps)
         return mjpeg if mjpeg is not None else source_from_config(cfg, str(camera), fps=fps)
     except SourceError as e:
         raise ConfigError(str(camera) if camera else cfg.file, None if camera else "vision.source", str(e)) from None
+
+
+def _mjpeg_camera(device, fallback, **kw):
+    """A live camera that hands out its MJPEG buffers as they came
+    (:class:`deploy.frames.MjpegCameraSource`: recorded without encoding,
+    replayed exactly), else ``fallback()`` -- a camera OpenCV decodes for us."""
+    import logging
+
+    from vision.sources import SourceError
+
+    from .frames import MjpegCameraSource
+
+    try:
+        return MjpegCameraSource(device, **kw)
+    except SourceError as e:
+        logging.getLogger("kbarena.camera").info("%s; decoding its frames instead", e)
+        return fallback()
 
 
 def _mjpeg_source(path: str, fps: float | None):

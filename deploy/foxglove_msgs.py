@@ -108,6 +108,51 @@ def _outline(part_cfg, pose) -> np.ndarray:
     return np.asarray(outline_on_table(part_cfg, np.asarray(pose, float)), float).reshape(-1, 2)
 
 
+class _Tiled:
+    """Many copies of one message in a repeated field, differing only in two
+    doubles (a position's x and y), built as protobuf wire bytes with numpy:
+    one message is made and serialized with marker values, its bytes tiled
+    once per item and the markers overwritten; the parent parses them all in
+    one call (``MergeFromString``). The same bytes the messages made one by
+    one would serialize to, without a Python step per robot.
+
+    Parameters
+    ----------
+    parent : message
+        An empty message of the parent type (its serialization is the prefix).
+    field : str
+        The repeated field.
+    make : callable(x, y) -> message
+        The item at (x, y).
+    """
+
+    _X, _Y = 1234.5678901234, -8765.4321098765
+
+    def __init__(self, parent, field: str, make):
+        one = type(parent)()
+        getattr(one, field).append(make(self._X, self._Y))
+        blob = one.SerializeToString()
+        ox, oy = blob.find(np.float64(self._X).tobytes()), blob.find(np.float64(self._Y).tobytes())
+        if ox < 0 or oy < 0 or blob.count(np.float64(self._X).tobytes()) != 1:
+            raise ValueError(f"cannot tile {type(parent).__name__}.{field}")
+        self.blob = np.frombuffer(blob, np.uint8)
+        self.ox, self.oy = ox, oy
+
+    def bytes(self, xy) -> bytes:
+        xy = np.asarray(xy, "<f8").reshape(-1, 2)
+        n = len(xy)
+        a = np.tile(self.blob, (n, 1))
+        a[:, self.ox:self.ox + 8] = np.ascontiguousarray(xy[:, 0]).view(np.uint8).reshape(n, 8)
+        a[:, self.oy:self.oy + 8] = np.ascontiguousarray(xy[:, 1]).view(np.uint8).reshape(n, 8)
+        return a.tobytes()
+
+
+def _robot_cylinder(x, y) -> CylinderPrimitive:
+    return CylinderPrimitive(pose=_pose(float(x), float(y), ROBOT_HEIGHT / 2),
+                             size=Vector3(x=ROBOT_DIAMETER, y=ROBOT_DIAMETER, z=ROBOT_HEIGHT),
+                             bottom_scale=1.0, top_scale=1.0, color=ROBOT)
+
+
 class Annotator:
     """Builds the scene and image annotations of one step from the arena
     config (part shapes, goal) and the camera model (table -> pixels)."""
@@ -118,17 +163,16 @@ class Annotator:
         self.parts = {p.id: p for p in cfg.parts}
         g = cfg.goal
         self.goal = (g.part, np.array([g.x, g.y, g.theta])) if g.part in self.parts else None
+        self._cylinders = _Tiled(SceneEntity(), "cylinders", _robot_cylinder)
 
     # -- 3-D, table frame ------------------------------------------------------
     def scene(self, t: float, state, command=None) -> SceneUpdate:
         ts = stamp(t)
         ents = []
         if state is not None and state.n_robots:
-            cyl = [CylinderPrimitive(pose=_pose(float(x), float(y), ROBOT_HEIGHT / 2),
-                                     size=Vector3(x=ROBOT_DIAMETER, y=ROBOT_DIAMETER, z=ROBOT_HEIGHT),
-                                     bottom_scale=1.0, top_scale=1.0, color=ROBOT)
-                   for x, y in state.robot_xy]
-            ents.append(SceneEntity(timestamp=ts, frame_id=FRAME_TABLE, id="robots", cylinders=cyl))
+            robots = SceneEntity(timestamp=ts, frame_id=FRAME_TABLE, id="robots")
+            robots.MergeFromString(self._cylinders.bytes(state.robot_xy))
+            ents.append(robots)
         if state is not None:
             lines = [self._loop3(_outline(self.parts[p.id], p.pose), PART, 0.004)
                      for p in state.parts if p.id in self.parts]
@@ -168,9 +212,11 @@ class Annotator:
         if state is not None and state.n_robots:
             px = cam.project(np.c_[state.robot_xy, np.full(state.n_robots, ROBOT_HEIGHT)])
             rpx = self._radius_px(ROBOT_DIAMETER / 2)
-            out.circles.extend(CircleAnnotation(timestamp=ts, position=Point2(x=float(u), y=float(v)),
-                                                diameter=2 * rpx, thickness=2.0, fill_color=CLEAR,
-                                                outline_color=ROBOT) for u, v in px)
+            # Every circle carries the step's stamp: one made with it, tiled.
+            circles = _Tiled(out, "circles", lambda u, v: CircleAnnotation(
+                timestamp=ts, position=Point2(x=u, y=v), diameter=2 * rpx, thickness=2.0, fill_color=CLEAR,
+                outline_color=ROBOT))
+            out.MergeFromString(circles.bytes(px))
         if state is not None:
             for p in state.parts:
                 if p.id in self.parts:

@@ -10,17 +10,25 @@ recorded; see :mod:`deploy.recorder` for what that costs and what it keeps.
 
 Both the live side and replay decode with ``cv2.imdecode``
 (:func:`decode_jpeg`), so the pixels are the same bit for bit.
+
+A live MJPEG camera (:class:`MjpegCameraSource`) hands its buffers over the
+same way: OpenCV's V4L2 backend returns the driver's buffer untouched when
+``CAP_PROP_CONVERT_RGB`` is off (its FFmpeg backend does so for a file with
+``CAP_PROP_FORMAT = -1``), and the grab thread keeps the newest buffer as
+bytes; only the frames the loop takes are decoded.
 """
 from __future__ import annotations
 
+import threading
+import time
 from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
 
-from vision.sources import Frame, SourceError, VideoFileSource
+from vision.sources import CameraSource, Frame, SourceError, VideoFileSource
 
-__all__ = ["JpegFrame", "jpeg_of", "with_jpeg", "decode_jpeg", "is_mjpeg", "MjpegFileSource"]
+__all__ = ["JpegFrame", "jpeg_of", "with_jpeg", "decode_jpeg", "is_mjpeg", "MjpegFileSource", "MjpegCameraSource"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,3 +101,101 @@ class MjpegFileSource(VideoFileSource):
         if frame is None or self._packet is None:
             return frame
         return with_jpeg(frame, self._packet)
+
+
+class MjpegCameraSource(CameraSource):
+    """A live camera whose MJPEG buffers are kept as they came (:class:`JpegFrame`):
+    recorded without encoding, replayed exactly. Newest frame wins, drops and
+    timeouts as :class:`vision.sources.CameraSource`.
+
+    Parameters
+    ----------
+    device : int or str
+        Camera index or device path (V4L2), or -- with ``backend=cv2.CAP_FFMPEG``
+        -- anything FFmpeg opens as MJPEG, e.g. a Motion-JPEG file read as fast
+        as it decodes (how the tests drive this class without a camera).
+    backend : int
+        ``cv2.CAP_V4L2`` (default) or ``cv2.CAP_FFMPEG``.
+    **kw
+        As for ``CameraSource`` (``width``, ``height``, ``fps``, ``exposure``
+        ...); ``fourcc`` is always ``MJPG``.
+
+    Raises
+    ------
+    SourceError
+        When the camera cannot be opened, or does not hand out its MJPEG
+        buffers (then use ``CameraSource``, which decodes whatever it gets).
+    """
+
+    kind = "mjpeg_camera"
+
+    def __init__(self, device=0, *, backend: int = cv2.CAP_V4L2, **kw):
+        kw.pop("fourcc", None)
+        self._raw_backend = backend
+        self._raw_ok: bool | None = None
+        self._raw_fourcc = ""
+        self._packet: bytes | None = None
+        try:
+            super().__init__(device, fourcc="MJPG", backend=backend, **kw)
+        except SourceError:
+            if self._raw_ok is False:
+                raise SourceError(f"camera {device!r}: does not hand out its MJPEG buffers through OpenCV "
+                                  f"(it delivers {self._raw_fourcc!r})") from None
+            raise
+
+    def _grab_loop(self):
+        # The capture's settings belong to the thread that grabs.
+        cap = self._cap
+        self._raw_fourcc = _fourcc(cap)
+        if self._raw_backend == cv2.CAP_FFMPEG:
+            self._raw_ok = bool(cap.set(cv2.CAP_PROP_FORMAT, -1))
+        else:
+            self._raw_ok = bool(cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)) and self._raw_fourcc == "MJPG"
+        if not self._raw_ok:
+            with self._cond:
+                self._ended = True
+                self._cond.notify_all()
+            return
+        while not self._stop.is_set():
+            ok = cap.grab()
+            stamp = time.time()
+            buf = cap.retrieve()[1] if ok else None
+            data = buf.tobytes() if buf is not None and buf.size else None
+            if data is None:
+                self._failures += 1
+                self.stats.corrupt += 1
+                if self._failures >= 50:
+                    break
+                time.sleep(0.01)
+                continue
+            self._failures = 0
+            with self._cond:
+                self._latest = (data, stamp, self._count)
+                self._count += 1
+                self._cond.notify_all()
+        with self._cond:
+            self._ended = True
+            self._cond.notify_all()
+
+    def _next(self, timeout):
+        raw = super()._next(timeout)
+        if raw is None:
+            return None
+        data, stamp, count = raw
+        image = decode_jpeg(data)  # only the frames the loop takes are decoded
+        if image is None:
+            self._packet = None
+            return np.zeros(0, np.uint8), stamp, count  # read() counts it corrupt and skips it
+        self._packet = data
+        return image, stamp, count
+
+    def read(self, timeout: float | None = None):
+        frame = super().read(timeout)
+        if frame is None or self._packet is None:
+            return frame
+        return with_jpeg(frame, self._packet)
+
+
+def _fourcc(cap) -> str:
+    code = int(cap.get(cv2.CAP_PROP_FOURCC))
+    return "".join(chr((code >> (8 * k)) & 0xFF) for k in range(4)).upper()

@@ -31,10 +31,13 @@ bytes they came in, in every JPEG mode: the tracker saw their decoding, replay
 decodes the same bytes, nothing is encoded. For frames born raw (the twin's
 renderer, a raw-pixel camera) the mode decides:
 
-- ``frames="jpeg_async"`` (the default, the table's): the writer thread
-  encodes the JPEG (OpenCV releases the GIL), the loop's thread does nothing --
-  but the tracker saw the raw pixels, so a replay of those frames comes close
-  (within the JPEG's error) rather than bit for bit. The run's ``frames``
+- ``frames="jpeg_async"`` (the default, the table's): ``encoders`` threads
+  of the recorder's own encode the JPEGs side by side (OpenCV releases the
+  GIL; a 1080p frame is about 13 ms of CPU, more than one thread can give 30
+  of a second on a busy machine), the writer thread writes them in order, the
+  loop's thread does nothing -- but the tracker saw the raw pixels, so a
+  replay of those frames comes close (within the JPEG's error) rather than
+  bit for bit. The run's ``frames``
   metadata counts the frames recorded as seen and those encoded after, and
   :func:`deploy.replay.replay` reports it.
 - ``frames="jpeg"``: each frame is JPEG-encoded in the loop's thread and the
@@ -54,6 +57,7 @@ the last complete chunk -- at most ``flush_every`` seconds are lost.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import logging
 import queue
@@ -142,11 +146,13 @@ class RunRecorder(Observer):
     max_held_bytes : int
         Raw pixels (``jpeg_async`` and ``raw`` frames waiting for the writer)
         the queue may hold, bytes; beyond it frames are dropped and counted.
+    encoders : int
+        Threads encoding ``jpeg_async`` frames side by side.
     """
 
     def __init__(self, path, cfg, *, camera=None, frames: str = "jpeg_async", jpeg_quality: int = 90,
                  meta: dict | None = None, flush_every: float = 1.0, chunk_size: int = 4 << 20,
-                 max_queue: int = 512, max_held_bytes: int = 512 << 20):
+                 max_queue: int = 512, max_held_bytes: int = 512 << 20, encoders: int = 2):
         if frames not in FRAME_MODES:
             raise ValueError(f"frames must be one of {', '.join(FRAME_MODES)}, got {frames!r}")
         self.path = Path(path)
@@ -177,6 +183,8 @@ class RunRecorder(Observer):
         self._channels: dict[str, int] = {}
         self._error: BaseException | None = None
         self._closed = False
+        self._encoders = (concurrent.futures.ThreadPoolExecutor(max(1, int(encoders)), thread_name_prefix="mcap-jpeg")
+                          if frames == "jpeg_async" else None)
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._thread.start()
         self._put(self._write_header)
@@ -314,8 +322,12 @@ class RunRecorder(Observer):
             # replay is close to the run rather than identical.
             if self._hold(image):
                 self.frames_encoded_after += 1
-                self._put(self._pixels, image, lambda: self._proto(
-                    topic, t, fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality), ts)), frame=True)
+                # Encoding starts now on a free encoder; the writer takes the
+                # JPEG when its turn comes, so messages stay in order.
+                jpg = self._encoders.submit(fm.encode_jpeg, image, self.jpeg_quality)
+                if not self._put(self._pixels, image, lambda: self._proto(
+                        topic, t, fm.compressed_image(jpg.result(), ts)), frame=True):
+                    jpg.cancel()
             return image
         if self._hold(image):
             self.frames_as_seen += 1
@@ -413,6 +425,8 @@ class RunRecorder(Observer):
                                                           "encoded_after": str(self.frames_encoded_after)}))
         self._q.put(None)
         self._thread.join()
+        if self._encoders is not None:
+            self._encoders.shutdown(wait=True)
 
 
 def calibration_files(cfg) -> list[str]:

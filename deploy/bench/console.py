@@ -2,18 +2,28 @@
 
 The in-process loop (tracker -> baseline -> SafeLight -> backend) on the twin's
 1920x1080 frames with 100 robots, fed at the camera's rate (``--fps``), run
-alternately without and with the console, a real headless Chromium (Debian's
-chromium + chromedriver) watching it:
+in turn without the console, with the console served from a thread of the
+loop's process (``[console] process = false``) and with it served from a
+child process (``process = true``, the default; :mod:`deploy.console.process`),
+a real headless Chromium (Debian's chromium + chromedriver) watching it:
 
-- ``off`` / ``on``: capture -> command latency, ms, p50 and p99;
-  ``p99_growth_ms`` = on - off (goal <= 2 ms);
+- ``off`` / ``thread`` / ``process``: capture -> command latency, ms, p50 and
+  p99, and ``loop_cpu_ms`` the loop thread's own CPU time per step;
+  ``p99_growth_ms`` = with - without, per way of serving (goal <= 2 ms);
 - ``page``: capture -> frame drawn in the page, ms, p50 and p99 (goal <= 150 ms
   on loopback), and the frames the page drew out of those the loop made;
 - ``loop_thread_ms``: what the console's observer itself takes in the loop's
-  thread per step (publishing the snapshot), p50 and p99 -- the console's
-  direct share of the latency, which the machine's load does not blur;
-- ``console_cpu_ms_per_frame``: CPU time of the console's own threads (server
-  and image encoder) per frame sent to the page.
+  thread per step (publishing the snapshot), p50 and p99;
+- ``console_cpu_ms_per_frame``: CPU time of the console (its threads in the
+  loop's process, and the child process) per frame drawn in the page, and
+  ``cpu_ms_per_frame_by_thread`` where it went: ``console`` (the web server's
+  asyncio thread: Python, holding the interpreter lock the tracker needs),
+  ``console-encode`` (scaling and JPEG, in OpenCV, without the lock),
+  ``console-relay`` (the process case's feeder, asleep in its pipe) and
+  ``child process``.
+
+Every case runs ``--rounds`` times, interleaved, so a change in the machine's
+load falls on all of them alike.
 """
 from __future__ import annotations
 
@@ -24,7 +34,8 @@ from pathlib import Path
 
 
 def add_arguments(parser):
-    parser.add_argument("--frames", type=int, default=150, help="frames per run (each case runs twice)")
+    parser.add_argument("--frames", type=int, default=150, help="frames per run")
+    parser.add_argument("--rounds", type=int, default=2, help="runs of each case, interleaved")
     parser.add_argument("--robots", type=int, default=100, help="Kilobots in the scene")
     parser.add_argument("--fps", type=float, default=15.0, help="camera frame rate the loop is fed at")
     parser.add_argument("--seed", type=int, default=0, help="twin and renderer seed")
@@ -91,36 +102,52 @@ def _run(cfg, camera, reference, frames, n, fps, session=None):
                 super().on_tick(tick)
                 publish.append((time.perf_counter() - c0) * 1000)
         observers.append(_TimedConsole(session))
-    to_cmd = []
+    to_cmd, cpu = [], []
+    last_cpu = [None]
 
     class _Time(Observer):
         def on_tick(self, tick):
             to_cmd.append((tick.wall["decided"] - tick.frame.stamp) * 1000)
+            now = time.thread_time()  # the loop's thread: its own CPU, whatever else runs
+            if last_cpu[0] is not None:
+                cpu.append((now - last_cpu[0]) * 1000)
+            last_cpu[0] = now
 
     # Timing first: the console's publish is part of what it costs.
     loop = Loop(TrackerPerception(CallableSource(grab, fps=fps, name="bench"), pipe), ctrl, light, plant=NoPlant(),
                 clock=time.monotonic, observers=observers + [_Time()], strict=True)
     loop.run()
-    return to_cmd, publish
+    return to_cmd, publish, cpu
 
 
-def _console_cpu_s() -> float:
-    """CPU seconds used so far by the console's threads (Linux /proc)."""
+def _console_cpu_s(session=None) -> dict:
+    """CPU seconds used so far by the console, by where: each of its threads in
+    this process (by name) and its child process (Linux /proc)."""
     import os
     import threading
 
-    total = 0.0
     tick = os.sysconf("SC_CLK_TCK")
-    for th in threading.enumerate():
-        if not th.name.startswith("console") or th.native_id is None:
-            continue
+
+    def stat(path):
         try:
-            with open(f"/proc/self/task/{th.native_id}/stat") as fh:
+            with open(path) as fh:
                 fields = fh.read().rsplit(")", 1)[1].split()
-            total += (int(fields[11]) + int(fields[12])) / tick
+            return (int(fields[11]) + int(fields[12])) / tick
         except (OSError, IndexError, ValueError):
-            pass
-    return total
+            return 0.0
+    out: dict = {}
+    for th in threading.enumerate():
+        if th.name.startswith("console") and th.native_id is not None:
+            name = th.name.split("_")[0]  # the encoder pool's threads: console-encode_0 ...
+            out[name] = out.get(name, 0.0) + stat(f"/proc/self/task/{th.native_id}/stat")
+    proc = getattr(getattr(session, "server", None), "_proc", None)
+    if proc is not None and proc.pid is not None:
+        out["child process"] = stat(f"/proc/{proc.pid}/stat")
+    return out
+
+
+def _minus(a: dict, b: dict) -> dict:
+    return {k: a[k] - b.get(k, 0.0) for k in a}
 
 
 def run(args) -> dict:
@@ -135,51 +162,62 @@ def run(args) -> dict:
     n = int(args.frames)
     _say(f"rendering 30 frames, 1920x1080, {args.robots} robots")
     cfg, camera, reference, frames = _scene(args.robots, args.seed, 30)
-    session = ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=args.fps), speed=float("inf"))
-    url = session.start()
+    sessions = {way: ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=args.fps, process=way == "process"),
+                                    speed=float("inf")) for way in ("thread", "process")}
+    urls = {way: s.start() for way, s in sessions.items()}
     driver = _browser()
-    page = None
     if driver is None:
         _say("no chromium/chromedriver: measuring the loop with the console but no viewer")
-    else:
-        driver.get(url)
-    off, on, pub = [], [], []
-    cpu = 0.0
+    lat = {"off": [], "thread": [], "process": []}
+    cpu = {k: [] for k in lat}
+    pub = {"thread": [], "process": []}
+    page = {way: {"delays": [], "drawn": 0} for way in pub}
+    used = {way: {} for way in pub}
     try:
-        for rnd in range(2):
-            _say(f"round {rnd + 1}/2: console off")
-            off += _run(cfg, camera, reference, frames, n, args.fps)[0]
-            _say(f"round {rnd + 1}/2: console on")
-            if driver is not None:
-                driver.execute_script("window.kbarena.delaysMs = []; window.kbarena.frames = 0;")
-            c0 = _console_cpu_s()
-            got, p = _run(cfg, camera, reference, frames, n, args.fps, session)
-            if driver is not None:
-                time.sleep(0.5)
-            cpu += _console_cpu_s() - c0
-            on += got
-            pub += p
-            if driver is not None:
-                d = driver.execute_script("return window.kbarena.delaysMs")
-                drawn = driver.execute_script("return window.kbarena.frames")
-                page = page or {"delays": [], "drawn": 0}
-                page["delays"] += d
-                page["drawn"] += drawn
+        for rnd in range(int(args.rounds)):
+            for way in ("off", "thread", "process"):
+                _say(f"round {rnd + 1}/{args.rounds}: console {way}")
+                session = sessions.get(way)
+                if session is not None and driver is not None:
+                    driver.get(urls[way])
+                    time.sleep(1.0)
+                    driver.execute_script("window.kbarena.delaysMs = []; window.kbarena.frames = 0;")
+                c0 = _console_cpu_s(session) if session else {}
+                got, p, c = _run(cfg, camera, reference, frames, n, args.fps, session)
+                lat[way] += got
+                cpu[way] += c
+                if session is None:
+                    continue
+                if driver is not None:
+                    time.sleep(0.5)
+                    page[way]["delays"] += driver.execute_script("return window.kbarena.delaysMs")
+                    page[way]["drawn"] += driver.execute_script("return window.kbarena.frames")
+                    driver.get("about:blank")
+                for k, v in _minus(_console_cpu_s(session), c0).items():
+                    used[way][k] = used[way].get(k, 0.0) + v
+                pub[way] += p
     finally:
         if driver is not None:
             driver.quit()
-        session.close()
-    s_off, s_on = _stats(off), _stats(on)
-    out = {"off": s_off, "on": s_on,
-           "p99_growth_ms": round(s_on["p99"] - s_off["p99"], 2),
-           "p50_growth_ms": round(s_on["p50"] - s_off["p50"], 2),
-           "page": None if page is None else {**_stats(page["delays"]), "frames_drawn": page["drawn"],
-                                              "frames_made": 2 * n},
-           "loop_thread_ms": _stats(pub),
-           "console_cpu_ms_per_frame": (round(1000 * cpu / page["drawn"], 2) if page and page["drawn"] else None),
-           "fps": args.fps, "robots": args.robots, "resolution": "1920x1080",
-           "viewer": "headless chromium" if driver is not None else None,
-           "goals": {"p99_growth_ms": 2, "page_ms": 150}, "machine": "shared: 2 cores, other jobs running"}
-    if page is not None and page["delays"]:
-        out["page"]["max"] = round(float(np.max(page["delays"])), 1)
+        for s in sessions.values():
+            s.close()
+    st = {k: {**_stats(v), "loop_cpu_ms": _stats(cpu[k])} for k, v in lat.items()}
+    out = {**st}
+    for way in ("thread", "process"):
+        d = page[way]
+        out[way].update({
+            "p99_growth_ms": round(st[way]["p99"] - st["off"]["p99"], 2),
+            "p50_growth_ms": round(st[way]["p50"] - st["off"]["p50"], 2),
+            "page": None if driver is None else {**_stats(d["delays"]), "frames_drawn": d["drawn"],
+                                                 "frames_made": int(args.rounds) * n,
+                                                 "max": round(float(np.max(d["delays"])), 1) if d["delays"] else None},
+            "loop_thread_ms": _stats(pub[way]),
+            "console_cpu_ms_per_frame": round(1000 * sum(used[way].values()) / d["drawn"], 2) if d["drawn"] else None,
+            # In the loop's process, the asyncio thread ("console") runs Python (holding the
+            # interpreter lock); the encoder and the relay spend theirs mostly in OpenCV and the pipe.
+            "cpu_ms_per_frame_by_thread": {k: round(1000 * v / d["drawn"], 2) for k, v in used[way].items()}
+            if d["drawn"] else None})
+    out.update({"fps": args.fps, "robots": args.robots, "resolution": "1920x1080", "rounds": int(args.rounds),
+                "viewer": "headless chromium" if driver is not None else None,
+                "goals": {"p99_growth_ms": 2, "page_ms": 150}, "machine": "shared: 2 cores, other jobs running"})
     return out

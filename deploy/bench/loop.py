@@ -21,12 +21,16 @@ leaving the controller (``to_command``) and to the backend applying it
   ``to_backend`` when the light node's ``SafeLight`` has handed it to the
   backend.
 - ``recorder`` (JPEG frames), ``recorder_raw`` (raw pixels) and
-  ``recorder_jpeg_async`` (JPEG encoded by the writer thread): 1920x1080
+  ``recorder_jpeg_async`` (JPEG encoded by the recorder's two encoder
+  threads; ``recorder_jpeg_async_1_encoder`` with one) and
+  ``recorder_mjpeg_camera`` (frames that come with their JPEG, as an MJPEG
+  camera's do: written as they came, nothing encoded): 1920x1080
   frames and states fed at 30 fps for ``--recorder-seconds``: frames
   dropped, the writer's largest backlog, the per-frame cost in the loop's
   thread (JPEG encode + decode, or nothing for raw), how long the writer
-  took to drain after the last frame (``drain_s``), and whether it kept up
-  (nothing dropped, fed in real time, drained within a second).
+  took to drain after the last frame (``drain_s``), whether it kept up
+  (nothing dropped, fed in real time, drained within a second), and the CPU
+  its threads used per frame (``cpu_ms_per_frame``: writer, encoders).
 """
 from __future__ import annotations
 
@@ -45,6 +49,8 @@ def add_arguments(parser):
     parser.add_argument("--fps", type=float, default=15.0, help="frame rate of the camera node's video")
     parser.add_argument("--recorder-seconds", type=float, default=5.0, help="seconds of 30 fps frames recorded")
     parser.add_argument("--no-nodes", action="store_true", help="skip the node processes")
+    parser.add_argument("--cases", default="in_process,nodes,recorder",
+                        help="comma-separated cases to run: in_process, nodes, recorder")
     parser.add_argument("--seed", type=int, default=0, help="twin and renderer seed")
 
 
@@ -267,14 +273,47 @@ def _toml(d, prefix="") -> str:
     return out
 
 
-def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg"):
+def _thread_cpu_s(prefix: str) -> dict:
+    """CPU seconds so far of this process's threads whose name starts with ``prefix``, by name (Linux /proc)."""
+    import os
+
+    tick = os.sysconf("SC_CLK_TCK")
+    out: dict = {}
+    for th in threading.enumerate():
+        if th.name.startswith(prefix) and th.native_id is not None:
+            try:
+                with open(f"/proc/self/task/{th.native_id}/stat") as fh:
+                    f = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            name = th.name.split("_")[0]
+            out[name] = out.get(name, 0.0) + (int(f[11]) + int(f[12])) / tick
+    return out
+
+
+def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg", encoders: int = 2, mjpeg: bool = False):
     from arena.messages import ArenaState
 
     from ..recorder import RunRecorder
 
+    from .. import foxglove_msgs as fm
+
     n = int(round(30 * seconds))
+    # An MJPEG camera's frames come with their JPEG (encoded here, before the clock starts).
+    jpegs = [fm.encode_jpeg(f, 90) for f in frames] if mjpeg else [None] * len(frames)
     tmp = tempfile.TemporaryDirectory(prefix="kbarena-bench-rec-")
-    rec = RunRecorder(Path(tmp.name) / "run.mcap", cfg, camera=camera, frames=mode)
+    rec = RunRecorder(Path(tmp.name) / "run.mcap", cfg, camera=camera, frames=mode, encoders=encoders)
+    cpu = {}
+
+    class _Watch(threading.Thread):
+        """Samples the recorder's threads' CPU until they end (the encoders end at close)."""
+
+        def run(self):
+            while rec._thread.is_alive():
+                cpu.update(_thread_cpu_s("mcap"))
+                time.sleep(0.05)
+    watch = _Watch(daemon=True)
+    watch.start()
     rng = np.random.default_rng(0)
     xy = rng.uniform(-0.5, 0.5, (100, 2))
     cost, late = [], 0
@@ -286,18 +325,23 @@ def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg"):
             time.sleep(wait)
         c0 = time.perf_counter()
         t = time.time()
-        rec.frame(frames[k % len(frames)], int(t * 1e9))
+        rec.frame(frames[k % len(frames)], int(t * 1e9), jpeg=jpegs[k % len(frames)])
         rec.state(ArenaState(t, k, np.arange(100), xy, np.zeros(100)))
         dt = time.perf_counter() - c0
         cost.append(dt * 1000)
         late += dt > 1 / 30.0
     t_fed = time.monotonic() - t0
     c0 = time.monotonic()
+    cpu.update(_thread_cpu_s("mcap"))
     rec.close()
     drain = time.monotonic() - c0
+    watch.join()
     size = (Path(tmp.name) / "run.mcap").stat().st_size
     tmp.cleanup()
-    return {"mode": mode, "fps": 30, "frames": n, "dropped": rec.dropped, "max_backlog": rec.max_backlog,
+    return {"mode": mode + (" (frames with their camera JPEG)" if mjpeg else ""), "fps": 30, "frames": n,
+            "dropped": rec.dropped, "max_backlog": rec.max_backlog,
+            "encoders": encoders if mode == "jpeg_async" else None,
+            "cpu_ms_per_frame": {k: round(1000 * v / n, 2) for k, v in cpu.items()},
             "frame_cost_ms": _stats(cost), "frames_over_33ms": int(late),
             "drain_s": round(drain, 2),
             "kept_up": rec.dropped == 0 and t_fed <= seconds + 0.5 and drain <= 1.0,
@@ -307,29 +351,43 @@ def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg"):
 def run(args) -> dict:
     # OpenCV keeps its default threads in every case, as the nodes do.
     n = int(args.frames)
+    cases = {c.strip() for c in args.cases.split(",") if c.strip()}
+    unknown = cases - {"in_process", "nodes", "recorder"}
+    if unknown:
+        from arena.errors import ArenaError
+        raise ArenaError(f"--cases: unknown case(s) {', '.join(sorted(unknown))}; choose in_process, nodes, recorder")
     _say(f"rendering {min(n, 30)} frames, 1920x1080, {args.robots} robots")
     cfg, camera, reference, frames = _scene(args.robots, args.seed, min(n, 30))
-    _say("in-process loop")
-    inproc, track = _in_process(cfg, camera, reference, frames, n, record=False)
-    _say("in-process loop with the recorder")
-    inproc_rec, _ = _in_process(cfg, camera, reference, frames, n, record=True)
-    out = {"in_process": {**inproc["to_command"], "to_command": inproc["to_command"],
-                          "to_backend": inproc["to_backend"]},
-           "in_process_recording": {"to_command": inproc_rec["to_command"], "to_backend": inproc_rec["to_backend"],
-                                    "dropped_frames": inproc_rec.get("recorder_dropped_frames")},
-           "tracker_ms": track, "robots": args.robots, "robots_seen": inproc["robots_seen_last"],
-           "resolution": "1920x1080"}
-    if not args.no_nodes:
+    out = {"robots": args.robots, "resolution": "1920x1080"}
+    if "in_process" in cases:
+        _say("in-process loop")
+        inproc, track = _in_process(cfg, camera, reference, frames, n, record=False)
+        _say("in-process loop with the recorder")
+        inproc_rec, _ = _in_process(cfg, camera, reference, frames, n, record=True)
+        out.update({"in_process": {**inproc["to_command"], "to_command": inproc["to_command"],
+                                   "to_backend": inproc["to_backend"]},
+                    "in_process_recording": {"to_command": inproc_rec["to_command"],
+                                             "to_backend": inproc_rec["to_backend"],
+                                             "dropped_frames": inproc_rec.get("recorder_dropped_frames")},
+                    "tracker_ms": track, "robots_seen": inproc["robots_seen_last"]})
+    if "nodes" in cases and not args.no_nodes:
         _say("nodes over zenoh on loopback")
         nodes = _nodes(cfg, camera, reference, frames, n, args.fps)
         out["nodes"] = {**nodes["to_command"], "to_command": nodes["to_command"], "to_backend": nodes["to_backend"],
                         "fps": nodes["fps"]}
-    _say(f"recorder: {args.recorder_seconds:g} s of 30 fps frames")
-    out["recorder"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg")
-    _say(f"recorder, raw frames: {args.recorder_seconds:g} s of 30 fps frames")
-    out["recorder_raw"] = _recorder(cfg, camera, frames, args.recorder_seconds, "raw")
-    _say(f"recorder, JPEG in the writer thread: {args.recorder_seconds:g} s of 30 fps frames")
-    out["recorder_jpeg_async"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg_async")
+    if "recorder" in cases:
+        _say(f"recorder: {args.recorder_seconds:g} s of 30 fps frames")
+        out["recorder"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg")
+        _say(f"recorder, raw frames: {args.recorder_seconds:g} s of 30 fps frames")
+        out["recorder_raw"] = _recorder(cfg, camera, frames, args.recorder_seconds, "raw")
+        _say(f"recorder, JPEG in the recorder's encoder threads: {args.recorder_seconds:g} s of 30 fps frames")
+        out["recorder_jpeg_async"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg_async")
+        _say(f"recorder, an MJPEG camera's frames: {args.recorder_seconds:g} s of 30 fps frames")
+        out["recorder_mjpeg_camera"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg_async",
+                                                 mjpeg=True)
+        _say(f"recorder, JPEG in one encoder thread: {args.recorder_seconds:g} s of 30 fps frames")
+        out["recorder_jpeg_async_1_encoder"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg_async",
+                                                         encoders=1)
     out["goals"] = {"in_process_p99_ms": 20, "nodes_p99_ms": 30}
     out["machine"] = "shared: 2 cores, other jobs running"
     return out

@@ -59,6 +59,9 @@ class Snapshot:
     jpeg : bytes or None
         The JPEG ``frame`` was decoded from, when the camera delivered one: the
         console scales it down while decoding instead of resizing the pixels.
+    frame_scale : float
+        Pixels of ``frame`` per camera pixel (below 1 for a frame already
+        scaled down on its way to the console).
     """
     frame: np.ndarray | None
     capture_wall: float
@@ -69,6 +72,7 @@ class Snapshot:
     status: LightStatus | None = None
     info: dict = field(default_factory=dict)
     jpeg: bytes | None = None
+    frame_scale: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 from aiohttp import WSMsgType, web
 
 from arena.config import ArenaConfig
@@ -34,7 +35,7 @@ from arena.models import CameraModel
 
 from .calibration import calibration_files
 from .hub import ACTIONS, ConsoleHub
-from .views import encode_frame, pixel_to_table, snapshot_view
+from .views import decode_reduced, encode_frame, pixel_to_table, snapshot_view
 
 log = logging.getLogger("kbarena.console")
 
@@ -57,6 +58,8 @@ class ConsoleConfig:
     image_width : width in pixels of the image sent (the camera frame is scaled down to it)
     jpeg_quality : 1-100
     tls_cert, tls_key : serve HTTPS; with ``tls_client_ca`` a client certificate signed by it is required
+    process : serve from a child process (:mod:`deploy.console.process`), so the console's own
+        Python work never holds the loop's interpreter lock; false serves from a thread of the loop's process
     """
     host: str = "127.0.0.1"
     port: int = 8470
@@ -67,6 +70,7 @@ class ConsoleConfig:
     tls_cert: str | None = None
     tls_key: str | None = None
     tls_client_ca: str | None = None
+    process: bool = True
 
     @classmethod
     def from_config(cls, cfg: ArenaConfig, **overrides) -> "ConsoleConfig":
@@ -90,7 +94,8 @@ class ConsoleConfig:
                 fps=s.float("fps", cls.fps, min=0.5, max=120.0),
                 image_width=s.int("image_width", cls.image_width, min=160, max=4096),
                 jpeg_quality=s.int("jpeg_quality", cls.jpeg_quality, min=1, max=100),
-                tls_cert=path("tls_cert"), tls_key=path("tls_key"), tls_client_ca=path("tls_client_ca"))
+                tls_cert=path("tls_cert"), tls_key=path("tls_key"), tls_client_ca=path("tls_client_ca"),
+                process=s.bool("process", cls.process))
         s.finish()
         kw = {k: v for k, v in overrides.items() if v is not None}
         return cls(**{**c.__dict__, **kw})
@@ -125,18 +130,29 @@ class _Viewer:
         self.ready.set()
 
 
+def check_access(cfg: ArenaConfig, conf: ConsoleConfig) -> None:
+    """Refuse a ``[console]`` that would let strangers on the network steer the light.
+
+    Raises
+    ------
+    ConfigError
+        naming the ``console.*`` key.
+    """
+    if not _is_loopback(conf.host) and not conf.token and not conf.tls_client_ca:
+        raise ConfigError(cfg.file, "console.host",
+                          f"listening on {conf.host} (not loopback) needs console.token, console.token_file "
+                          "or console.tls_client_ca, so that strangers on the network cannot steer the light")
+    if bool(conf.tls_cert) != bool(conf.tls_key):
+        raise ConfigError(cfg.file, "console.tls_cert", "tls_cert and tls_key go together")
+    if conf.tls_client_ca and not conf.tls_cert:
+        raise ConfigError(cfg.file, "console.tls_client_ca", "client certificates need tls_cert and tls_key")
+
+
 class ConsoleServer:
     """Serve the console for a running loop; :meth:`start` returns once it listens."""
 
     def __init__(self, hub: ConsoleHub, cfg: ArenaConfig, camera: CameraModel, conf: ConsoleConfig):
-        if not _is_loopback(conf.host) and not conf.token and not conf.tls_client_ca:
-            raise ConfigError(cfg.file, "console.host",
-                              f"listening on {conf.host} (not loopback) needs console.token, console.token_file "
-                              "or console.tls_client_ca, so that strangers on the network cannot steer the light")
-        if bool(conf.tls_cert) != bool(conf.tls_key):
-            raise ConfigError(cfg.file, "console.tls_cert", "tls_cert and tls_key go together")
-        if conf.tls_client_ca and not conf.tls_cert:
-            raise ConfigError(cfg.file, "console.tls_client_ca", "client certificates need tls_cert and tls_key")
+        check_access(cfg, conf)
         self.hub, self.cfg, self.cam, self.conf = hub, cfg, camera, conf
         self.port: int | None = None
         self._thread: threading.Thread | None = None
@@ -412,9 +428,17 @@ class ConsoleServer:
 
     def _image(self, snap):
         """The JPEG a viewer gets and its scale (image px per camera px); on the image thread."""
+        width, quality = self.conf.image_width, self.conf.jpeg_quality
+        if snap.jpeg is not None:
+            full = snap.frame.shape[1] if isinstance(snap.frame, np.ndarray) else self.cam.width
+            if full <= width:
+                return snap.jpeg, 1.0  # the camera's own JPEG is small enough: sent as it came
+            img = decode_reduced(snap.jpeg, full, width)
+            if img is not None:
+                jpeg, scale = encode_frame(img, width, quality)
+                return jpeg, scale * img.shape[1] / full
         frame = snap.frame() if callable(snap.frame) else snap.frame
-        if frame is not None and snap.jpeg is not None and frame.shape[1] <= self.conf.image_width:
-            return snap.jpeg, 1.0  # the camera's own JPEG is small enough: sent as it came
         if frame is not None:
-            return encode_frame(frame, self.conf.image_width, self.conf.jpeg_quality)
-        return None, min(1.0, self.conf.image_width / self.cam.width)
+            jpeg, scale = encode_frame(frame, width, quality)
+            return jpeg, scale * snap.frame_scale
+        return None, min(1.0, width / self.cam.width)

@@ -41,7 +41,12 @@ class ConsoleSession:
         self.cfg = cfg
         self.hub = hub or ConsoleHub(estop_handler=estop)
         self.conf = conf or ConsoleConfig.from_config(cfg)
-        self.server = ConsoleServer(self.hub, cfg, camera, self.conf)
+        if self.conf.process:
+            from .process import ServerProcess
+
+            self.server = ServerProcess(self.hub, cfg, camera, self.conf)
+        else:
+            self.server = ConsoleServer(self.hub, cfg, camera, self.conf)
         self.speed = speed
         self.wait_for_start = False
         self.light = None

@@ -40,6 +40,26 @@ def encode_frame(frame: np.ndarray, width: int, quality: int = 80) -> tuple[byte
     return buf.tobytes(), scale
 
 
+_REDUCED = {2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
+def decode_reduced(jpeg: bytes, full_width: int, width: int) -> np.ndarray | None:
+    """A camera JPEG decoded at 1/2, 1/4 or 1/8 of its size, the smallest still
+    at least ``width`` pixels across (libjpeg skips the detail it would throw
+    away: a fraction of a full decode, and no resize); None if undecodable.
+
+    Parameters
+    ----------
+    full_width : int
+        The JPEG's width, px.
+    width : int
+        Width wanted, px.
+    """
+    k = next((k for k in (8, 4, 2) if full_width / k >= width), 1)
+    buf = np.frombuffer(jpeg, np.uint8)
+    return cv2.imdecode(buf, _REDUCED[k] if k > 1 else cv2.IMREAD_COLOR)
+
+
 def snapshot_view(snap: Snapshot, cfg: ArenaConfig, cam: CameraModel, scale: float) -> dict:
     """JSON for one snapshot: the state panel's figures and the overlay in image pixels.
 

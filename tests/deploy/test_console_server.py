@@ -57,6 +57,19 @@ def server(cfg):
     srv.stop()
 
 
+@pytest.fixture(params=["thread", "process"])
+def any_server(cfg, request):
+    """The server in a thread of this process, and in a child process fed from this one's hub."""
+    from deploy.console.process import ServerProcess
+
+    hub = ConsoleHub()
+    cls = ServerProcess if request.param == "process" else ConsoleServer
+    srv = cls(hub, cfg, camera_model(cfg), ConsoleConfig(port=0, fps=60))
+    srv.start()
+    yield hub, srv
+    srv.stop()
+
+
 class _Light:
     def __init__(self):
         self.calls = []
@@ -153,9 +166,9 @@ def test_token_is_required_when_configured(cfg):
         srv.stop()
 
 
-def test_a_viewer_that_does_not_ack_gets_no_queue(server):
+def test_a_viewer_that_does_not_ack_gets_no_queue(any_server):
     """Frames go only to viewers that drew the last one: a stalled viewer holds one frame, not a backlog."""
-    hub, srv = server
+    hub, srv = any_server
 
     async def run():
         async with aiohttp.ClientSession() as s:
@@ -193,11 +206,12 @@ def test_a_viewer_that_does_not_ack_gets_no_queue(server):
     assert len(f["parts"]) == 1 and len(f["goals"]) == 1 and f["target"] is not None
 
 
-def test_a_twin_frame_is_drawn_only_for_a_viewer_ready_to_take_it(server):
+def test_a_twin_frame_is_drawn_only_for_a_viewer_ready_to_take_it(any_server):
     """A frame the loop hands over as "draw this scene" is drawn on the
-    console's thread, once per frame a viewer takes: none without a viewer,
-    none for a viewer that has not drawn the last one."""
-    hub, srv = server
+    console's thread (in a child process's case, the relay thread here), once
+    per frame a viewer takes: none without a viewer, none for a viewer that
+    has not drawn the last one."""
+    hub, srv = any_server
     drawn = []
 
     def render(i):
@@ -232,6 +246,55 @@ def test_a_twin_frame_is_drawn_only_for_a_viewer_ready_to_take_it(server):
 
     got = asyncio.run(run())
     assert [g["seq"] for g in got] == [4, 14] and drawn == [4, 14]
+
+
+def test_the_console_process_sends_nothing_without_a_viewer_and_its_death_leaves_the_loop(cfg):
+    """In a child process: no viewer, nothing leaves the loop's process; a
+    viewer gets the frame scaled as the page draws it and its e-stop reaches
+    the loop's light; killed, the console leaves the loop's side publishing."""
+    import os
+    import signal
+
+    from deploy.console.process import ServerProcess
+
+    light = _Light()
+    hub = ConsoleHub(estop_handler=light.estop)
+    srv = ServerProcess(hub, cfg, camera_model(cfg), ConsoleConfig(port=0, fps=60))
+    srv.start()
+    try:
+        for i in range(5):
+            hub.publish(_snap(i))
+        time.sleep(0.3)
+        assert srv.sent == 0
+
+        async def run():
+            async with aiohttp.ClientSession() as s, s.ws_connect(srv.url + "ws") as ws:
+                assert json.loads((await ws.receive(timeout=10)).data)["type"] == "hello"
+                frame = json.loads((await ws.receive(timeout=10)).data)
+                jpeg = (await ws.receive(timeout=10)).data
+                await ws.send_str('{"type":"control","action":"estop","operator":"ada"}')
+                while True:
+                    m = json.loads((await ws.receive(timeout=10)).data)
+                    if m["type"] == "answer":
+                        return frame, jpeg, m
+
+        frame, jpeg, answer = asyncio.run(run())
+        import cv2
+
+        img = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+        assert frame["seq"] == 4 and frame["image"] == {"width": 960, "height": 540} and img.shape == (540, 960, 3)
+        # The overlay is in the page's pixels: the robot at the table centre sits near the image centre.
+        assert abs(frame["robots"][0][0] - 480) < 20 and abs(frame["robots"][0][1] - 270) < 20
+        assert answer["ok"] and light.calls and light.calls[0][0] is True and "ada" in light.calls[0][1]
+        assert srv.sent == 1
+        os.kill(srv._proc.pid, signal.SIGKILL)
+        srv._proc.wait(10)
+        for i in range(5, 10):
+            hub.publish(_snap(i))
+        srv._thread.join(5)
+        assert not srv.alive and not srv._thread.is_alive()
+    finally:
+        srv.stop()
 
 
 def test_bad_messages_are_answered_not_fatal(server):

@@ -282,3 +282,82 @@ def test_a_writer_that_falls_behind_drops_raw_frames_instead_of_eating_memory(tm
     rec.close()
     got = validate_mcap(tmp_path / "f.mcap")["/camera/image"]
     assert got + rec.dropped == 20 and rec.dropped >= 1 and got >= 2 and rec._held_bytes == 0
+
+
+def test_frames_encoded_side_by_side_are_written_in_order(tmp_path):
+    from arena.config import ArenaConfig
+    from deploy.recorder import RunRecorder
+    from deploy.runfile import McapFrameSource
+
+    frames = [np.full((120, 160, 3), 10 + 20 * k, np.uint8) for k in range(12)]
+    rec = RunRecorder(tmp_path / "f.mcap", ArenaConfig(), frames="jpeg_async", encoders=3)
+    for k, f in enumerate(frames):
+        rec.frame(f, k * 33_000_000)
+    rec.close()
+    back = list(McapFrameSource(tmp_path / "f.mcap", check_frozen=False))
+    assert [round(float(b.image.mean())) for b in back] == [10 + 20 * k for k in range(12)]
+    assert [b.stamp for b in back] == sorted(b.stamp for b in back) and rec.dropped == 0
+
+
+def test_robot_annotations_built_as_bytes_equal_those_built_one_by_one():
+    """The scene's robot cylinders and the image's robot circles come from
+    tiled wire bytes (no Python step per robot); they parse to the very
+    messages made one by one, a robot at x = 0 included."""
+    from foxglove_schemas_protobuf.CircleAnnotation_pb2 import CircleAnnotation
+    from foxglove_schemas_protobuf.Point2_pb2 import Point2
+
+    from arena.config import config_from_dict
+    from deploy import foxglove_msgs as fm
+    from vision.config import camera_model
+
+    cfg = config_from_dict({"robots": {"count": 40}, "camera": {"width": 640, "height": 480}})
+    cam = camera_model(cfg)
+    xy = np.random.default_rng(3).uniform(-0.4, 0.4, (40, 2))
+    xy[5] = 0.0
+    st = ArenaState(12.5, 7, np.arange(40), xy, np.zeros(40))
+    ann = fm.Annotator(cfg, cam)
+    assert list(ann.scene(12.5, st).entities[0].cylinders) == [fm._robot_cylinder(x, y) for x, y in xy]
+    px = cam.project(np.c_[xy, np.full(40, fm.ROBOT_HEIGHT)])
+    d = 2 * ann._radius_px(fm.ROBOT_DIAMETER / 2)
+    want = [CircleAnnotation(timestamp=fm.stamp(12.5), position=Point2(x=float(u), y=float(v)), diameter=d,
+                             thickness=2.0, fill_color=fm.CLEAR, outline_color=fm.ROBOT) for u, v in px]
+    assert list(ann.image(12.5, st).circles) == want
+
+
+def test_an_mjpeg_camera_hands_out_its_buffers_as_they_came(tmp_path):
+    """``MjpegCameraSource`` through OpenCV's FFmpeg backend on a Motion-JPEG
+    file (no camera here): its grab thread keeps the newest buffer as bytes,
+    each frame carries the very JPEG the file holds and is its decoding, and
+    the recorder writes those bytes. (With a V4L2 camera the same class turns
+    off ``CAP_PROP_CONVERT_RGB`` instead; that line needs a device.)"""
+    import cv2
+
+    from arena.config import ArenaConfig
+    from deploy.frames import MjpegCameraSource, MjpegFileSource, decode_jpeg
+    from deploy.recorder import RunRecorder
+    from deploy.runfile import McapFrameSource
+    from vision.sources import SourceError
+
+    path = tmp_path / "cam.avi"
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, (160, 120))
+    rng = np.random.default_rng(0)
+    for k in range(60):
+        wr.write(np.clip(rng.normal(60 + 2 * k, 20, (120, 160, 3)), 0, 255).astype(np.uint8))
+    wr.release()
+    packets = [f.jpeg for f in MjpegFileSource(path)]
+    src = MjpegCameraSource(str(path), backend=cv2.CAP_FFMPEG, check_frozen=False)
+    rec = RunRecorder(tmp_path / "cam.mcap", ArenaConfig(), frames="jpeg_async")
+    got = []
+    while not src.ended:
+        f = src.read(2.0)
+        if f is not None:
+            got.append(f)
+            assert rec.frame(f.image, len(got) * 33_000_000, jpeg=f.jpeg) is f.image
+    src.close()
+    rec.close()
+    assert got and all(f.jpeg in packets for f in got)
+    assert all(np.array_equal(decode_jpeg(f.jpeg), f.image) for f in got)
+    back = list(McapFrameSource(tmp_path / "cam.mcap", check_frozen=False))
+    assert [b.jpeg for b in back] == [f.jpeg for f in got] and rec.frames_encoded_after == 0
+    with pytest.raises(SourceError, match="cannot open"):
+        MjpegCameraSource(str(tmp_path / "no-such-camera"), backend=cv2.CAP_FFMPEG)
