@@ -190,7 +190,8 @@ def run_console(args) -> int:
     from vision.config import camera_model
 
     cfg, zc, topics = _setup(args)
-    conf = ConsoleConfig.from_config(cfg, host=args.host, port=args.port, token=args.token)
+    # This process runs no loop: the server's thread is all there is to it.
+    conf = ConsoleConfig.from_config(cfg, host=args.host, port=args.port, token=args.token, process=False)
 
     def body(session, stop):
         pub = session.declare_publisher(control_topic(topics))
