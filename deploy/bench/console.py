@@ -162,9 +162,6 @@ def run(args) -> dict:
     n = int(args.frames)
     _say(f"rendering 30 frames, 1920x1080, {args.robots} robots")
     cfg, camera, reference, frames = _scene(args.robots, args.seed, 30)
-    sessions = {way: ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=args.fps, process=way == "process"),
-                                    speed=float("inf")) for way in ("thread", "process")}
-    urls = {way: s.start() for way, s in sessions.items()}
     driver = _browser()
     if driver is None:
         _say("no chromium/chromedriver: measuring the loop with the console but no viewer")
@@ -177,9 +174,15 @@ def run(args) -> dict:
         for rnd in range(int(args.rounds)):
             for way in ("off", "thread", "process"):
                 _say(f"round {rnd + 1}/{args.rounds}: console {way}")
-                session = sessions.get(way)
+                # One console at a time, so each case's threads are its own.
+                session = None
+                if way != "off":
+                    session = ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=args.fps,
+                                                                              process=way == "process"),
+                                             speed=float("inf"))
+                    url = session.start()
                 if session is not None and driver is not None:
-                    driver.get(urls[way])
+                    driver.get(url)
                     time.sleep(1.0)
                     driver.execute_script("window.kbarena.delaysMs = []; window.kbarena.frames = 0;")
                 c0 = _console_cpu_s(session) if session else {}
@@ -196,11 +199,10 @@ def run(args) -> dict:
                 for k, v in _minus(_console_cpu_s(session), c0).items():
                     used[way][k] = used[way].get(k, 0.0) + v
                 pub[way] += p
+                session.close()
     finally:
         if driver is not None:
             driver.quit()
-        for s in sessions.values():
-            s.close()
     st = {k: {**_stats(v), "loop_cpu_ms": _stats(cpu[k])} for k, v in lat.items()}
     out = {**st}
     for way in ("thread", "process"):

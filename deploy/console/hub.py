@@ -84,6 +84,10 @@ class Control:
 
 
 class ConsoleHub:
+    #: Whether the server may wait for ``publish`` to wake it (a hub fed off
+    #: the loop's thread); the loop's own hub is polled instead.
+    wakes = False
+
     def __init__(self, estop_handler: Callable[[bool, str], Any] | None = None, events: int = 200):
         self._lock = threading.Lock()
         self._snap: Snapshot | None = None

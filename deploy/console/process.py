@@ -6,9 +6,10 @@ the tracker, which gives the lock up around each OpenCV call, waits to get it
 back: the loop pays for the console's work even on an idle core.
 :class:`ServerProcess` has the face of :class:`~deploy.console.server.ConsoleServer`
 (``start``, ``stop``, ``url``, ``port``, ``cfg``) and runs that very server in
-a spawned child. What stays in the loop's process is a relay thread that
-sleeps in a pipe and, only while a viewer waits for a frame, looks for a new
-snapshot every :data:`~deploy.console.server.POLL_S` and sends it: the
+a child interpreter. What stays in the loop's process is a relay thread that
+sleeps in a pipe and, only while a viewer waits for a frame, is woken by the
+loop's next publish (one byte down a pipe, once per frame shipped: polling
+every few ms cost more CPU than the frames) and sends the newest snapshot: the
 snapshot's table-frame data pickled down the pipe, and its image -- the
 camera's own JPEG when there is one (decoded in the child at the size it is
 shown), else the raw pixels scaled to the width shown straight into shared
@@ -44,7 +45,7 @@ from arena.config import ArenaConfig
 from arena.models import CameraModel
 
 from .hub import ConsoleHub, Snapshot
-from .server import POLL_S, ConsoleConfig, ConsoleError, check_access
+from .server import ConsoleConfig, ConsoleError, check_access
 
 log = logging.getLogger("kbarena.console")
 
@@ -156,26 +157,51 @@ class ServerProcess:
 
     # -- the relay thread (loop's process) ----------------------------------------
     def _relay(self) -> None:
+        import os
+        from multiprocessing.connection import wait
+
+        wake_r, wake_w = os.pipe()
+        os.set_blocking(wake_w, False)
+        armed = threading.Event()
+
+        def on_publish():
+            # In the loop's thread, per step: a flag test, and one byte down a
+            # pipe only when the child waits for a frame -- the relay wakes
+            # once per frame it ships, never polls.
+            if armed.is_set():
+                armed.clear()
+                try:
+                    os.write(wake_w, b"\0")
+                except BlockingIOError:
+                    pass
+        self.hub.add_listener(on_publish)
         want = False
         last = None
         try:
             while not self._closing.is_set():
-                # Asleep in the pipe until the child asks; polling the hub only
-                # while a viewer waits (the loop's publish never wakes this thread).
-                if self._conn.poll(POLL_S if want else 0.25):
+                for ready in wait([self._conn, wake_r], 0.25):
+                    if ready is wake_r:
+                        os.read(wake_r, 64)
+                        continue
                     msg = self._conn.recv()
                     if msg[0] == "want":
                         want = True
                     elif msg[0] == "control":
                         self._control(*msg[1:])
                 if want:
+                    armed.set()  # before looking, so a publish in between still wakes us
                     version, snap = self.hub.latest()
                     if snap is not None and version != last:
+                        armed.clear()
                         self._ship(version, snap)
                         last, want = version, False
         except (EOFError, OSError) as e:
             if not self._closing.is_set():
                 log.error("console process ended (%s); the loop runs on without its console", e)
+        finally:
+            self.hub.remove_listener(on_publish)
+            os.close(wake_r)
+            os.close(wake_w)
 
     def _control(self, cid: int, action: str, who: str, args: dict) -> None:
         try:
@@ -228,6 +254,8 @@ class _ChildHub(ConsoleHub):
     """The server's hub in the child: snapshots arrive from the loop's process
     when asked for; controls leave for it and wait for its answer."""
 
+    wakes = True  # no loop in this process: the reader thread wakes the server
+
     def __init__(self, conn):
         super().__init__()
         self._conn = conn
@@ -259,7 +287,7 @@ class _ChildHub(ConsoleHub):
         # one: that is when the loop's process is asked, never ahead of time
         # (a frame fetched early would be older than the newest when drawn).
         with self._lock:
-            ask = self._version == self._returned and not self._asked
+            ask = (self._snap is None or self._version == self._returned) and not self._asked
             self._asked = self._asked or ask
             self._returned = self._version
             out = self._version, self._snap
@@ -299,6 +327,9 @@ class _ChildHub(ConsoleHub):
                 self.events = collections.deque(events, maxlen=self.events.maxlen)
                 with self._lock:
                     self._snap, self._version, self._asked = snap, version, False
+                    listeners = tuple(self._listeners)
+                for wake in listeners:
+                    wake()
             elif kind == "answer":
                 with self._answered:
                     self._answers[msg[1]] = (msg[2], msg[3])

@@ -230,6 +230,9 @@ class ConsoleServer:
         app.router.add_get("/api/calibration", self._calibration)
         app.router.add_get("/api/calibration/{index}/report.png", self._calibration_report)
         app.router.add_get("/ws", self._ws)
+        if self.hub.wakes:  # a hub outside the loop's thread (the console process's) says when a snapshot came
+            loop = asyncio.get_running_loop()
+            self.hub.add_listener(lambda: loop.call_soon_threadsafe(self._wake.set))
         runner = web.AppRunner(app, access_log=None)
         await runner.setup()
         site = web.TCPSite(runner, self.conf.host, self.conf.port, ssl_context=self._ssl())
@@ -372,14 +375,14 @@ class ConsoleServer:
         last_sent: dict[_Viewer, int] = {}
         next_t = 0.0
         while True:
-            if any(v.ready.is_set() for v in self.viewers):
+            if any(v.ready.is_set() for v in self.viewers) and not self.hub.wakes:
                 # Someone waits for a frame: look for a new snapshot every few
                 # ms. The loop's publish never wakes this thread itself: a
                 # wake-up from the loop's thread hands the interpreter lock
                 # over in the middle of its step and costs it milliseconds.
                 await asyncio.sleep(POLL_S)
             else:
-                await self._wake.wait()  # a viewer's ack or arrival
+                await self._wake.wait()  # a viewer's ack or arrival, or a hub that wakes us
             self._wake.clear()
             now = time.monotonic()
             if now < next_t:
