@@ -7,9 +7,9 @@ back: the loop pays for the console's work even on an idle core.
 :class:`ServerProcess` has the face of :class:`~deploy.console.server.ConsoleServer`
 (``start``, ``stop``, ``url``, ``port``, ``cfg``) and runs that very server in
 a child interpreter. What stays in the loop's process is a relay thread that
-sleeps in a pipe and, only while a viewer waits for a frame, is woken by the
-loop's next publish (one byte down a pipe, once per frame shipped: polling
-every few ms cost more CPU than the frames) and sends the newest snapshot: the
+sleeps in a pipe and, only while a viewer waits for a frame, looks for a new
+snapshot every :data:`~deploy.console.server.POLL_S` and sends it (the loop's
+publish never wakes it: see :meth:`ServerProcess._relay`): the
 snapshot's table-frame data pickled down the pipe, and its image -- the
 camera's own JPEG when there is one (decoded in the child at the size it is
 shown), else the raw pixels scaled to the width shown straight into shared
@@ -45,7 +45,7 @@ from arena.config import ArenaConfig
 from arena.models import CameraModel
 
 from .hub import ConsoleHub, Snapshot
-from .server import ConsoleConfig, ConsoleError, check_access
+from .server import POLL_S, ConsoleConfig, ConsoleError, check_access
 
 log = logging.getLogger("kbarena.console")
 
@@ -157,51 +157,30 @@ class ServerProcess:
 
     # -- the relay thread (loop's process) ----------------------------------------
     def _relay(self) -> None:
-        import os
-        from multiprocessing.connection import wait
-
-        wake_r, wake_w = os.pipe()
-        os.set_blocking(wake_w, False)
-        armed = threading.Event()
-
-        def on_publish():
-            # In the loop's thread, per step: a flag test, and one byte down a
-            # pipe only when the child waits for a frame -- the relay wakes
-            # once per frame it ships, never polls.
-            if armed.is_set():
-                armed.clear()
-                try:
-                    os.write(wake_w, b"\0")
-                except BlockingIOError:
-                    pass
-        self.hub.add_listener(on_publish)
         want = False
         last = None
         try:
             while not self._closing.is_set():
-                for ready in wait([self._conn, wake_r], 0.25):
-                    if ready is wake_r:
-                        os.read(wake_r, 64)
-                        continue
+                # Asleep in the pipe until the child asks; then looking for a
+                # new snapshot every POLL_S until one comes. The loop's publish
+                # never wakes this thread: a byte down a pipe from the loop's
+                # thread let go of the interpreter lock there and handed it to
+                # this thread mid-step -- 13 ms of the loop's thread a publish
+                # at the median in `kbarena bench console`, against 0.05 ms so.
+                if self._conn.poll(POLL_S if want else 0.25):
                     msg = self._conn.recv()
                     if msg[0] == "want":
                         want = True
                     elif msg[0] == "control":
                         self._control(*msg[1:])
                 if want:
-                    armed.set()  # before looking, so a publish in between still wakes us
                     version, snap = self.hub.latest()
                     if snap is not None and version != last:
-                        armed.clear()
                         self._ship(version, snap)
                         last, want = version, False
         except (EOFError, OSError) as e:
             if not self._closing.is_set():
                 log.error("console process ended (%s); the loop runs on without its console", e)
-        finally:
-            self.hub.remove_listener(on_publish)
-            os.close(wake_r)
-            os.close(wake_w)
 
     def _control(self, cid: int, action: str, who: str, args: dict) -> None:
         try:
