@@ -3,8 +3,8 @@
 The in-process loop (tracker -> baseline -> SafeLight -> backend) on the twin's
 1920x1080 frames with 100 robots, fed at the camera's rate (``--fps``), run
 in turn without the console, with the console served from a thread of the
-loop's process (``[console] process = false``) and with it served from a
-child process (``process = true``, the default; :mod:`deploy.console.process`),
+loop's process (``[console] process = false``, the default) and with it served from a
+child process (``process = true``; :mod:`deploy.console.process`),
 a real headless Chromium (Debian's chromium + chromedriver) watching it:
 
 - ``off`` / ``thread`` / ``process``: capture -> command latency, ms, p50 and
