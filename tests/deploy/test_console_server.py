@@ -391,8 +391,16 @@ def test_console_on_the_table_loop_with_a_recorded_video(tmp_path):
             async with aiohttp.ClientSession() as s:
                 async with s.ws_connect(session.server.url + "ws") as ws:
                     frames, estopped = [], False
-                    while len(frames) < 12:
-                        msg = await ws.receive(timeout=20)
+                    end = time.monotonic() + 120
+                    while len(frames) < 12 and time.monotonic() < end:
+                        # Short waits: the server's pings would restart a long one for ever, and a
+                        # starved viewer may see fewer frames than the loop made before it ends.
+                        try:
+                            msg = await ws.receive(timeout=2)
+                        except asyncio.TimeoutError:
+                            if th.is_alive():
+                                continue
+                            break
                         if msg.type == aiohttp.WSMsgType.TEXT:
                             m = json.loads(msg.data)
                             if m["type"] == "frame":
@@ -411,6 +419,7 @@ def test_console_on_the_table_loop_with_a_recorded_video(tmp_path):
         session.close()
     assert not th.is_alive()
     assert out["errors"] == 0 and out["steps"] >= 12
+    assert len(frames) >= 7  # the e-stop went with the 6th frame's ack
     assert max(f["robots_seen"] for f in frames) >= 6
     assert frames[0]["image"]["width"] == 560 and frames[0]["controller"] == "baseline"
     assert frames[-1]["light_status"]["state"] == "estop"
