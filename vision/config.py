@@ -46,7 +46,7 @@ class RobotDetectConfig:
     rays: int = 32
     led: bool = True
     led_min: float = 40.0
-    led_offset: float = 0.76     # LED distance from the centre in robot radii
+    led_offset: float = 0.85     # LED distance from the centre in robot radii (real robots: 0.84-0.92)
     # The image robots are found in: "grey" (luminance) or "max" (the
     # brightest channel, where only black things are dark: for footage with
     # coloured ink, overlays or saturated coloured light on the board).
@@ -55,7 +55,9 @@ class RobotDetectConfig:
     # the full search runs on a band of the image that sweeps it every
     # ``sweep_frames`` frames (plus windows around robots not confirmed in
     # place and lost ones); off: the whole image is searched every frame.
-    incremental: bool = True
+    # Off by default: on packed clusters the full search centres robots
+    # better (dense rms 1.6 mm against 2.1), though it loses more of them.
+    incremental: bool = False
     sweep_frames: int = 8
 
 
