@@ -46,7 +46,7 @@ FACE_BEHIND = 0.5
 # With the one-way walk, beyond the reselect radius a face counts as closing
 # the position error when its push has at least this cosine with the error
 # (1: only the face that closes it best).
-FACE_CLOSING_COS = 1.0
+FACE_CLOSING_COS = 0.3
 # Hysteresis of the choice of policy by w_des.
 W_HYSTERESIS = 0.0
 # Within this many position tolerances of the goal, a heading still out of

@@ -35,6 +35,14 @@ def test_shipped_w1_policy_turns_the_square_on_seed_0():
     assert row["dtheta_deg"] > 80.0 and np.hypot(row["dx_m"], row["dy_m"]) < 0.03, row
 
 
+def test_shipped_phototaxis_w1_policy_turns_the_square_on_seed_17():
+    task = PushTask(distance=0.0, tolerance=0.03, time_limit=400.0, theta_deg=90.0, angle_tolerance_deg=10.0)
+    row = push_episode("policy", (str(POLICIES / "square_w1_phototaxis.npz"),), "phototaxis", 17, task)
+    # The slower, spread phototaxis swarm turns the part by walking round it one way only.
+    assert row["success"] and row["time_s"] <= 320.0, row
+    assert row["dtheta_deg"] > 80.0 and np.hypot(row["dx_m"], row["dy_m"]) < 0.03, row
+
+
 def test_training_config_reproduces_the_shipped_policy_on_a_short_run(tmp_path):
     """The shipped w = 0 config, cut to a tiny schedule, gives a policy that pushes like the shipped one."""
     cfg = load_train_config(CONFIGS / "train_w0.toml")
