@@ -321,7 +321,7 @@ def edge_points(sample, uv: np.ndarray, radius: np.ndarray, rays: int):
 
 
 def refine_centres(sample, uv: np.ndarray, radius: np.ndarray, rays: int = 32, min_rays: int = 6,
-                   iters: int = 2):
+                   iters: int = 2, skip: np.ndarray | None = None):
     """Sub-pixel centres from the outer edge. Returns (uv, fitted, radius_fit,
     inliers): inliers the fraction of rays whose edge lies on the fitted circle."""
     n = len(uv)
@@ -337,6 +337,8 @@ def refine_centres(sample, uv: np.ndarray, radius: np.ndarray, rays: int = 32, m
         q = (3 * h.shape[1]) // 4
         hmax = np.partition(h, q, axis=1)[:, q:q + 1]
         valid = h > 0.35 * hmax
+        if skip is not None:
+            valid &= ~skip
         r0 = radius.astype(np.float64)
         # Iteratively reweighted: rays whose step is an LED's glow, a clip or
         # a neighbour drop out as the tolerance tightens.
@@ -604,6 +606,25 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
     return uv, s, fitted, rad, rfit, con
 
 
+def led_rays(colour, uv: np.ndarray, radius: np.ndarray, p: RobotDetectorParams,
+             half_width: float = 0.6) -> np.ndarray | None:
+    """(N, rays) rays within ``half_width`` radians of each robot's lit LED,
+    None without colour or lit LEDs. The LED sits at the rim and its glow
+    moves the edge outwards there; in a pack the few rays through the gaps
+    are all a robot's own edge has, and one glowing side pulls its centre
+    towards the LED."""
+    if colour is None or colour.ndim != 3 or not p.led or len(uv) == 0:
+        return None
+    d = led_directions(colour, uv, radius, p.led_offset, p.led_min)
+    lit = np.isfinite(d[:, 0])
+    if not lit.any():
+        return None
+    ang = np.arange(p.rays) * (2 * np.pi / p.rays)
+    a = np.arctan2(d[:, 1], d[:, 0])
+    off = np.abs(np.angle(np.exp(1j * (ang[None, :] - a[:, None]))))
+    return lit[:, None] & (off < half_width)
+
+
 def _explain_packed(sample, colour, rel, mask, radius_ref, uv, s, fitted, rad, rfit, con, p, rounds: int = 6):
     """Packed clusters, explained robot by robot against all the others.
 
@@ -626,7 +647,8 @@ def _explain_packed(sample, colour, rel, mask, radius_ref, uv, s, fitted, rad, r
         if len(near):
             r_paint = np.where(np.isfinite(rfit), rfit, rad)
             smp = _painted(sample, uv, r_paint, own=near)
-            new, ok, rf, inl = refine_centres(smp, uv[near], rad[near], p.rays, p.min_rays, iters=1)
+            new, ok, rf, inl = refine_centres(smp, uv[near], rad[near], p.rays, p.min_rays, iters=1,
+                                              skip=led_rays(colour, uv[near], rad[near], p))
             # Only small corrections: a packed robot cannot move far.
             ok &= np.hypot(*(new - uv[near]).T) < 0.3 * rad[near]
             uv, rfit = uv.copy(), rfit.copy()
