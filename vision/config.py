@@ -46,7 +46,7 @@ class RobotDetectConfig:
     rays: int = 32
     led: bool = True
     led_min: float = 40.0
-    led_offset: float = 0.76     # LED distance from the centre in robot radii
+    led_offset: float = 0.85     # LED distance from the centre in robot radii (real robots: 0.84-0.92)
     # The image robots are found in: "grey" (luminance) or "max" (the
     # brightest channel, where only black things are dark: for footage with
     # coloured ink, overlays or saturated coloured light on the board).
@@ -55,6 +55,9 @@ class RobotDetectConfig:
     # the full search runs on a band of the image that sweeps it every
     # ``sweep_frames`` frames (plus windows around robots not confirmed in
     # place and lost ones); off: the whole image is searched every frame.
+    # On by default: it keeps every robot of a packed cluster once found and
+    # their identities, where the full search alone loses some (it centres
+    # them a little better: dense rms 1.6 mm against 2.1).
     incremental: bool = True
     sweep_frames: int = 8
 
