@@ -95,15 +95,20 @@ def episode_specs(seed_seq: np.random.SeedSequence, n: int, *, ring_probability:
             for i in range(n)]
 
 
-def parse_observation(obs) -> tuple[np.ndarray, np.ndarray]:
-    """Validate an env observation; returns light (2,), robots (N, 2)."""
+def observation_arrays(obs) -> tuple[np.ndarray, np.ndarray]:
+    """The 'light' and 'robots' arrays (float64) of an env observation, of
+    any shape; a ValueError naming what is missing."""
     if not isinstance(obs, dict):
         raise ValueError(f"observation must be a dict with 'light' and 'robots', got {type(obs).__name__}")
     for key in ("light", "robots"):
         if key not in obs:
             raise ValueError(f"observation has no key {key!r}")
-    light = np.asarray(obs["light"], dtype=np.float64)
-    robots = np.asarray(obs["robots"], dtype=np.float64)
+    return np.asarray(obs["light"], dtype=np.float64), np.asarray(obs["robots"], dtype=np.float64)
+
+
+def parse_observation(obs) -> tuple[np.ndarray, np.ndarray]:
+    """Validate an env observation; returns light (2,), robots (N, 2)."""
+    light, robots = observation_arrays(obs)
     if light.shape != (2,):
         raise ValueError(f"observation 'light' must have shape (2,), got {light.shape}")
     if robots.ndim != 2 or robots.shape[1] != 2 or len(robots) == 0:

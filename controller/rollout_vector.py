@@ -18,6 +18,7 @@ import numpy as np
 from controller.embedding import SwarmBatch
 from controller.kernels import StateBatch
 from controller.policy import clip_norm
+from controller.rollout import observation_arrays
 
 
 def run_vector_chunk(factory, env, policy, specs, n_steps: int, mean_action: bool, env_pool) -> list[dict]:
@@ -90,13 +91,7 @@ def _observed(obs, k: int, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Light (len idx, 2) and robots (len idx, N, 2) of sub-environments
     ``idx`` from a batched observation, checked as
     ``controller.rollout.parse_observation`` checks a single one."""
-    if not isinstance(obs, dict):
-        raise ValueError(f"observation must be a dict with 'light' and 'robots', got {type(obs).__name__}")
-    for key in ("light", "robots"):
-        if key not in obs:
-            raise ValueError(f"observation has no key {key!r}")
-    light = np.asarray(obs["light"], dtype=np.float64)
-    robots = np.asarray(obs["robots"], dtype=np.float64)
+    light, robots = observation_arrays(obs)
     if light.shape != (k, 2):
         raise ValueError(f"batched observation 'light' must have shape ({k}, 2), got {light.shape}")
     if robots.ndim != 3 or robots.shape[0] != k or robots.shape[2] != 2 or robots.shape[1] == 0:

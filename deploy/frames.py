@@ -156,26 +156,12 @@ class MjpegCameraSource(CameraSource):
                 self._ended = True
                 self._cond.notify_all()
             return
-        while not self._stop.is_set():
-            ok = cap.grab()
-            stamp = time.time()
-            buf = cap.retrieve()[1] if ok else None
-            data = buf.tobytes() if buf is not None and buf.size else None
-            if data is None:
-                self._failures += 1
-                self.stats.corrupt += 1
-                if self._failures >= 50:
-                    break
-                time.sleep(0.01)
-                continue
-            self._failures = 0
-            with self._cond:
-                self._latest = (data, stamp, self._count)
-                self._count += 1
-                self._cond.notify_all()
-        with self._cond:
-            self._ended = True
-            self._cond.notify_all()
+        super()._grab_loop()
+
+    def _retrieve(self, grabbed: bool):
+        # The driver's buffer as it came: one JPEG, decoded only when taken.
+        buf = self._cap.retrieve()[1] if grabbed else None
+        return buf.tobytes() if buf is not None and buf.size else None
 
     def _next(self, timeout):
         raw = super()._next(timeout)

@@ -33,31 +33,9 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .robots import (_ANG16, _RING_IN, _RING_OUT, RobotDetections, RobotDetectorParams, centre_level, find_peaks,
-                     led_directions, merge_close, vote)
-
-
-def _ring_samples(img, uv, radius, rho, angles):
-    """Samples (N, len(angles), len(rho)) of ``img`` on circles around ``uv``."""
-    n = len(uv)
-    ca, sa = np.cos(angles).astype(np.float32), np.sin(angles).astype(np.float32)
-    r = radius.astype(np.float32)[:, None] * np.asarray(rho, np.float32)[None, :]
-    mx = uv[:, 0, None, None].astype(np.float32) + ca[None, :, None] * r[:, None, :]
-    my = uv[:, 1, None, None].astype(np.float32) + sa[None, :, None] * r[:, None, :]
-    k = len(angles) * len(rho)
-    out = cv2.remap(img, mx.reshape(n, k), my.reshape(n, k), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(n, len(angles), len(rho), *img.shape[2:])
-
-
-def board_sampler(ref_img: np.ndarray, board: np.ndarray, f: int):
-    """``sample(uv, radius, rho, angles)``: the refinement image over the
-    board model (detection resolution, ``f`` times coarser) on circles
-    around ``uv`` (refinement pixels); about 1 on bare board."""
-    def sample(uv, radius, rho, angles):
-        v = _ring_samples(ref_img, uv, radius, rho, angles).astype(np.float32)
-        b = _ring_samples(board, (uv - (f - 1) / 2.0) / f, radius / f, rho, angles)
-        return v / np.maximum(b, 1e-3)
-    return sample
+from .robots import (_ANG16, _RING_IN, _RING_OUT, RobotDetections, RobotDetectorParams, _ring_samples, centre_level,
+                     find_peaks, led_directions, merge_close, vote)
+from .robots import _sampler as board_sampler
 
 
 def neighbours(uv: np.ndarray, reach: float, others: np.ndarray | None = None, k: int = 8) -> np.ndarray:

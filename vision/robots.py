@@ -428,6 +428,14 @@ def _sampler(ref_img, board, f):
     return sample
 
 
+def _paint_board(rel: np.ndarray, uv: np.ndarray, R: float) -> None:
+    """Paint discs of radius R + 0.7 px around ``uv`` (detection px) as bare
+    board (1) in the board-relative image ``rel``, in place."""
+    r = int(round((R + 0.7) * 16))
+    for (x, y) in uv:
+        cv2.circle(rel, (int(round(x * 16)), int(round(y * 16))), r, 1.0, -1, cv2.LINE_8, shift=4)
+
+
 def _has_dark_neighbour(rel, uv, R):
     """Whether the board one diameter from each centre is dark somewhere (a
     touching neighbour, maybe not yet found)."""
@@ -684,9 +692,7 @@ def _fill_holes(sample, colour, rel, mask, radius_ref, cols, p):
     if not near.any():
         return None
     rel_p = rel.copy()
-    for (x, y) in uv_det:
-        cv2.circle(rel_p, (int(round(x * 16)), int(round(y * 16))), int(round((R + 0.7) * 16)), 1.0, -1,
-                   cv2.LINE_8, shift=4)
+    _paint_board(rel_p, uv_det, R)
     hyp = neighbour_hypotheses(rel_p, uv_det[near], R, mask, p.min_contrast)
     if len(hyp) == 0:
         return None
@@ -786,9 +792,7 @@ def detect_robots(det_img: np.ndarray, ref_img: np.ndarray, p: RobotDetectorPara
         roi = (max(lo[0], 0), max(lo[1], 0), min(hi[0], W), min(hi[1], H))
         if k == 0:
             rel_k = rel_k.copy()
-        for (x, y) in uv_det:
-            cv2.circle(rel_k, (int(round(x * 16)), int(round(y * 16))), int(round((R + 0.7) * 16)), 1.0, -1,
-                       cv2.LINE_8, shift=4)
+        _paint_board(rel_k, uv_det, R)
     if not found:
         return RobotDetections.empty()
     uv, s, fitted, rad, rfit, con = (np.concatenate(a) for a in zip(*found))

@@ -423,19 +423,20 @@ class CameraSource(FrameSource):
             self.close()
             raise SourceError(f"camera {device!r}: opened but delivers no frames")
 
+    def _retrieve(self, grabbed: bool):
+        """What the grab thread keeps of a grabbed frame; None for none."""
+        return self._cap.retrieve()[1] if grabbed else None
+
     def _grab_loop(self):
         while not self._stop.is_set():
             ok = self._cap.grab()
             stamp = time.time()
-            image = self._cap.retrieve()[1] if ok else None
+            image = self._retrieve(ok)
             if image is None:
                 self._failures += 1
                 self.stats.corrupt += 1
                 if self._failures >= 50:
-                    with self._cond:
-                        self._ended = True
-                        self._cond.notify_all()
-                    return
+                    break
                 time.sleep(0.01)
                 continue
             self._failures = 0

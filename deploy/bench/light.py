@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.lab import free_port
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -60,14 +62,6 @@ def add_arguments(p):
 
 def _log(*a):
     print("bench light:", *a, file=sys.stderr, flush=True)
-
-
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _lamp():
@@ -114,7 +108,7 @@ def _node_figures(args, tmp: Path) -> tuple[dict, float]:
 
     calibfile.save(tmp / "lamp.json", _lamp())
     emu = DmxMovingHeadEmulator(_lamp(), link_path=str(tmp / "ttyDMX"), pan_rate_deg_s=5000.0, tilt_rate_deg_s=5000.0)
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     name = f"bench{os.getpid()}"
     (tmp / "arena.toml").write_text(_config_text(emu.path, endpoint, args.timeout_ms, name))
     node = subprocess.Popen([sys.executable, "-m", "deploy.cli", "node", "light", "--config", str(tmp / "arena.toml")],
@@ -293,7 +287,7 @@ class _Rig:
 
         self.backend = backend
         self.tmp = tmp
-        self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.name = f"bench{backend}{os.getpid()}"
         self.env = dict(os.environ)
         self._closers = []

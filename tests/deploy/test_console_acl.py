@@ -15,19 +15,12 @@ from arena.light_config import ZenohConfig, light_driver_config
 from arena.topics import Topics
 from deploy.console.hub import ConsoleHub
 from deploy.console.remote import ForwardingHub, steering_from_zenoh
+from deploy.lab import free_port
 from deploy.light_node import run_light_node
 from deploy.nodes import ControllerStatus, NodeShell
 from deploy.zenoh import access_rules, open_session
 
 NAMES = ("controller", "console", "operator", "recorder")
-
-
-def _port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +29,7 @@ def arena(tmp_path_factory):
     (d / "users.txt").write_text("".join(f"{n}:{n}-pw\n" for n in NAMES))
     for n in NAMES:
         (d / f"{n}.pw").write_text(f"{n}-pw\n")
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     cfg = light_driver_config(config_from_dict({
         "name": "acl", "zenoh": {"listen": [ep], "users_file": str(d / "users.txt"),
                                  "access": {"enabled": True, "controllers": ["controller"],

@@ -15,15 +15,8 @@ from arena.light_config import ZenohConfig, light_driver_config
 from arena.messages import LightCommand, LightStatus
 from arena.topics import Topics
 from deploy.cli import main
+from deploy.lab import free_port
 from deploy.light_node import open_session, run_light_node
-
-
-def _port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class _Lamp:
@@ -50,7 +43,7 @@ def _until(cond, timeout=5.0) -> bool:
 
 @pytest.fixture
 def node(tmp_path):
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     conf = tmp_path / "arena.toml"
     conf.write_text(f"""name = "estop"
 [table]
@@ -113,7 +106,7 @@ def test_estop_latches_the_light_dark_and_reset_releases_it(node, capsys):
 def test_estop_and_reset_fail_without_a_light_node(tmp_path, capsys):
     conf = tmp_path / "arena.toml"
     conf.write_text('name = "nobody"\n[zenoh]\nmode = "peer"\n')
-    ep = f"tcp/127.0.0.1:{_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     assert main(["estop", "--config", str(conf), "--connect", ep, "--wait", "0.4"]) == 1
     assert "did not confirm the stop" in capsys.readouterr().err
     assert main(["light", "reset", "--config", str(conf), "--connect", ep, "--wait", "0.4"]) == 1

@@ -25,20 +25,13 @@ from arena.messages import EStop, LightStatus
 from arena.models import LampModel
 from arena.topics import Topics
 from deploy.light_node import open_session, run_light_node
+from deploy.lab import free_port
 from deploy.runfile import RunFile
 from sim.dmx_emulator import DmxMovingHeadEmulator
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
 TIMEOUT_MS = 300
-
-
-def _port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @pytest.fixture
@@ -55,7 +48,7 @@ def lab(tmp_path):
     emu = DmxMovingHeadEmulator(LampModel(np.array([0.0, 0.0, 2.0])), link_path=str(tmp_path / "ttyDMX"),
                                 pan_rate_deg_s=3000.0, tilt_rate_deg_s=3000.0)
     calibfile.save(conf.parent / "lamp.json", LampModel(np.array([0.0, 0.0, 2.0])))
-    light_ep = f"tcp/127.0.0.1:{_port()}"
+    light_ep = f"tcp/127.0.0.1:{free_port()}"
     conf.write_text(conf.read_text() + f"""
 [zenoh]
 mode = "peer"
@@ -109,7 +102,7 @@ status_hz = 50
 def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
     emu, light_ep = lab["emu"], lab["light"]
     topics = Topics("nodes")
-    camera_ep, rec_out = f"tcp/127.0.0.1:{_port()}", lab["tmp"] / "run.mcap"
+    camera_ep, rec_out = f"tcp/127.0.0.1:{free_port()}", lab["tmp"] / "run.mcap"
     sess = open_session(ZenohConfig(mode="peer", connect=(light_ep, camera_ep)))
     statuses, events = [], []
     sess.declare_subscriber(topics.light_status,

@@ -1,7 +1,6 @@
 """Shared helpers for the light_driver tests (imported by name: tests/ has no packages)."""
 from __future__ import annotations
 
-import socket
 
 import numpy as np
 
@@ -49,9 +48,3 @@ class RecordingSink:
         return self.calls[-1] if self.calls else None
 
 
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port

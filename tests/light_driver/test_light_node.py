@@ -16,7 +16,9 @@ from arena.light_config import ZenohConfig, light_driver_config
 from arena.messages import EStop, LightCommand, LightStatus
 from arena.topics import Topics
 from deploy.light_node import open_session, run_light_node
-from light_testkit import free_port, lamp_model
+from light_testkit import lamp_model
+
+from deploy.lab import free_port
 from sim.dmx_emulator import DmxMovingHeadEmulator
 
 REPO = Path(__file__).resolve().parents[2]

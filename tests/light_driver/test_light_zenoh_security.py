@@ -16,7 +16,9 @@ from arena.topics import Topics
 from deploy.light_node import run_light_node
 from deploy.zenoh import open_session
 from deploy.zenoh.certs import make_certificates
-from light_testkit import RecordingSink, free_port
+from light_testkit import RecordingSink
+
+from deploy.lab import free_port
 
 
 @pytest.fixture(scope="module")
