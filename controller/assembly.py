@@ -23,7 +23,7 @@ from typing import Callable
 
 import numpy as np
 
-from arena.geometry import nearest_on_edges, points_in_polygon, wrap_angle
+from arena.geometry import wrap_angle
 from arena.messages import ArenaState, LightCommand
 from arena.shapes import outline_on_table, part_centroid, part_outline, part_radius
 
@@ -53,6 +53,9 @@ class AssemblyParams:
     # into touching another part, or its swarm would pass closer to one
     # than its own packed radius.
     shove: float = 0.006
+    # The light leaves a finished push at once (``BaselineParams.release``),
+    # for every push of the plan, the first of the next waypoint included.
+    release: bool = True
     routing: RoutingParams = field(default_factory=RoutingParams)
 
 
@@ -146,6 +149,8 @@ class AssemblyController:
         self.seq = 0
         self._last: LightCommand | None = None
         self._pusher = None
+        self._pushing = False
+        self._others_at = None
         self._router_ctrl: BaselineController | None = None
 
     @property
@@ -197,12 +202,14 @@ class AssemblyController:
                                "robot_radius": self.robot_radius, "light_radius": self.light_radius,
                                "intensity": self.intensity})
         bp = dataclasses.replace(bp, centroid=tuple(float(v) for v in part_centroid(cfg)),
-                                 outline=tuple(tuple(float(v) for v in q) for q in part_outline(cfg)))
+                                 outline=tuple(tuple(float(v) for v in q) for q in part_outline(cfg)),
+                                 release=self.params.release)
         a = self.params.aim_factor
         ctrl = BaselineController(Goal(w.part, w.x, w.y, w.theta, a * w.position_tolerance, a * w.angle_tolerance,
                                        turn_zone=self.params.turn_zone_factor * w.position_tolerance),
-                                  bp, bound=self.bound, router=self.router, blocked=self._blocked)
-        if self._last is not None:
+                                  bp, bound=self.bound, router=self.router, blocked=self._blocked,
+                                  clearance=self._clearance)
+        if self._last is not None and not (self.params.release and self._pushing):
             ctrl.follow_on(self._last)
         self.router.path = None
         self._router_ctrl = ctrl
@@ -211,6 +218,9 @@ class AssemblyController:
         self.records.append(WaypointRecord(self.k, w.part, float(state.stamp), replaced=replaced))
 
     def _others(self, state: ArenaState, moving: int) -> list[np.ndarray]:
+        """The convex pieces (table frame) of every part but ``moving``, made once a state."""
+        if self._others_at is not None and self._others_at[0] is state and self._others_at[1] == moving:
+            return self._others_at[2]
         out = []
         for ps in state.parts:
             if ps.id == moving:
@@ -219,7 +229,17 @@ class AssemblyController:
                 out.extend(pieces_at(self.plan.part(ps.id), (ps.x, ps.y, ps.theta)))
             except StopIteration:
                 continue
+        self._others_at = (state, moving, out)
         return out
+
+    def _clearance(self, state: ArenaState, points: np.ndarray) -> np.ndarray:
+        """``BaselineController.clearance``: distance (m) from each point to
+        the nearest part other than the one being pushed."""
+        w = self.waypoint
+        points = np.asarray(points, float).reshape(-1, 2)
+        if w is None:
+            return np.full(len(points), np.inf)
+        return clearance(points, self._others(state, w.part))
 
     def _blocked(self, state: ArenaState, u: np.ndarray, corridor: np.ndarray, radius: float) -> bool:
         """``BaselineController.blocked`` for the final turn: the swarm's way in
@@ -248,6 +268,7 @@ class AssemblyController:
         if self.plan.final_waypoints()[w.part] == w:
             self.placed[w.part] = w
         self.k += 1
+        self._pushing = getattr(self._router_ctrl, "phase", None) == "push"
         self._pusher = None
         # Any placed part knocked out of place goes back before the plan goes on.
         for pid, pw in self.placed.items():
@@ -291,9 +312,19 @@ def clearance(points: np.ndarray, polygons: list[np.ndarray]) -> np.ndarray:
     """Distance (m) from each point (N, 2) to the nearest of convex
     ``polygons``; 0 for a point inside one."""
     points = np.asarray(points, float).reshape(-1, 2)
-    out = np.full(len(points), np.inf)
-    for poly in polygons:
-        d = nearest_on_edges(points, poly)[1]
-        d[points_in_polygon(points, poly)] = 0.0
-        np.minimum(out, d, out=out)
-    return out
+    if not polygons:
+        return np.full(len(points), np.inf)
+    if len({len(p) for p in polygons}) > 1:
+        return np.min([clearance(points, [p]) for p in polygons], axis=0)
+    # All pieces at once (they are rectangles): nearest point on each edge,
+    # and inside a convex polygon when on the inner side of all its edges.
+    a = np.asarray(polygons, float)                                   # (P, M, 2)
+    ab = np.roll(a, -1, axis=1) - a
+    ap = points[None, :, None, :] - a[:, None]                         # (P, N, M, 2)
+    t = np.clip(np.einsum("pnmk,pmk->pnm", ap, ab) / np.einsum("pmk,pmk->pm", ab, ab)[:, None], 0.0, 1.0)
+    d2 = np.sum((ap - t[..., None] * ab[:, None]) ** 2, axis=-1).min(axis=2)          # (P, N)
+    cross = ab[:, None, :, 0] * ap[..., 1] - ab[:, None, :, 1] * ap[..., 0]          # (P, N, M)
+    inside = np.all(cross >= 0.0, axis=2) | np.all(cross <= 0.0, axis=2)
+    d = np.sqrt(d2)
+    d[inside] = 0.0
+    return d.min(axis=0)

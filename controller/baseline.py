@@ -97,6 +97,20 @@ class BaselineParams:
     # Fastest the commanded light moves (m/s): a phototaxis Kilobot zigzags
     # towards the light at well under its 1 cm/s and loses a faster one.
     light_speed: float = 0.008
+    # Among other parts (``clearance`` given): a translating push whose swarm
+    # would come within this fraction of its packed radius of another part
+    # on its way in is moved to a clear line -- without the turning offset,
+    # or swung by up to ``clear_swing`` -- so that the swarm does not push a
+    # neighbour along with the part (a square's side flush with a placed
+    # square's top, say).
+    clear_fraction: float = 0.5
+    clear_swing: float = math.radians(45.0)
+    # When a push stops (the part arrived, or the swarm fell out of line or
+    # spread), the light goes straight to its new target by the swarm
+    # instead of crawling back at ``light_speed``: left where it was, over
+    # or past the part, it draws the robots on and they push the part on by
+    # a centimetre or two -- past its place, or into a placed neighbour.
+    release: bool = False
 
 
 @dataclass
@@ -112,6 +126,9 @@ class BaselineController:
     # ``corridor`` (K, 2) would strike or shove another part:
     # blocked(state, u, corridor, radius) -> bool. None: nothing else is there.
     blocked: Callable | None = None
+    # Distance (m) from each of ``points`` (N, 2) to the nearest other part:
+    # clearance(state, points) -> (N,). None: nothing else is there.
+    clearance: Callable | None = None
     phase: str = "gather"
     seq: int = 0
     _detour_side: float = 0.0
@@ -122,6 +139,8 @@ class BaselineController:
     _last_stamp: float | None = None
     final_turn: bool = False
     _box: tuple | None = None
+    _released: bool = False
+    _shape: tuple | None = None
 
     def reset(self):
         self._enter("gather")
@@ -172,11 +191,10 @@ class BaselineController:
         p = self.params
         if p.outline is None:
             return None
+        poly, e, centroid = self._outline_arrays()
         c, s = math.cos(part.theta), math.sin(part.theta)
         u_l = np.array([c * u[0] + s * u[1], -s * u[0] + c * u[1]])
-        a = np.asarray(p.centroid, float) + np.array([-u_l[1], u_l[0]]) * lateral
-        poly = np.asarray(p.outline, float)
-        e = np.roll(poly, -1, axis=0) - poly
+        a = centroid + np.array([-u_l[1], u_l[0]]) * lateral
         w = poly - a
         # a + t u = poly + r e  ->  t (u x e) = w x e,  r (u x e) = w x u
         den = u_l[0] * e[:, 1] - u_l[1] * e[:, 0]
@@ -185,6 +203,13 @@ class BaselineController:
         r = (w[:, 0] * u_l[1] - w[:, 1] * u_l[0])[ok] / den[ok]
         t = t[(r >= 0.0) & (r <= 1.0)]
         return float(t.min()) if len(t) else None
+
+    def _outline_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outline (M, 2), its edge vectors and the centroid as arrays, made once."""
+        if self._shape is None:
+            poly = np.asarray(self.params.outline, float)
+            self._shape = (poly, np.roll(poly, -1, axis=0) - poly, np.asarray(self.params.centroid, float))
+        return self._shape
 
     def front(self, part, u) -> float:
         """The part's rearmost point along unit ``u`` (m from the centre of
@@ -229,7 +254,10 @@ class BaselineController:
             # Pushing along u with the swarm offset to the right of the line of
             # action turns the part counter-clockwise.
             u = e_pos / dist
-            return u, self._lateral(part, u, float(-np.clip(p.turn_gain * e_rot, -cap, cap))), False
+            lateral = self._lateral(part, u, float(-np.clip(p.turn_gain * e_rot, -cap, cap)))
+            if self.clearance is not None and swarm is not None:
+                u, lateral = self._clear_line(state, part, u, lateral)
+            return u, lateral, False
         normals = part.theta + np.arange(4) * (math.pi / 2)
         faces = np.stack([np.cos(normals), np.sin(normals)], 1)
         if dist <= 2.0 * self.goal.position_tolerance and swarm is not None:
@@ -249,8 +277,7 @@ class BaselineController:
         p = self.params
         com = self.centre_of_mass(part)
         want = float(-math.copysign(cap, e_rot))
-        packed = p.robot_radius * math.sqrt(max(state.n_robots, 1) / 0.85)
-        reach = p.part_radius + p.robot_radius + p.standoff + packed
+        packed = self._packed(state)
         to_part = com - np.asarray(swarm, float)
         to_part = to_part / max(float(np.linalg.norm(to_part)), 1e-9)
         normals = part.theta + np.arange(4) * (math.pi / 2)
@@ -258,12 +285,8 @@ class BaselineController:
         zone = max(self.goal.turn_zone or self.goal.position_tolerance, 1e-6)
         best, best_score = None, -math.inf
         for u in faces:
-            n = np.array([-u[1], u[0]])
             lateral = self._lateral(part, u, want)
-            start = com - u * reach + n * lateral
-            depth = self.contact_depth(part, u, lateral)
-            end = com + u * (-0.5 * p.part_radius if depth is None else depth) + n * lateral
-            corridor = start + np.linspace(0.0, 1.0, 8)[:, None] * (end - start)
+            corridor, depth = self._corridor(state, part, com, u, lateral)
             if self.blocked is not None and self.blocked(state, u, corridor, packed):
                 continue
             score = float(u @ to_part) + 3.0 * float(u @ e_pos) / zone + 2.0 * abs(lateral) / max(cap, 1e-9)
@@ -278,7 +301,56 @@ class BaselineController:
             best_lateral = self._lateral(part, best, want)
         return best, best_lateral, True
 
+    def _packed(self, state: ArenaState) -> float:
+        """Radius (m) of the swarm packed into a disc."""
+        return self.params.robot_radius * math.sqrt(max(state.n_robots, 1) / 0.85)
+
+    def _corridor(self, state: ArenaState, part, com, u, lateral: float) -> tuple[np.ndarray, float | None]:
+        """The swarm's way in (8 points, table m) for a push along unit ``u``
+        at ``lateral``: from its standoff behind the part to where that push
+        line meets the part; and that contact's depth (``contact_depth``)."""
+        p = self.params
+        n = np.array([-u[1], u[0]])
+        reach = p.part_radius + p.robot_radius + p.standoff + self._packed(state)
+        start = com - u * reach + n * lateral
+        depth = self.contact_depth(part, u, lateral)
+        end = com + u * (-0.5 * p.part_radius if depth is None else depth) + n * lateral
+        return start + np.linspace(0.0, 1.0, 8)[:, None] * (end - start), depth
+
+    def _clear_line(self, state: ArenaState, part, u, lateral: float) -> tuple[np.ndarray, float]:
+        """A translating push among other parts: along ``u`` at ``lateral``
+        if the swarm's way in keeps ``clear_fraction`` of its packed radius
+        from every other part; else the same line without the turning
+        offset, else ``u`` swung by 15° steps up to ``clear_swing`` either
+        way (still closing the position error); if none is, the first that
+        keeps half that clearance, or at least misses the other parts;
+        ``u`` and ``lateral`` as they were if every line runs into one."""
+        p = self.params
+        com = self.centre_of_mass(part)
+        radius = p.clear_fraction * self._packed(state)
+        first = self._corridor(state, part, com, u, lateral)[0]
+        clear = self.clearance(state, first)
+        if float(clear.min()) >= radius:
+            return u, lateral
+        candidates = [(u, 0.0)]
+        for a in np.arange(1, int(p.clear_swing / math.radians(15.0) + 1e-9) + 1) * math.radians(15.0):
+            for sign in (1.0, -1.0):
+                c, s = math.cos(sign * a), math.sin(sign * a)
+                candidates.append((np.array([c * u[0] - s * u[1], s * u[0] + c * u[1]]), 0.0))
+        corridors = np.stack([self._corridor(state, part, com, v, lat)[0] for v, lat in candidates])
+        least = np.concatenate([[float(clear.min())],
+                                self.clearance(state, corridors.reshape(-1, 2)).reshape(len(candidates), -1).min(1)])
+        candidates.insert(0, (u, lateral))
+        # None clear: the first that keeps half that, or at least stays out of the others.
+        for r in (radius, 0.5 * radius, 1e-3):
+            ok = np.flatnonzero(least >= r)
+            if len(ok):
+                return candidates[int(ok[0])]
+        return u, lateral
+
     def _enter(self, phase: str, centre=None):
+        if self.params.release and self.phase == "push" and phase != "push":
+            self._released = True
         self.phase = phase
         self._detour_side = 0.0
         self._gather_at = None if centre is None else np.array(centre, float)
@@ -437,7 +509,8 @@ class BaselineController:
 
     def _command(self, state: ArenaState, target, intensity: float | None = None) -> LightCommand:
         target = np.asarray(target, float)
-        if self._last is not None and self._last[2] > 0 and self._last_stamp is not None:
+        released, self._released = self._released, False
+        if self._last is not None and self._last[2] > 0 and self._last_stamp is not None and not released:
             step = target - np.array(self._last[:2])
             cap = self.params.light_speed * max(float(state.stamp) - self._last_stamp, 0.0)
             d = float(np.linalg.norm(step))

@@ -24,7 +24,9 @@ CONFIG = Path(__file__).resolve().parent.parent / "configs" / "demo.toml"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--seeds", type=int, default=20, help="seeds per plan, model and pusher (0 .. N-1)")
+    parser.add_argument("--seeds", type=int, default=20, help="seeds per plan, model and pusher (FIRST .. FIRST+N-1)")
+    parser.add_argument("--first-seed", type=int, default=0,
+                        help="first seed, so that a long benchmark can be run in pieces")
     parser.add_argument("--plans", default=",".join(DEFAULT_PLANS),
                         help="comma-separated plan files or shipped plan names; 'none' for only the push demo")
     parser.add_argument("--models", default="direct,phototaxis", help="comma-separated robot models")
@@ -78,20 +80,23 @@ def run(args) -> dict:
     pushers = [p for p in args.pushers.split(",") if p]
     plans = [] if args.plans == "none" else [p for p in args.plans.split(",") if p]
     jobs = []
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     if not args.no_demo:
-        jobs += [("demo", "push-demo", m, "hand", s, args.state) for m in models for s in range(args.seeds)]
-    jobs += [("plan", p, m, h, s, args.state) for p in plans for m in models for h in pushers for s in range(args.seeds)]
+        jobs += [("demo", "push-demo", m, "hand", s, args.state) for m in models for s in seeds]
+    jobs += [("plan", p, m, h, s, args.state) for p in plans for m in models for h in pushers for s in seeds]
     results = []
     with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
         for i, res in enumerate(pool.map(_one, jobs), 1):
             results.append(res)
             job = res[0]
+            took = f"{res[2]:.0f} s" if res[1] else "not done"
             print(f"bench assembly: {i}/{len(jobs)} {job[1]} {job[2]} {job[3]} seed {job[4]}: "
-                  f"{'ok' if res[1] else 'FAILED'}", file=sys.stderr, flush=True)
+                  f"{'ok' if res[1] else 'FAILED'} ({took}, worst part {res[3]:.1f} mm {res[4]:.1f} deg, "
+                  f"{res[5]:.0f} CPU-s)", file=sys.stderr, flush=True)
     out: dict = {}
     for key in dict.fromkeys((r[0][1], r[0][2], r[0][3]) for r in results):
         rows = [r for r in results if (r[0][1], r[0][2], r[0][3]) == key]
         out.setdefault(key[0], {}).setdefault(key[1], {})[key[2]] = _summary(rows)
-    out["settings"] = {"seeds": args.seeds, "state": args.state, "robots_config": str(CONFIG.name),
+    out["settings"] = {"seeds": args.seeds, "first_seed": args.first_seed, "state": args.state, "robots_config": str(CONFIG.name),
                        "workers": args.workers}
     return out

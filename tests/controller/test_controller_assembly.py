@@ -235,3 +235,58 @@ def test_lateral_span_and_contact_depth_on_an_l_outline():
     # No outline: the old disc, unlimited.
     disc = BaselineController(Goal(0, 0.0, 0.0, 0.0))
     assert disc.lateral_span(part, down) == (-math.inf, math.inf) and disc.contact_depth(part, down, 0.0) is None
+
+
+def test_a_translating_push_keeps_its_swarm_off_a_placed_neighbour():
+    # Part 1 sits on top of the placed part 0, 15 mm right of its place and
+    # turned 8 degrees anticlockwise. The turning offset would set the swarm
+    # at the low end of part 1's right face, level with part 0's top, where
+    # it pushes part 0 along too: the push goes on the face's middle instead.
+    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": 0.05, "y": 0.0, "marker": 0},
+             {"id": 1, "shape": "square", "size": 0.1, "x": 0.3, "y": 0.3, "marker": 1}]
+    wps = [{"part": 0, "x": 0.05, "y": 0.0},
+           {"part": 1, "x": 0.05, "y": 0.105, "position_tolerance": 0.015, "angle_tolerance_deg": 10}]
+    plan = plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    swarm = _swarm([0.3, 0.105])
+    state = _state(0.0, [(0.05, 0.0, 0.0), (0.065, 0.105, math.radians(8))], swarm, swarm.mean(0))
+    ctrl.decide(state)
+    assert ctrl.k == 1 and ctrl.waypoint.part == 1
+    push = ctrl._router_ctrl
+    assert not push.final_turn
+    e_pos, e_rot = push.errors(state)
+    free = dataclasses.replace(push, clearance=None)
+    u0, lateral0, rotating0 = free._push_direction(state, e_pos, e_rot, swarm.mean(0))
+    assert not rotating0 and u0 @ np.array([-1.0, 0.0]) > 0.99 and lateral0 > 0.02
+    u, lateral, rotating = push._push_direction(state, e_pos, e_rot, swarm.mean(0))
+    assert not rotating and u @ np.array([-1.0, 0.0]) > 0.99 and lateral == 0.0
+    # Both lines' contact with part 1's right face, against part 0's top (y = 0.05).
+    n = np.array([-u[1], u[0]])
+    assert (np.array([0.065, 0.105]) + n * lateral0)[1] - 0.05 < 0.5 * push._packed(state)
+    assert (np.array([0.065, 0.105]) + n * lateral)[1] - 0.05 > 0.5 * push._packed(state)
+
+
+def test_the_light_leaves_a_stopped_push_at_once_instead_of_crawling_back():
+    from controller.baseline import BaselineController, BaselineParams, Goal
+
+    def run(release):
+        ctrl = BaselineController(Goal(0, 0.3, 0.0, 0.0), BaselineParams(part_radius=0.0707, release=release))
+        swarm = _swarm([-0.2, 0.0])
+        parts = [(0.0, 0.0, 0.0)]
+        ctrl.phase = "push"
+        pushing = ctrl.decide(_state(0.0, parts, swarm, swarm.mean(0)))
+        # The swarm slips round to the part's side: out of line, the push stops.
+        beside = _swarm([0.0, -0.2])
+        cmd = ctrl.decide(_state(0.2, parts, beside, (pushing.x, pushing.y)))
+        assert ctrl.phase == "approach"
+        return pushing, cmd, ctrl
+
+    pushing, crawl, _ = run(False)
+    assert math.hypot(crawl.x - pushing.x, crawl.y - pushing.y) <= 0.008 * 0.2 + 1e-9
+    pushing, jump, ctrl = run(True)
+    # Straight to where the approach wants it, by the swarm; the speed limit holds again after.
+    assert math.hypot(jump.x - pushing.x, jump.y - pushing.y) > 0.1
+    assert math.hypot(jump.x - 0.0, jump.y + 0.2) < 0.1
+    beside = _swarm([0.0, -0.2])
+    nxt = ctrl.decide(_state(0.4, [(0.0, 0.0, 0.0)], beside, (jump.x, jump.y)))
+    assert math.hypot(nxt.x - jump.x, nxt.y - jump.y) <= 0.008 * 0.2 + 1e-9
