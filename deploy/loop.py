@@ -26,7 +26,9 @@ from five pieces, each a small protocol with more than one implementation:
 ``observers``   :class:`Observer` subclasses that see every :class:`Tick`
                 (``on_tick``), notable events (``on_event``) and the start and
                 end of the run: the overlay video, the MCAP recorder, a live
-                view, a web console, a trace. An observer never changes the loop.
+                view, a web console, a trace; ``on_frame`` sees each camera
+                frame as it is read, before tracking (the console shows it at
+                once). An observer never changes the loop.
 
 Time comes from the injected ``clock`` (seconds): the twin's time in the twin,
 the frame's capture time in replay, ``time.monotonic`` on the table. The loop
@@ -89,10 +91,15 @@ class Controller(Protocol):
 @dataclass(frozen=True, eq=False)
 class Sensed:
     """What the perception saw this step: the frame (None without a camera),
-    the state the controller acts on, and the ground truth where known."""
+    the state the controller acts on, and the ground truth where known;
+    ``wall`` holds ``time.time()`` (s) at the perception's own stages (``read``:
+    the frame source handed the frame over, decoded; ``tracked``: the tracker
+    returned; ``received``: a state arrived from another process), merged
+    into the tick's ``wall``."""
     state: ArenaState
     frame: object = None            # vision.sources.Frame
     truth: ArenaState | None = None
+    wall: dict = field(default_factory=dict)
 
 
 class Perception(Protocol):
@@ -133,6 +140,9 @@ class TrackerPerception:
         self.timeout = timeout
         self._truth = truth
         self.clock = clock
+        #: Called with each frame as soon as it is read, before the tracker
+        #: sees it (:meth:`Observer.on_frame`, set by :meth:`Loop.start`).
+        self.frame_listeners: list[Callable[[object], None]] = []
 
     @property
     def ended(self) -> bool:
@@ -142,11 +152,16 @@ class TrackerPerception:
         frame = self.source.read(self.timeout)
         if frame is None:
             return None
+        read = time.time()
         if self.clock is not None:
             self.clock.t = frame.stamp
+        for listen in self.frame_listeners:
+            listen(frame)
         state = self.tracker.process(frame)
+        tracked = time.time()
         truth = self._truth(frame) if self._truth is not None else getattr(frame, "truth", None)
-        return Sensed(state, frame, truth if isinstance(truth, ArenaState) else None)
+        return Sensed(state, frame, truth if isinstance(truth, ArenaState) else None,
+                      {"read": read, "tracked": tracked})
 
     def close(self) -> None:
         self.source.close()
@@ -304,9 +319,12 @@ class Tick:
 
     ``t`` is the loop clock (s) when the step began; ``wall`` holds
     ``time.time()`` (s) at ``start`` (the step began: before the frame was
-    read), ``sensed`` (state ready), ``decided`` (command left the
-    controller) and ``commanded`` (the light took it); ``verdict`` is the
-    light's answer to the command (fresh, repeat, old, rejected ...)."""
+    read), the perception's own stages (:class:`Sensed`: ``read`` and
+    ``tracked`` for a tracker), ``sensed`` (state ready), ``decided`` (command
+    left the controller), ``commanded`` (the light took it) and, once every
+    observer has seen the tick, ``observed``; ``verdict`` is the light's
+    answer to the command (fresh, repeat, old, rejected ...).
+    :meth:`stages_ms` turns these into the latency budget of the step."""
     index: int
     t: float
     state: ArenaState | None
@@ -317,6 +335,28 @@ class Tick:
     truth: ArenaState | None = None
     wall: dict = field(default_factory=dict)
 
+    def stages_ms(self) -> dict:
+        """Where the step's time went, ms: ``grab`` (capture -> the frame in
+        hand, decoding included), ``track``, ``upstream``, ``wake`` and
+        ``decode`` (a state from another process: capture -> it arrived ->
+        the loop's thread took it -> decoded),
+        ``controller``, ``light`` (``SafeLight`` and the backend, or the
+        publish to a light node), ``observers`` (recorder, console ...), and
+        ``to_command`` / ``to_backend`` from capture. Capture is the frame's
+        stamp (else the state's) when it is on the wall clock; a stage whose
+        marks are missing is left out."""
+        w = dict(self.wall)
+        stamp = getattr(self.frame, "stamp", None)
+        if stamp is None and self.state is not None:
+            stamp = self.state.stamp
+        if stamp is not None and "start" in w and abs(float(stamp) - w["start"]) < 3600.0:
+            w["capture"] = float(stamp)
+        marks = (("grab", "capture", "read"), ("track", "read", "tracked"), ("upstream", "capture", "received"),
+                 ("wake", "received", "taken"), ("decode", "taken", "sensed"), ("controller", "sensed", "decided"),
+                 ("light", "decided", "commanded"), ("observers", "commanded", "observed"),
+                 ("to_command", "capture", "decided"), ("to_backend", "capture", "commanded"))
+        return {name: (w[b] - w[a]) * 1000.0 for name, a, b in marks if a in w and b in w}
+
 
 class Observer:
     """Base class of everything that watches the loop; override what you need.
@@ -325,6 +365,11 @@ class Observer:
 
     def on_start(self, loop: "Loop") -> None:
         pass
+
+    def on_frame(self, frame) -> None:
+        """A frame the moment it is read, before the tracker sees it (a
+        perception with a camera only). Runs inside the frame's latency:
+        O(1) work only, e.g. handing a reference to a thread of your own."""
 
     def on_tick(self, tick: Tick) -> None:
         pass
@@ -410,6 +455,10 @@ class Loop:
             return
         self._started = True
         self.plant.start()
+        if hasattr(self.perception, "frame_listeners"):
+            self.perception.frame_listeners = [
+                (lambda frame, fn=obs.on_frame: self._guard(fn, frame)) for obs in self.observers
+                if type(obs).on_frame is not Observer.on_frame]
         for obs in self.observers:
             self._guard(obs.on_start, self)
         self.event("start", type(self.controller).__name__ if self.controller is not None else "tracking only")
@@ -423,7 +472,7 @@ class Loop:
         if sensed is None:
             self.light.tick(self.clock())
             return None
-        wall = {"start": start, "sensed": time.time()}
+        wall = {"start": start, **sensed.wall, "sensed": time.time()}
         cmd = verdict = None
         try:
             if self.controller is not None:
@@ -444,6 +493,7 @@ class Loop:
         self.index += 1
         for obs in self.observers:
             self._guard(obs.on_tick, tick)
+        wall["observed"] = time.time()
         return tick
 
     def run(self, *, until: Callable[[Tick], bool] | None = None, max_steps: int | None = None,

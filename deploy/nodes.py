@@ -23,6 +23,8 @@ Topics, under ``kbarena/<arena name>/`` (:class:`arena.topics.Topics`):
 - ``heartbeat/<node>`` -- Heartbeat, ``heartbeat_hz`` per second from every node;
 - ``events`` -- JSON ``{"stamp", "node", "kind", "text"}``: start, stop,
   lost input, input back, errors, the controller's phase changes;
+- ``timing/<node>`` -- JSON ``{"node", "seq", "stamp", "wall"}``: each
+  step's stage marks (wall clock, s), only from a node run with ``--timings``;
 - ``controller/status`` -- JSON ``{"stamp", "seq", "state_seq", "controller",
   "mode", "phase", "choices"}`` from the controller node, on every change and
   twice a second (:class:`ControllerStatus`), so the console shows the phase;
@@ -67,6 +69,13 @@ def camera_image_topic(topics: Topics) -> str:
 
 def events_topic(topics: Topics) -> str:
     return topics.events
+
+
+def timing_topic(topics: Topics, node: str) -> str:
+    """``timing/<node>``: one JSON object a step with the step's stage times
+    (``{"node", "seq", "stamp", "wall": {mark: time.time()}}``), published only
+    by a node started with ``--timings`` (``kbarena bench loop`` reads them)."""
+    return f"{topics.root}/timing/{node}"
 
 
 class NodeShell:
@@ -116,8 +125,9 @@ class CameraNode(NodeShell):
     """
 
     def __init__(self, source, pipeline, session, topics: Topics, *, lost_after: float = 1.0,
-                 jpeg_quality: int = 90, publish_frames: bool = True):
+                 jpeg_quality: int = 90, publish_frames: bool = True, timings: bool = False):
         super().__init__("camera", session, topics)
+        self._timing = session.declare_publisher(timing_topic(topics, "camera")) if timings else None
         self.source = source
         self.pipeline = pipeline
         self.lost_after = lost_after
@@ -143,41 +153,59 @@ class CameraNode(NodeShell):
                         lost = True
                         self.event("lost_input", f"no frame for {self.lost_after:g} s", logging.WARNING)
                     continue
+                read = time.time()
                 last_frame = time.monotonic()
                 if lost:
                     lost = False
                     self.event("input_back", "frames again")
-                self.step(frame)
+                self.step(frame, read)
         finally:
             self.event("stop")
 
-    def step(self, frame) -> ArenaState:
+    def step(self, frame, read: float | None = None) -> ArenaState:
         """One frame: JPEG for the wire, the decoded JPEG to the tracker (so a
-        recording of the wire replays exactly), publish. A frame that came as
-        JPEG (an MJPEG file, a recorded run) goes on the wire as it came, with
-        nothing encoded. Without frames on the wire the tracker gets the frame
-        itself."""
-        if not self.publish_frames:
-            state = self.pipeline.process(frame)
-            self._state.put(encode(state))
-            self.frames += 1
-            return state
-        ns = int(round(frame.stamp * 1e9))
-        jpeg = jpeg_of(frame)
-        if jpeg is not None:
-            msg = fm.compressed_image(jpeg, fm.stamp_ns(ns))
-            frame = replace(frame, stamp=ns / 1e9)
-        else:
-            msg = fm.compressed_image(fm.encode_jpeg(frame.image, self.jpeg_quality), fm.stamp_ns(ns))
-            frame = replace(frame, image=fm.decode_image(msg), stamp=ns / 1e9)
+        recording of the wire replays exactly), publish the state, then the
+        image (the controller waits on the state, nobody on the image). A
+        frame that came as JPEG (an MJPEG file, a recorded run) goes on the
+        wire as it came, with nothing encoded. Without frames on the wire the
+        tracker gets the frame itself.
+
+        Parameters
+        ----------
+        read : float, optional
+            ``time.time()`` (s) the source handed the frame over (timings).
+        """
+        wall = {"read": time.time() if read is None else read}
+        msg = None
+        if self.publish_frames:
+            ns = int(round(frame.stamp * 1e9))
+            jpeg = jpeg_of(frame)
+            if jpeg is not None:
+                msg = fm.compressed_image(jpeg, fm.stamp_ns(ns))
+                frame = replace(frame, stamp=ns / 1e9)
+            else:
+                msg = fm.compressed_image(fm.encode_jpeg(frame.image, self.jpeg_quality), fm.stamp_ns(ns))
+                frame = replace(frame, image=fm.decode_image(msg), stamp=ns / 1e9)
+            wall["wire_jpeg"] = time.time()
         state = self.pipeline.process(frame)
-        self._image.put(msg.SerializeToString())
-        self._state.put(encode(state))
+        wall["tracked"] = time.time()
+        data = encode(state)
+        wall["encoded"] = time.time()
+        self._state.put(data)
+        wall["published"] = time.time()
+        if msg is not None:
+            self._image.put(msg.SerializeToString())
+            wall["image_published"] = time.time()
         self.frames += 1
+        if self._timing is not None:
+            self._timing.put(json.dumps({"node": "camera", "seq": int(state.seq), "stamp": float(frame.stamp),
+                                         "wall": wall}))
         return state
 
     def close(self) -> None:
-        for ent in (self._state, self._image):
+        for ent in (self._state, self._image, self._timing):
+            if ent is None:
+                continue
             try:
                 ent.undeclare()
             except Exception:
@@ -188,28 +216,49 @@ class CameraNode(NodeShell):
 # ------------------------------------------------------------------ controller
 class ZenohStatePerception:
     """The loop's perception in the controller node: the newest ``state``
-    from zenoh (latest wins: a slow controller never works through a backlog)."""
+    from zenoh (latest wins: a slow controller never works through a backlog).
+
+    The subscriber's callback keeps the newest sample and wakes ``sense``,
+    which decodes it: a state is acted on as soon as it arrives, with no
+    polling interval in between, and its arrival time is the tick's
+    ``received`` mark."""
 
     ended = False
 
     def __init__(self, session, topics: Topics, shell: NodeShell, *, timeout: float = 0.1,
                  lost_after: float = 0.5):
-        self._sub = session.declare_subscriber(topics.state, zenoh.handlers.RingChannel(1))
         self.shell = shell
         self.timeout = timeout
         self.lost_after = lost_after
         self.bad_messages = 0
         self._last = time.monotonic()
         self._lost = False
+        self._lock = threading.Lock()
+        self._newest: tuple[bytes, float] | None = None
+        self._arrived = threading.Event()
+        self._sub = session.declare_subscriber(topics.state, self._on_state)
+
+    def _on_state(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        with self._lock:
+            self._newest = (data, time.time())
+        self._arrived.set()
+
+    def _take(self) -> tuple[bytes, float] | None:
+        with self._lock:
+            item, self._newest = self._newest, None
+            self._arrived.clear()
+        return item
 
     def sense(self) -> Sensed | None:
         self.shell.heartbeat()
         end = time.monotonic() + self.timeout
         while True:
-            sample = self._sub.try_recv()
-            if sample is not None:
+            item = self._take()
+            if item is not None:
+                taken = time.time()
                 try:
-                    state = decode(sample.payload.to_bytes(), expect=ArenaState)
+                    state = decode(item[0], expect=ArenaState)
                 except MessageError as e:
                     self.bad_messages += 1
                     log.warning("ignored state message: %s", e)
@@ -218,7 +267,7 @@ class ZenohStatePerception:
                 if self._lost:
                     self._lost = False
                     self.shell.event("input_back", "states again")
-                return Sensed(state)
+                return Sensed(state, wall={"received": item[1], "taken": taken})
             now = time.monotonic()
             if not self._lost and now - self._last > self.lost_after:
                 self._lost = True
@@ -226,7 +275,8 @@ class ZenohStatePerception:
                                  logging.WARNING)
             if now >= end:
                 return None
-            time.sleep(0.001)
+            # Wakes as soon as a state arrives; the cap keeps the lost-input check going.
+            self._arrived.wait(min(end - now, self.lost_after / 4))
 
     def close(self) -> None:
         try:
@@ -329,11 +379,35 @@ class ControllerStatus(Observer):
             pass
 
 
-def controller_loop(controller, session, topics: Topics, *, observers=(), lost_after: float = 0.5) -> Loop:
+class StepTimings(Observer):
+    """Each tick's stage marks on ``timing/<node>`` (see :func:`timing_topic`)."""
+
+    def __init__(self, session, topics: Topics, node: str):
+        self.node = node
+        self._pub = session.declare_publisher(timing_topic(topics, node))
+
+    def on_tick(self, tick) -> None:
+        if tick.state is None:
+            return
+        self._pub.put(json.dumps({"node": self.node, "seq": int(tick.state.seq), "stamp": float(tick.state.stamp),
+                                  "wall": tick.wall}))
+
+    def on_end(self, result) -> None:
+        try:
+            self._pub.undeclare()
+        except Exception:
+            pass
+
+
+def controller_loop(controller, session, topics: Topics, *, observers=(), lost_after: float = 0.5,
+                    timings: bool = False) -> Loop:
     """The controller node's loop: state from zenoh -> controller -> light across
-    zenoh, its name, mode and phase on ``controller/status``."""
+    zenoh, its name, mode and phase on ``controller/status`` (and, with
+    ``timings``, each step's stage marks on ``timing/controller``)."""
     shell = NodeShell("controller", session, topics)
     perception = ZenohStatePerception(session, topics, shell, lost_after=lost_after)
+    if timings:
+        observers = (StepTimings(session, topics, "controller"), *observers)
 
     class _Events(Observer):
         def on_event(self, t, kind, text):

@@ -13,7 +13,8 @@ a real headless Chromium (Debian's chromium + chromedriver) watching it:
 - ``page``: capture -> frame drawn in the page, ms, p50 and p99 (goal <= 150 ms
   on loopback), and the frames the page drew out of those the loop made;
 - ``loop_thread_ms``: what the console's observer itself takes in the loop's
-  thread per step (publishing the snapshot), p50 and p99;
+  thread per step (offering the frame as it is read, completing the
+  snapshot after the step), p50 and p99;
 - ``console_cpu_ms_per_frame``: CPU time of the console (its threads in the
   loop's process, and the child process) per frame drawn in the page, and
   ``cpu_ms_per_frame_by_thread`` where it went: ``console`` (the web server's
@@ -97,10 +98,16 @@ def _run(cfg, camera, reference, frames, n, fps, session=None):
         ctrl = session.steer({"baseline": lambda: base}, "baseline")
 
         class _TimedConsole(ConsoleObserver):
+            # The loop thread's share: offering the frame when read, completing it after the step.
+            def on_frame(self, frame):
+                c0 = time.perf_counter()
+                super().on_frame(frame)
+                self._frame_ms = (time.perf_counter() - c0) * 1000
+
             def on_tick(self, tick):
                 c0 = time.perf_counter()
                 super().on_tick(tick)
-                publish.append((time.perf_counter() - c0) * 1000)
+                publish.append((time.perf_counter() - c0) * 1000 + getattr(self, "_frame_ms", 0.0))
         observers.append(_TimedConsole(session))
     to_cmd, cpu = [], []
     last_cpu = [None]

@@ -106,14 +106,50 @@ class _TimedSink:
         self.applied.append(time.time())
 
 
-def _in_process(cfg, camera, reference, frames, n, record: bool):
+def _stage_stats(rows: list[dict]) -> dict:
+    """p50/p99 per stage over the ticks' ``stages_ms`` dicts."""
+    names = []
+    for r in rows:
+        names += [k for k in r if k not in names]
+    return {k: _stats([r[k] for r in rows if k in r]) for k in names}
+
+
+def _jpeg_source(jpegs, n):
+    """Frames as an MJPEG camera hands them over: each one stamped when it is
+    taken, then decoded (``deploy.frames.decode_jpeg``) and carrying its JPEG,
+    so the decode is part of the frame's latency, as on the table."""
+    from vision.sources import CallableSource
+
+    from ..frames import decode_jpeg, with_jpeg
+
+    class JpegSource(CallableSource):
+        def __init__(self):
+            super().__init__(self._grab, fps=30.0, name="bench-mjpeg")
+            self._k = 0
+            self._jpeg = b""
+
+        def _grab(self):
+            if self._k >= n:
+                return None
+            self._jpeg = jpegs[self._k % len(jpegs)]
+            self._k += 1
+            stamp = time.time()
+            return decode_jpeg(self._jpeg), stamp
+
+        def read(self, timeout=None):
+            frame = super().read(timeout)
+            return None if frame is None else with_jpeg(frame, self._jpeg)
+    return JpegSource()
+
+
+def _in_process(cfg, camera, reference, frames, n, record: bool, jpegs=None):
     from arena.light_config import light_driver_config
     from light_driver import open_light
     from vision import Pipeline
     from vision.sources import CallableSource, Frame
 
     from ..controllers import make_controller
-    from ..loop import Loop, NoPlant, Observer, TrackerPerception
+    from ..loop import Loop, NoPlant, TrackerPerception
 
     pipe = Pipeline(cfg, camera)
     k = [0]
@@ -125,7 +161,7 @@ def _in_process(cfg, camera, reference, frames, n, record: bool):
         k[0] += 1
         return img, time.time()
 
-    source = CallableSource(grab, fps=30.0, name="bench")
+    source = CallableSource(grab, fps=30.0, name="bench") if jpegs is None else _jpeg_source(jpegs, n)
     sink = _TimedSink()
     light = open_light(light_driver_config(cfg), "twin", sink=sink)
     observers = []
@@ -142,29 +178,75 @@ def _in_process(cfg, camera, reference, frames, n, record: bool):
     pipe.learn_background([reference])
     # The first frame outside the clock: the whole-image marker search.
     pipe.process(Frame(frames[0], time.time(), 0))
-    to_cmd, to_backend, track = [], [], []
-
-    class _Time(Observer):
-        def on_tick(self, tick):
-            stamp = tick.frame.stamp
-            to_cmd.append((tick.wall["decided"] - stamp) * 1000)
-            # SafeLight hands a fresh command to the backend before command() returns.
-            if tick.verdict == "fresh":
-                to_backend.append((tick.wall["commanded"] - stamp) * 1000)
-            track.append((tick.wall["sensed"] - stamp) * 1000)
-
+    ticks = []
     loop = Loop(TrackerPerception(source, pipe), make_controller("baseline", cfg), light, plant=NoPlant(),
-                clock=time.monotonic, observers=[_Time(), *observers], strict=True)
-    loop.run()
-    out = {"to_command": _stats(to_cmd), "to_backend": _stats(to_backend), "robots_seen_last":
-           int(pipe.last_state.n_robots) if pipe.last_state is not None else 0}
+                clock=time.monotonic, observers=observers, strict=True)
+    cpu0 = time.thread_time()
+    loop.start()
+    while True:
+        tick = loop.step()
+        if tick is None:
+            if loop.perception.ended:
+                break
+            continue
+        n_applied = len(sink.applied)
+        ticks.append((tick, sink.applied[-1] if n_applied else None, n_applied))
+    loop_cpu = time.thread_time() - cpu0
+    loop.close()
+    rows, non_tracker, prev = [], [], 0
+    for tick, applied, n_applied in ticks:
+        st = tick.stages_ms()
+        # SafeLight hands a fresh command to the backend before command() returns.
+        if tick.verdict == "fresh" and n_applied > prev:
+            st["safelight"] = (applied - tick.wall["decided"]) * 1000
+            st["backend_return"] = (tick.wall["commanded"] - applied) * 1000
+        else:
+            st.pop("to_backend", None)
+        prev = n_applied
+        rows.append(st)
+        if "to_backend" in st:
+            non_tracker.append(st["to_backend"] - st["track"])
+        else:
+            non_tracker.append(st["to_command"] - st["track"])
+    stages = _stage_stats(rows)
+    out = {"to_command": stages.pop("to_command"), "to_backend": stages.pop("to_backend"),
+           "stages_ms": stages, "non_tracker_ms": _stats(non_tracker),
+           "loop_thread_cpu_ms_per_frame": round(1000 * loop_cpu / max(1, len(ticks)), 2),
+           "robots_seen_last": int(pipe.last_state.n_robots) if pipe.last_state is not None else 0}
     if rec is not None:
         out["recorder_dropped_frames"] = rec.dropped
         tmp.cleanup()
-    return out, _stats(track)
+    return out, stages["track"]
+
+
+def _codec(cfg, camera, reference, frames, reps: int = 300) -> dict:
+    """What the wire format costs at the nodes' boundaries: a 100-robot
+    ArenaState and a LightCommand encoded and decoded (arena.codec), ms."""
+    from arena.codec import decode, encode
+    from arena.messages import ArenaState, LightCommand
+    from vision import Pipeline
+    from vision.sources import Frame
+
+    pipe = Pipeline(cfg, camera)
+    pipe.learn_background([reference])
+    state = pipe.process(Frame(frames[0], time.time(), 0))
+    cmd = LightCommand(time.time(), 1, 0.1, 0.2, 1.0, 0.2)
+    out = {"state_bytes": len(encode(state)), "robots": int(state.n_robots)}
+    for name, fn in (("state_encode", lambda: encode(state)), ("state_decode",
+                                                                lambda d=encode(state): decode(d, ArenaState)),
+                     ("command_encode", lambda: encode(cmd)),
+                     ("command_decode", lambda d=encode(cmd): decode(d, LightCommand))):
+        ms = []
+        for _ in range(reps):
+            c0 = time.perf_counter()
+            fn()
+            ms.append((time.perf_counter() - c0) * 1000)
+        out[name] = _stats(ms)
+    return out
 
 
 def _nodes(cfg, camera, reference, frames, n, fps):
+    import json
     import os
     import signal
     import subprocess
@@ -196,9 +278,10 @@ def _nodes(cfg, camera, reference, frames, n, fps):
 
     class TimedLight(SafeLight):
         def command(self, cmd, now=None):
+            got = time.time()
             verdict = super().command(cmd, now)
             if verdict == "fresh":
-                applied.append((cmd.stamp, time.time()))
+                applied.append((cmd.stamp, got, time.time()))
             return verdict
 
     sink = _TimedSink()
@@ -206,23 +289,30 @@ def _nodes(cfg, camera, reference, frames, n, fps):
     light = TimedLight(open_driver(ld, "twin", sink=sink), ld.safety, ld.watchdog, stamp_clock=time.time)
     light_ep, cam_ep = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
     session = open_session(ZenohConfig(mode="peer", listen=(light_ep,)))
-    node = LightNode(ld, light, session, Topics(cfg.name))
+    topics = Topics(cfg.name)
+    node = LightNode(ld, light, session, topics)
     stop = threading.Event()
     th = threading.Thread(target=node.run, args=(stop,), daemon=True)
     th.start()
     arrived = []
-    session.declare_subscriber(Topics(cfg.name).light_cmd,
+    marks: dict = {"camera": {}, "controller": {}}
+    session.declare_subscriber(topics.light_cmd,
                                lambda s: arrived.append((decode(s.payload.to_bytes(), LightCommand).stamp,
                                                          time.time())))
+
+    def on_timing(sample):
+        m = json.loads(sample.payload.to_bytes())
+        marks.setdefault(m["node"], {})[m["seq"]] = m
+    session.declare_subscriber(f"{topics.root}/timing/*", on_timing)
     base = [sys.executable, "-m", "deploy.cli", "node"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     procs = []
     try:
         for argv in (["camera", "--config", str(conf), "--camera", str(video), "--repeat", "--fps", str(fps),
                       "--background", str(folder / "reference.png"), "--listen", cam_ep, "--connect", light_ep,
-                      "--log-level", "warning"],
+                      "--timings", "--log-level", "warning"],
                      ["controller", "--config", str(conf), "--connect", light_ep, "--connect", cam_ep,
-                      "--log-level", "warning"]):
+                      "--timings", "--log-level", "warning"]):
             procs.append(subprocess.Popen(base + argv, stderr=subprocess.PIPE, text=True, env=env))
             line = procs[-1].stderr.readline()
             if "up" not in line:
@@ -246,8 +336,37 @@ def _nodes(cfg, camera, reference, frames, n, fps):
         session.close()
         tmp.cleanup()
     arrived, applied_ = arrived[10:], applied[10:]
-    return {"to_command": _stats([(t - s) * 1000 for s, t in arrived]),
-            "to_backend": _stats([(t - s) * 1000 for s, t in applied_]), "fps": fps}
+    return {"to_command": _stats([(t - s) * 1000 for s, t, *_ in arrived]),
+            "to_backend": _stats([(t - s) * 1000 for s, _, t in applied_]), "fps": fps,
+            **_node_stages(marks, applied_)}
+
+
+def _node_stages(marks: dict, applied: list) -> dict:
+    """The nodes' latency budget from their ``timing/<node>`` marks, matched
+    by state seq (camera -> controller) and capture stamp (-> light node)."""
+    light_by_stamp = {s: (got, done) for s, got, done in applied}
+    rows, non_tracker = [], []
+    for seq, cam in marks.get("camera", {}).items():
+        ctl = marks.get("controller", {}).get(seq)
+        lit = light_by_stamp.get(cam["stamp"])
+        if ctl is None or lit is None:
+            continue
+        c, k = cam["wall"], ctl["wall"]
+        track0 = c.get("wire_jpeg", c["read"])
+        r = {"grab": c["read"] - cam["stamp"], "wire_jpeg": track0 - c["read"], "track": c["tracked"] - track0,
+             "state_encode": c["encoded"] - c["tracked"], "state_publish": c["published"] - c["encoded"],
+             "hop_camera_to_controller": k["received"] - c["published"], "controller_wake": k["taken"] - k["received"],
+             "state_decode": k["sensed"] - k["taken"],
+             "controller": k["decided"] - k["sensed"], "command_publish": k["commanded"] - k["decided"],
+             "hop_controller_to_light": lit[0] - k["commanded"], "safelight_backend": lit[1] - lit[0],
+             "to_backend": lit[1] - cam["stamp"]}
+        r = {key: v * 1000 for key, v in r.items()}
+        rows.append(r)
+        non_tracker.append(r["to_backend"] - r["track"])
+    rows, non_tracker = rows[10:], non_tracker[10:]
+    st = _stage_stats(rows)
+    st.pop("to_backend", None)
+    return {"stages_ms": st, "non_tracker_ms": _stats(non_tracker), "matched_frames": len(rows)}
 
 
 def _toml(d, prefix="") -> str:
@@ -360,21 +479,26 @@ def run(args) -> dict:
     cfg, camera, reference, frames = _scene(args.robots, args.seed, min(n, 30))
     out = {"robots": args.robots, "resolution": "1920x1080"}
     if "in_process" in cases:
+        from .. import foxglove_msgs as fm
+
         _say("in-process loop")
         inproc, track = _in_process(cfg, camera, reference, frames, n, record=False)
-        _say("in-process loop with the recorder")
+        _say("in-process loop, frames as an MJPEG camera hands them (decoded in the loop), recording")
+        jpegs = [fm.encode_jpeg(f, 90) for f in frames]
+        inproc_jpeg, _ = _in_process(cfg, camera, reference, frames, n, record=True, jpegs=jpegs)
+        _say("in-process loop, raw frames, recording")
         inproc_rec, _ = _in_process(cfg, camera, reference, frames, n, record=True)
-        out.update({"in_process": {**inproc["to_command"], "to_command": inproc["to_command"],
-                                   "to_backend": inproc["to_backend"]},
-                    "in_process_recording": {"to_command": inproc_rec["to_command"],
-                                             "to_backend": inproc_rec["to_backend"],
-                                             "dropped_frames": inproc_rec.get("recorder_dropped_frames")},
-                    "tracker_ms": track, "robots_seen": inproc["robots_seen_last"]})
+        out.update({"in_process": {**inproc["to_command"], **inproc},
+                    "in_process_mjpeg_recording": {**inproc_jpeg,
+                                                   "dropped_frames": inproc_jpeg.pop("recorder_dropped_frames")},
+                    "in_process_recording": {**inproc_rec,
+                                             "dropped_frames": inproc_rec.pop("recorder_dropped_frames")},
+                    "tracker_ms": track, "robots_seen": inproc["robots_seen_last"],
+                    "codec": _codec(cfg, camera, reference, frames)})
     if "nodes" in cases and not args.no_nodes:
         _say("nodes over zenoh on loopback")
         nodes = _nodes(cfg, camera, reference, frames, n, args.fps)
-        out["nodes"] = {**nodes["to_command"], "to_command": nodes["to_command"], "to_backend": nodes["to_backend"],
-                        "fps": nodes["fps"]}
+        out["nodes"] = {**nodes["to_command"], **nodes}
     if "recorder" in cases:
         _say(f"recorder: {args.recorder_seconds:g} s of 30 fps frames")
         out["recorder"] = _recorder(cfg, camera, frames, args.recorder_seconds, "jpeg")

@@ -37,6 +37,8 @@ def register(sub):
     p.add_argument("--background", action="append", default=[], metavar="IMAGE",
                    help="lamp-off reference image of the board (repeatable)")
     p.add_argument("--no-frames", action="store_true", help="publish states only, not the frames")
+    p.add_argument("--timings", action="store_true",
+                   help="publish each frame's stage times on timing/camera (for kbarena bench loop)")
     p.set_defaults(func=run_camera)
 
     p = g.add_parser("controller", help="ArenaState -> controller -> LightCommand on zenoh", formatter_class=fmt,
@@ -45,6 +47,8 @@ def register(sub):
                                  "When states stop it says so and sends nothing, so the light goes safe.")
     _common(p)
     p.add_argument("--controller", default=None, help="controller name (default: lab.controller)")
+    p.add_argument("--timings", action="store_true",
+                   help="publish each step's stage times on timing/controller (for kbarena bench loop)")
     p.add_argument("--wait-for-start", action="store_true",
                    help="command the light dark until a console node sends start (console/control)")
     p.set_defaults(func=run_controller)
@@ -118,7 +122,7 @@ def run_camera(args) -> int:
 
     def body(session, stop):
         node = CameraNode(source, pipeline, session, topics, lost_after=max(1.0, lab.lost_input_s),
-                          publish_frames=not args.no_frames)
+                          publish_frames=not args.no_frames, timings=args.timings)
         try:
             node.run(stop)
         finally:
@@ -150,7 +154,7 @@ def run_controller(args) -> int:
 
     def body(session, stop):
         sub = steering_from_zenoh(session, topics, hub)
-        loop = controller_loop(steered, session, topics, lost_after=lab.lost_input_s)
+        loop = controller_loop(steered, session, topics, lost_after=lab.lost_input_s, timings=args.timings)
         threading.Thread(target=lambda: (stop.wait(), loop.stop()), daemon=True).start()
         try:
             loop.run()

@@ -62,6 +62,11 @@ class Snapshot:
     frame_scale : float
         Pixels of ``frame`` per camera pixel (below 1 for a frame already
         scaled down on its way to the console).
+    state_wall : float or None
+        Wall-clock capture time (s) of the frame ``state`` was tracked from,
+        when that is an earlier frame than ``frame`` (a frame shown the
+        moment it was read, before the tracker is done with it); None when
+        state and frame belong together.
     """
     frame: np.ndarray | None
     capture_wall: float
@@ -73,6 +78,7 @@ class Snapshot:
     info: dict = field(default_factory=dict)
     jpeg: bytes | None = None
     frame_scale: float = 1.0
+    state_wall: float | None = None
 
 
 @dataclass(frozen=True)
@@ -107,6 +113,21 @@ class ConsoleHub:
             listeners = tuple(self._listeners)
         for wake in listeners:
             wake()
+
+    def refresh(self, snap: Snapshot) -> None:
+        """The newest snapshot's state, command, status and info, now known for
+        the frame already offered (the same ``frame``): viewers that have not
+        taken that frame yet get it with these; no new frame is announced.
+        A snapshot of another frame is published as usual."""
+        with self._lock:
+            if self._snap is not None and self._snap.frame is snap.frame:
+                self._snap = snap
+                return
+        self.publish(snap)
+
+    def newest(self) -> Snapshot | None:
+        with self._lock:
+            return self._snap
 
     def take_controls(self) -> list[Control]:
         """The operator's actions since the last call (start, pause, stop, jog, select), oldest first."""

@@ -20,8 +20,20 @@ def capture_wall(tick: Tick) -> float:
     return float(tick.wall.get("start", time.time()))
 
 
+def _frame_wall(frame) -> float:
+    stamp = getattr(frame, "stamp", None)
+    now = time.time()
+    return float(stamp) if stamp is not None and abs(float(stamp) - now) < _WALL_SLACK_S else now
+
+
 class ConsoleObserver(Observer):
     """Publishes each tick to a ``ConsoleSession``; never waits on a viewer.
+
+    A camera frame is offered to the viewers the moment the loop reads it
+    (:meth:`on_frame`), with the newest state known, and completed with its
+    own state when the step is done (:meth:`on_tick`): the page shows the
+    table without waiting for the tracker, the overlay at most one frame
+    behind.
 
     Parameters
     ----------
@@ -41,6 +53,11 @@ class ConsoleObserver(Observer):
     def __init__(self, session, info: Callable[[Tick], dict] | None = None, render: Callable | None = None,
                  scene: Callable | None = None):
         self.session, self.info, self.render, self.scene = session, info, render, scene
+        self._shown = None
+
+    def on_frame(self, frame) -> None:
+        self._shown = frame
+        self.session.publish_frame(frame.image, _frame_wall(frame), jpeg_of(frame))
 
     def on_tick(self, tick: Tick) -> None:
         jpeg = None
@@ -53,8 +70,9 @@ class ConsoleObserver(Observer):
             img = self.render()
         else:
             img = None
+        shown = tick.frame is not None and tick.frame is self._shown
         self.session.publish(img, capture_wall(tick), tick.t, tick.index, tick.state, tick.command, tick.status,
-                             self.info(tick) if self.info else {}, jpeg=jpeg)
+                             self.info(tick) if self.info else {}, jpeg=jpeg, shown=shown)
 
     def on_event(self, t: float, kind: str, text: str) -> None:
         self.session.hub.event(f"{kind}: {text}" if text else kind)

@@ -194,14 +194,17 @@ class ServerProcess:
 
     def _ship(self, version: int, snap: Snapshot) -> None:
         image = None
-        if snap.jpeg is None and snap.frame is not None:
+        # Pixels in hand (the loop's decoded frame) are scaled here, which costs
+        # less than the child decoding the camera's JPEG again; a frame that
+        # exists only as a JPEG or a render goes as the JPEG, or is drawn here.
+        if snap.frame is not None and (isinstance(snap.frame, np.ndarray) or snap.jpeg is None):
             try:
                 frame = snap.frame() if callable(snap.frame) else snap.frame
                 image = None if frame is None else self._scaled(np.asarray(frame))
             except Exception as e:  # a bad frame is skipped, the console goes on
                 log.error("console: cannot draw frame %s: %s", snap.seq, e)
         scale = snap.frame_scale if image is None else snap.frame_scale * image[2]
-        meta = dataclasses.replace(snap, frame=None, frame_scale=scale)
+        meta = dataclasses.replace(snap, frame=None, frame_scale=scale, jpeg=None if image is not None else snap.jpeg)
         events = list(self.hub.events)[-50:]
         self._send(("snap", version, pickle.dumps(meta, protocol=pickle.HIGHEST_PROTOCOL),
                     None if image is None else image[:2], events))

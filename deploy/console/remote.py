@@ -100,6 +100,7 @@ class RemoteFeed:
         self._Image = CompressedImage
         self._lock = threading.Lock()
         self._image = None          # (stamp ns, jpeg bytes) of the newest frame
+        self._waiting: ArenaState | None = None  # a state whose frame has not arrived yet
         self._command: LightCommand | None = None
         self._status: LightStatus | None = None
         self._controller: dict = {}   # the controller node's name, mode, phase, choices
@@ -131,8 +132,17 @@ class RemoteFeed:
             self.bad += 1
             log.warning("console ignored a camera image: %s", e)
             return
+        stamp = msg.timestamp.seconds * 1_000_000_000 + msg.timestamp.nanos
+        data = bytes(msg.data)
         with self._lock:
-            self._image = (msg.timestamp.seconds * 1_000_000_000 + msg.timestamp.nanos, bytes(msg.data))
+            self._image = (stamp, data)
+            state = self._waiting
+            if state is not None and _same_stamp(stamp, state):
+                self._waiting = None
+            else:
+                state = None
+        if state is not None:
+            self._publish(state, data)
 
     def _on_controller(self, sample) -> None:
         try:
@@ -173,16 +183,22 @@ class RemoteFeed:
             return
         with self._lock:
             image = self._image
-        frame = jpeg = None
-        # The camera node sends a frame just before its state, with the same
-        # stamp (as integer ns there, as a float second here: within a microsecond).
-        if image is not None and abs(image[0] - state.stamp * 1e9) < 1e3:
-            jpeg = image[1]
-            frame = _Decode(jpeg)
+            # The camera node sends its state first and the frame (same stamp) just
+            # after: a state without its frame yet waits for it, and is shown now
+            # without one only if it has no frame coming (the camera's --no-frames).
+            matched = image is not None and _same_stamp(image[0], state)
+            self._waiting = None if matched else state
+        if matched:
+            self._publish(state, image[1])
+        elif image is None:
+            self._publish(state, None)
+
+    def _publish(self, state: ArenaState, jpeg: bytes | None) -> None:
         now = time.monotonic()
         beats = {node: round(now - t, 2) for node, t in self._beats.items()}
         self.states += 1
-        self.console.publish(frame, state.stamp, state.stamp, state.seq, state, self._command, self._status,
+        self.console.publish(None if jpeg is None else _Decode(jpeg), state.stamp, state.stamp, state.seq, state,
+                             self._command, self._status,
                              {**self._controller, "heartbeats": beats,
                               "recording": {"on": "recorder" in beats and beats["recorder"] < self.lost_after,
                                             "file": None}},
@@ -194,6 +210,11 @@ class RemoteFeed:
                 s.undeclare()
             except Exception:
                 pass
+
+
+def _same_stamp(ns: int, state: ArenaState) -> bool:
+    """A frame's stamp (integer ns) and a state's (float s) name the same capture (within a microsecond)."""
+    return abs(ns - state.stamp * 1e9) < 1e3
 
 
 class _Decode:

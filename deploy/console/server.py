@@ -19,6 +19,7 @@ import ipaddress
 import json
 import logging
 import math
+import os
 import ssl
 import threading
 import time
@@ -34,7 +35,7 @@ from arena.errors import ConfigError
 from arena.models import CameraModel
 
 from .calibration import calibration_files
-from .hub import ACTIONS, ConsoleHub
+from .hub import ACTIONS, ConsoleHub, Snapshot
 from .views import decode_reduced, encode_frame, pixel_to_table, snapshot_view
 
 log = logging.getLogger("kbarena.console")
@@ -122,6 +123,21 @@ _STATIC = ("index.html", "calibration.html", "console.js", "calibration.js", "co
 #: How often the console looks for a new snapshot while a viewer waits for one, s.
 POLL_S = 0.005
 
+#: Niceness added to the console's image threads (scaling and JPEG): on a
+#: busy machine the tracker's thread comes first, the viewer's frame later.
+IMAGE_NICE = 10
+
+
+def lower_priority(step: int = IMAGE_NICE) -> None:
+    """Make the calling thread ``step`` nicer (Linux: a thread's own niceness).
+    Only for threads that spend their time in OpenCV without the interpreter
+    lock: a thread that holds the lock must not be starved while others wait."""
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + step))
+    except (AttributeError, OSError):  # not Linux, or not allowed: full priority then
+        pass
+
 
 class _Viewer:
     def __init__(self, ws: web.WebSocketResponse, who: str):
@@ -162,8 +178,9 @@ class ConsoleServer:
         self._error: BaseException | None = None
         self._stop: asyncio.Event | None = None
         self._wake: asyncio.Event | None = None
-        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode")
-        self._cache: tuple[int, bytes, dict] | None = None
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode",
+                                                           initializer=lower_priority)
+        self._cache: tuple[int, Snapshot, bytes | None, float, dict] | None = None
         self._encode_lock: asyncio.Lock | None = None
         self.viewers: set[_Viewer] = set()
         self.refused = 0
@@ -306,7 +323,9 @@ class ConsoleServer:
     # -- viewers -------------------------------------------------------------------
 
     async def _ws(self, request: web.Request):
-        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_MESSAGE)
+        # No per-message deflate: JPEG does not shrink, and zlib on every frame
+        # cost more CPU than the frame's encoding.
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_MESSAGE, compress=False)
         await ws.prepare(request)
         viewer = _Viewer(ws, f"viewer@{request.remote}")
         self.viewers.add(viewer)
@@ -418,23 +437,33 @@ class ConsoleServer:
 
     async def _encoded(self, version: int, snap):
         async with self._encode_lock:
-            if self._cache is not None and self._cache[0] == version:
-                return self._cache[1], self._cache[2]
-            loop = asyncio.get_running_loop()
-            jpeg, scale = await loop.run_in_executor(self._pool, self._image, snap)
+            c = self._cache
+            if c is not None and c[0] == version and c[1] is snap:
+                return c[2], c[4]
+            if c is not None and c[0] == version:
+                # The same frame, completed with its own state since: the image is done already.
+                jpeg, scale = c[2], c[3]
+            else:
+                loop = asyncio.get_running_loop()
+                jpeg, scale = await loop.run_in_executor(self._pool, self._image, snap)
             # The image thread spends its time in OpenCV, which lets go of the
             # interpreter lock; the view is small Python work, done here.
             view = snapshot_view(snap, self.cfg, self.cam, scale)
             view["scale"] = scale
             view["has_image"] = jpeg is not None
-            self._cache = (version, jpeg, view)
+            self._cache = (version, snap, jpeg, scale, view)
             return jpeg, view
 
     def _image(self, snap):
-        """The JPEG a viewer gets and its scale (image px per camera px); on the image thread."""
+        """The JPEG a viewer gets and its scale (image px per camera px); on the image thread.
+
+        The decoded frame is scaled and encoded when the snapshot has it (a
+        resize costs less than decoding the camera's JPEG again, even at a
+        reduced size); the camera's JPEG is used when it is all there is (the
+        console node), sent as it came when it is small enough."""
         width, quality = self.conf.image_width, self.conf.jpeg_quality
-        if snap.jpeg is not None:
-            full = snap.frame.shape[1] if isinstance(snap.frame, np.ndarray) else self.cam.width
+        if snap.jpeg is not None and not isinstance(snap.frame, np.ndarray):
+            full = self.cam.width
             if full <= width:
                 return snap.jpeg, 1.0  # the camera's own JPEG is small enough: sent as it came
             img = decode_reduced(snap.jpeg, full, width)
@@ -443,6 +472,8 @@ class ConsoleServer:
                 return jpeg, scale * img.shape[1] / full
         frame = snap.frame() if callable(snap.frame) else snap.frame
         if frame is not None:
+            if snap.jpeg is not None and frame.shape[1] <= width:
+                return snap.jpeg, snap.frame_scale
             jpeg, scale = encode_frame(frame, width, quality)
             return jpeg, scale * snap.frame_scale
         return None, min(1.0, width / self.cam.width)

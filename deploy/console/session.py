@@ -6,6 +6,7 @@ through ``session.steer(...)``, calls ``session.publish(...)`` once per step and
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -84,14 +85,34 @@ class ConsoleSession:
         return self.controller is not None and self.controller.stopped
 
     def publish(self, frame, capture_wall: float, t: float, seq: int, state, command=None, status=None,
-                info: dict | None = None, jpeg: bytes | None = None) -> None:
+                info: dict | None = None, jpeg: bytes | None = None, *, shown: bool = False) -> None:
+        """The step's snapshot. ``shown``: its frame was already offered by
+        :meth:`publish_frame`, so this only completes it with its state."""
+        snap = Snapshot(frame, capture_wall, t, seq, state, command, status, self._info(info), jpeg)
+        if shown:
+            self.hub.refresh(snap)
+        else:
+            self.hub.publish(snap)
+
+    def publish_frame(self, frame, capture_wall: float, jpeg: bytes | None = None) -> None:
+        """A camera frame the moment it is read, before the tracker is done
+        with it: offered to viewers at once with the newest state known (the
+        previous frame's), so the page's delay is not the tracker's. O(1)."""
+        last = self.hub.newest()
+        if last is None:
+            self.hub.publish(Snapshot(frame, capture_wall, 0.0, 0, None, info=self._info(None), jpeg=jpeg))
+            return
+        self.hub.publish(dataclasses.replace(last, frame=frame, capture_wall=capture_wall, jpeg=jpeg,
+                                             frame_scale=1.0, state_wall=last.state_wall or last.capture_wall))
+
+    def _info(self, info: dict | None) -> dict:
         info = dict(info or {})
         if self.controller is not None:
             info.setdefault("controller", self.controller.name)
             info.setdefault("phase", self.controller.phase)
             info.setdefault("mode", self.controller.mode)
             info.setdefault("choices", list(self.controller.choices))
-        self.hub.publish(Snapshot(frame, capture_wall, t, seq, state, command, status, info, jpeg))
+        return info
 
     def pace(self, t: float) -> None:
         """Hold the twin to ``speed`` x real time from the first call on."""

@@ -77,6 +77,8 @@ def snapshot_view(snap: Snapshot, cfg: ArenaConfig, cam: CameraModel, scale: flo
         "t": round(float(snap.t), 3),
         "seq": int(snap.seq),
         "capture_wall": float(snap.capture_wall),
+        # The overlay's own frame, when it is older than the image (shown before tracking).
+        "state_capture_wall": None if snap.state_wall is None else float(snap.state_wall),
         "image": {"width": int(round(cam.width * scale)), "height": int(round(cam.height * scale))},
         "phase": info.get("phase", ""),
         "controller": info.get("controller", ""),

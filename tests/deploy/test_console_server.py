@@ -439,3 +439,48 @@ def test_steering_marks_commands_on_a_stale_state():
     hub.control("jog", "op", x=0.0, y=0.0)
     assert ctrl.decide(_state(0.2, stale=True)).stale
     assert not ctrl.decide(_state(0.3)).stale
+
+
+def test_a_frame_is_offered_when_read_and_completed_with_its_state(cfg, any_server):
+    """The console observer offers a camera frame the moment the loop reads it
+    (with the newest state known, marked as older), and completes it with its
+    own state after the step without announcing a new frame: a viewer that
+    takes it then gets the frame's own state, the image encoded once."""
+    from deploy.console.observer import ConsoleObserver
+    from deploy.console.session import ConsoleSession
+    from deploy.loop import Tick
+    from vision.sources import Frame
+
+    hub, srv = any_server
+    session = ConsoleSession(cfg, camera_model(cfg), None, ConsoleConfig(port=0), hub=hub)
+    obs = ConsoleObserver(session)
+    frames = [Frame(np.full((1080, 1920, 3), 60 + k, np.uint8), time.time() - 0.2 + 0.05 * k, k) for k in range(3)]
+
+    def tick(k):
+        return Tick(k, 0.1 * k, _state(0.1 * k), LightCommand(0.0, k, 0.1, 0.1), "fresh", None, frames[k])
+
+    obs.on_frame(frames[0])
+    first = hub.latest()
+    assert first[1].state is None and first[1].frame is frames[0].image
+    obs.on_tick(tick(0))
+    assert hub.latest()[0] == first[0] and hub.latest()[1].state.seq == 0  # same frame, no new version
+    obs.on_frame(frames[1])
+    version, snap = hub.latest()
+    assert version == first[0] + 1 and snap.frame is frames[1].image
+    assert snap.state.seq == 0 and snap.state_wall == frames[0].stamp  # the older frame's state, said so
+
+    async def take():
+        async with aiohttp.ClientSession() as s:
+            async with s.ws_connect(srv.url + "ws", compress=15) as ws:
+                # JPEG does not deflate: the server does not offer to.
+                assert ws.compress == 0
+                assert json.loads((await ws.receive()).data)["type"] == "hello"
+                got = json.loads((await ws.receive(timeout=5)).data)
+                assert (await ws.receive(timeout=5)).type == aiohttp.WSMsgType.BINARY
+                return got
+
+    got = asyncio.run(take())
+    assert got["state_capture_wall"] == pytest.approx(frames[0].stamp)
+    assert got["capture_wall"] == pytest.approx(frames[1].stamp) and got["image"]["width"] == 960
+    obs.on_tick(tick(1))
+    assert hub.latest() == (version, hub.latest()[1]) and hub.latest()[1].state_wall is None

@@ -160,6 +160,13 @@ def test_the_whole_loop_runs_on_a_recorded_video(clip):
     perception = TrackerPerception(source, pipe)
     light = open_light(light_driver_config(cfg), "twin", sink=sink, clock=clock, stamp_clock=clock)
     rec = _Record()
+    seen = []
+
+    class _Frames(Observer):
+        def on_frame(self, frame):
+            # Before the tracker: it has not seen this frame yet.
+            last = pipe.last_state
+            seen.append((frame.seq, last is None or last.stamp < frame.stamp))
 
     class _Advance:
         def start(self):
@@ -171,9 +178,13 @@ def test_the_whole_loop_runs_on_a_recorded_video(clip):
         def stop(self):
             pass
 
-    loop = Loop(perception, baseline_for(cfg), light, plant=_Advance(), clock=clock, observers=[rec], strict=True)
+    loop = Loop(perception, baseline_for(cfg), light, plant=_Advance(), clock=clock, observers=[rec, _Frames()],
+                strict=True)
     result = loop.run()
     assert result.reason == "end_of_stream" and result.steps == len(truths)
+    assert seen == [(t.frame.seq, True) for t in rec.ticks]
+    # The video's stamps are its own time, not the wall clock: no capture-based stages.
+    assert set(rec.ticks[0].stages_ms()) == {"track", "controller", "light", "observers"}
     for tick, truth in zip(rec.ticks, truths):
         assert tick.state.n_robots == truth.n_robots
         assert tick.command.stamp == tick.frame.stamp == tick.state.stamp
@@ -197,3 +208,28 @@ def test_the_trackers_scenarios_run_on_the_loop_tracking_only():
     assert out["frames"] == 4 and len(kept) == 4 and out["robot_frames"] == 24
     assert out["recall"] >= 0.9 and out["precision"] >= 0.9 and out["ms_per_frame"] > 0
     assert [f.seq for f, _, _ in kept] == [0, 1, 2, 3]
+
+
+def test_a_ticks_stages_split_its_latency_from_the_capture():
+    from deploy.loop import Tick
+    from vision.sources import Frame
+
+    t0 = 1.7e9
+    wall = {"start": t0 + 0.001, "read": t0 + 0.012, "tracked": t0 + 0.100, "sensed": t0 + 0.101,
+            "decided": t0 + 0.103, "commanded": t0 + 0.104, "observed": t0 + 0.110}
+    tick = Tick(0, 0.0, None, None, None, None, Frame(np.zeros((2, 2), np.uint8), t0, 0), None, wall)
+    st = tick.stages_ms()
+    assert st.keys() == {"grab", "track", "controller", "light", "observers", "to_command", "to_backend"}
+    assert st["grab"] == pytest.approx(12.0, abs=1e-3) and st["track"] == pytest.approx(88.0, abs=1e-3)
+    assert st["controller"] == pytest.approx(2.0, abs=1e-3) and st["light"] == pytest.approx(1.0, abs=1e-3)
+    assert st["observers"] == pytest.approx(6.0, abs=1e-3)
+    assert st["to_command"] == pytest.approx(103.0, abs=1e-3) and st["to_backend"] == pytest.approx(104.0, abs=1e-3)
+    # A state from another process: capture is the state's stamp.
+    from arena.messages import ArenaState
+
+    state = ArenaState(t0, 3, [0], [[0.0, 0.0]], [0.0])
+    wall = {"start": t0 + 0.05, "received": t0 + 0.060, "taken": t0 + 0.061, "sensed": t0 + 0.063,
+            "decided": t0 + 0.064, "commanded": t0 + 0.065}
+    st = Tick(0, 0.0, state, None, None, None, None, None, wall).stages_ms()
+    assert st["upstream"] == pytest.approx(60.0, abs=1e-3) and st["wake"] == pytest.approx(1.0, abs=1e-3)
+    assert st["decode"] == pytest.approx(2.0, abs=1e-3) and st["to_command"] == pytest.approx(64.0, abs=1e-3)

@@ -108,11 +108,17 @@ def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
     sess.declare_subscriber(topics.light_status,
                             lambda s: statuses.append((time.monotonic(), decode(s.payload.to_bytes(), LightStatus))))
     sess.declare_subscriber(f"{topics.root}/events", lambda s: events.append(json.loads(s.payload.to_bytes())))
-    camera_args = ("--camera", str(lab["video"]), "--repeat", "--background", str(lab["ref"]))
+    timings = {"camera": {}, "controller": {}}
+
+    def on_timing(sample):
+        m = json.loads(sample.payload.to_bytes())
+        timings[m["node"]][m["seq"]] = m
+    sess.declare_subscriber(f"{topics.root}/timing/*", on_timing)
+    camera_args = ("--camera", str(lab["video"]), "--repeat", "--background", str(lab["ref"]), "--timings")
     try:
         recorder = lab["start"]("recorder", "--out", str(rec_out), connect=(light_ep, camera_ep))
         camera = lab["start"]("camera", *camera_args, listen=camera_ep, connect=(light_ep,))
-        controller = lab["start"]("controller", "--wait-for-start", connect=(light_ep, camera_ep))
+        controller = lab["start"]("controller", "--wait-for-start", "--timings", connect=(light_ep, camera_ep))
         console = lab["start"]("console", "--port", "0", connect=(light_ep, camera_ep))
         url = _console_url(console)
 
@@ -125,6 +131,13 @@ def test_nodes_steer_the_lamp_and_go_safe_when_input_or_controller_is_lost(lab):
         assert waiting["phase"] == "waiting" and waiting["lamp_lit"] is False
         assert running["mode"] == "running" and running["phase"] != "waiting"
         assert pause["ok"] and start["ok"] and "controller node" in pause["text"] and estop["ok"]
+        # Both nodes told their stage marks, in order, for the same frames (the state's seq).
+        both = sorted(set(timings["camera"]) & set(timings["controller"]))
+        assert both, timings
+        cam, ctl = timings["camera"][both[-1]]["wall"], timings["controller"][both[-1]]["wall"]
+        assert cam["read"] <= cam["tracked"] <= cam["encoded"] <= cam["published"] <= cam["image_published"]
+        assert cam["encoded"] <= ctl["received"] <= ctl["taken"] <= ctl["sensed"] <= ctl["decided"]
+        assert timings["camera"][both[-1]]["stamp"] == timings["controller"][both[-1]]["stamp"]
         assert emu.wait_for(lambda s: not s.lit, 10.0), "the console's e-stop did not darken the lamp"
         deadline = time.monotonic() + 10
         while statuses[-1][1].state != "estop":

@@ -133,6 +133,8 @@ function draw(bmp, v) {
   stats.delaysMs.push(delayMs); if (stats.delaysMs.length > 1000) stats.delaysMs.shift();
   const t = performance.now(); frameTimes.push(t); while (frameTimes.length && t - frameTimes[0] > 2000) frameTimes.shift();
   $("delay").textContent = delayMs.toFixed(0);
+  // The image is shown as soon as it is read; until the tracker is done with it the overlay is the frame before's.
+  $("overlay-age").textContent = "+" + (v.state_capture_wall == null ? 0 : (v.capture_wall - v.state_capture_wall) * 1000).toFixed(0);
   $("fps").textContent = (frameTimes.length / 2).toFixed(1);
   panel(v);
 }
