@@ -438,16 +438,18 @@ class RecorderNode(NodeShell):
 
     def _json(self, topic, cls):
         def on(sample):
+            data = sample.payload.to_bytes()
             try:
-                msg = decode(sample.payload.to_bytes(), expect=cls)
+                msg = decode(data, expect=cls)
             except MessageError as e:
                 self.bad_messages += 1
                 log.warning("recorder ignored %s: %s", topic, e)
                 return
+            # Checked, then written as it came: nothing is encoded again.
             if topic == "/arena/state":
-                self.recorder.state(msg)
+                self.recorder.state(msg, data)
             else:
-                self.recorder.message(topic, msg.stamp, msg)
+                self.recorder.message(topic, msg.stamp, msg, data)
         return on
 
     def _on_image(self, sample) -> None:

@@ -361,20 +361,22 @@ class RunRecorder(Observer):
     def wrap(self, source) -> RecordedSource:
         return RecordedSource(source, self)
 
-    def message(self, topic: str, t: float, msg) -> None:
+    def message(self, topic: str, t: float, msg, data: bytes | None = None) -> None:
         """A loop message (ArenaState, LightCommand, LightStatus, EStop,
-        Heartbeat) on one of the JSON topics."""
+        Heartbeat) on one of the JSON topics; ``data``: its encoding as it
+        came off the wire (written as is, not encoded again)."""
         self._set_epoch(t)
-        self._put(self._msg, topic, t, encode(msg))
+        self._put(self._msg, topic, t, data if data is not None else encode(msg))
 
-    def state(self, state) -> None:
+    def state(self, state, data: bytes | None = None) -> None:
         """An ArenaState that did not come through a loop step (the recorder
-        node): the state, its scene and its image annotations."""
+        node): the state (``data``: as it came off the wire), its scene and
+        its image annotations."""
         t = state.stamp
         self._set_epoch(t)
 
         def write():
-            self._msg("/arena/state", t, encode(state))
+            self._msg("/arena/state", t, data if data is not None else encode(state))
             self._proto("/arena/scene", t, self.annotator.scene(t, state))
             if self.camera is not None:
                 self._proto("/camera/annotations", t, self.annotator.image(t, state))

@@ -21,7 +21,8 @@ a real headless Chromium (Debian's chromium + chromedriver) watching it:
   asyncio thread: Python, holding the interpreter lock the tracker needs),
   ``console-encode`` (scaling and JPEG, in OpenCV, without the lock),
   ``console-relay`` (the process case's feeder, asleep in its pipe) and
-  ``child process``.
+  ``child process``; ``browser_cpu_ms_per_frame``: the headless Chromium's
+  processes, per frame drawn (on a lab PC the browser may be elsewhere).
 
 Every case runs ``--rounds`` times, interleaved, so a change in the machine's
 load falls on all of them alike.
@@ -153,6 +154,35 @@ def _console_cpu_s(session=None) -> dict:
     return out
 
 
+def _browser_cpu_s(driver) -> float | None:
+    """CPU seconds so far of the browser's processes (chromedriver's descendants; Linux /proc)."""
+    import os
+
+    root = getattr(getattr(getattr(driver, "service", None), "process", None), "pid", None)
+    if root is None:
+        return None
+    tick = os.sysconf("SC_CLK_TCK")
+    parent, cpu = {}, {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as fh:
+                f = fh.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parent[int(d)] = int(f[1])
+        cpu[int(d)] = (int(f[11]) + int(f[12])) / tick
+
+    def under(pid):
+        while pid > 1:
+            pid = parent.get(pid, 0)
+            if pid == root:
+                return True
+        return False
+    return sum(c for pid, c in cpu.items() if under(pid))
+
+
 def _minus(a: dict, b: dict) -> dict:
     return {k: a[k] - b.get(k, 0.0) for k in a}
 
@@ -177,6 +207,7 @@ def run(args) -> dict:
     pub = {"thread": [], "process": []}
     page = {way: {"delays": [], "drawn": 0} for way in pub}
     used = {way: {} for way in pub}
+    browser = {way: 0.0 for way in pub}
     try:
         for rnd in range(int(args.rounds)):
             for way in ("off", "thread", "process"):
@@ -193,7 +224,10 @@ def run(args) -> dict:
                     time.sleep(1.0)
                     driver.execute_script("window.kbarena.delaysMs = []; window.kbarena.frames = 0;")
                 c0 = _console_cpu_s(session) if session else {}
+                b0 = _browser_cpu_s(driver) if session is not None and driver is not None else None
                 got, p, c = _run(cfg, camera, reference, frames, n, args.fps, session)
+                if b0 is not None:
+                    browser[way] += _browser_cpu_s(driver) - b0
                 lat[way] += got
                 cpu[way] += c
                 if session is None:
@@ -225,7 +259,9 @@ def run(args) -> dict:
             # In the loop's process, the asyncio thread ("console") runs Python (holding the
             # interpreter lock); the encoder and the relay spend theirs mostly in OpenCV and the pipe.
             "cpu_ms_per_frame_by_thread": {k: round(1000 * v / d["drawn"], 2) for k, v in used[way].items()}
-            if d["drawn"] else None})
+            if d["drawn"] else None,
+            # The page's side on this machine: decoding and drawing each frame.
+            "browser_cpu_ms_per_frame": round(1000 * browser[way] / d["drawn"], 2) if d["drawn"] else None})
     out.update({"fps": args.fps, "robots": args.robots, "resolution": "1920x1080", "rounds": int(args.rounds),
                 "viewer": "headless chromium" if driver is not None else None,
                 "goals": {"p99_growth_ms": 2, "page_ms": 150}, "machine": "shared: 2 cores, other jobs running"})

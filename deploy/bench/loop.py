@@ -1,25 +1,38 @@
-"""Loop latency, in one process and across nodes, and recorder throughput.
+"""Loop latency, in one process and across nodes, where it goes, and recorder throughput.
 
 Latency, ms, p50 and p99, from a frame's capture time to its LightCommand
 leaving the controller (``to_command``) and to the backend applying it
-(``to_backend``), 1920x1080 frames of the twin with 100 robots:
+(``to_backend``), 1920x1080 frames of the twin with 100 robots, and the
+latency budget stage by stage (``stages_ms``, from the loop's own marks,
+:meth:`deploy.loop.Tick.stages_ms`) with ``non_tracker_ms``: each frame's
+capture -> backend minus its tracker time, i.e. everything but the tracker:
 
 - ``in_process``: one loop (tracker -> baseline -> SafeLight -> backend),
-  frames handed out back to back and stamped as they are handed out;
-  ``in_process_recording``: the same with the MCAP recorder in its default
-  mode (frames born raw are JPEG-encoded by the writer thread, see
-  :mod:`deploy.recorder`); ``tracker_ms``: the tracker's share, measured in
-  the same run.
+  raw frames handed out back to back and stamped as they are handed out;
+  stages ``grab`` (handed out -> in the loop: the frame source's checks),
+  ``track``, ``controller``, ``light`` (``safelight``: to the backend's
+  call; ``backend_return``), ``observers``; ``loop_thread_cpu_ms_per_frame``.
+  ``in_process_mjpeg_recording``: frames as an MJPEG camera hands them over
+  (stamped when taken, then decoded in the loop: ``grab`` is the decode) and
+  recorded as they came; ``in_process_recording``: raw frames with the MCAP
+  recorder in its default mode (JPEG-encoded by the recorder's encoder
+  threads, see :mod:`deploy.recorder`); ``tracker_ms``: the tracker's share
+  (its stage in ``in_process``); ``codec``: a 100-robot ArenaState and a
+  LightCommand encoded and decoded (:mod:`arena.codec`).
 - ``nodes``: ``kbarena node camera`` and ``kbarena node controller`` as
-  processes, the light node in this process (same ``LightNode`` as
-  ``kbarena node light``, twin backend), zenoh on loopback; the camera node
-  plays an MJPEG video of the frames at ``--fps`` and publishes states and
-  the frames as the file holds them (no encoding, see :mod:`deploy.frames`);
-  a frame is stamped when it is handed out, after its JPEG was decoded (a
-  camera's decode is not counted). ``to_command`` is when the
-  command reaches a subscriber here (an upper bound of its leaving), and
-  ``to_backend`` when the light node's ``SafeLight`` has handed it to the
-  backend.
+  processes (with ``--timings``: each step's marks on ``timing/<node>``),
+  the light node in this process (same ``LightNode`` as ``kbarena node
+  light``, twin backend), zenoh on loopback; the camera node plays an MJPEG
+  video of the frames at ``--fps`` and publishes states and the frames as
+  the file holds them (no encoding, see :mod:`deploy.frames`); a frame is
+  stamped when it is handed out, after its JPEG was decoded (a camera's
+  decode is not counted here: see ``in_process_mjpeg_recording``).
+  ``to_command`` is when the command reaches a subscriber here (an upper
+  bound of its leaving), and ``to_backend`` when the light node's
+  ``SafeLight`` has handed it to the backend; stages: camera node (``grab``,
+  ``wire_jpeg``, ``track``, ``state_encode``, ``state_publish``), the hop,
+  controller node (``controller_wake``, ``state_decode``, ``controller``,
+  ``command_publish``), the hop to the light node, ``safelight_backend``.
 - ``recorder`` (JPEG frames), ``recorder_raw`` (raw pixels) and
   ``recorder_jpeg_async`` (JPEG encoded by the recorder's two encoder
   threads; ``recorder_jpeg_async_1_encoder`` with one) and
@@ -29,8 +42,10 @@ leaving the controller (``to_command``) and to the backend applying it
   dropped, the writer's largest backlog, the per-frame cost in the loop's
   thread (JPEG encode + decode, or nothing for raw), how long the writer
   took to drain after the last frame (``drain_s``), whether it kept up
-  (nothing dropped, fed in real time, drained within a second), and the CPU
-  its threads used per frame (``cpu_ms_per_frame``: writer, encoders).
+  (nothing dropped, fed in real time, drained within a second), the CPU
+  its threads used per frame (``cpu_ms_per_frame``: writer, encoders) and
+  what that makes at 30 fps (``cores_at_30fps``: the share of a core the
+  recorder needs to keep up, whatever else the machine runs).
 """
 from __future__ import annotations
 
@@ -461,6 +476,8 @@ def _recorder(cfg, camera, frames, seconds: float, mode: str = "jpeg", encoders:
             "dropped": rec.dropped, "max_backlog": rec.max_backlog,
             "encoders": encoders if mode == "jpeg_async" else None,
             "cpu_ms_per_frame": {k: round(1000 * v / n, 2) for k, v in cpu.items()},
+            # What keeping up takes whatever the machine's load: the recorder's CPU a second of frames.
+            "cores_at_30fps": round(30 * sum(cpu.values()) / n, 3),
             "frame_cost_ms": _stats(cost), "frames_over_33ms": int(late),
             "drain_s": round(drain, 2),
             "kept_up": rec.dropped == 0 and t_fed <= seconds + 0.5 and drain <= 1.0,

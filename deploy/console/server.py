@@ -59,9 +59,9 @@ class ConsoleConfig:
     image_width : width in pixels of the image sent (the camera frame is scaled down to it)
     jpeg_quality : 1-100
     tls_cert, tls_key : serve HTTPS; with ``tls_client_ca`` a client certificate signed by it is required
-    process : serve from a child process (:mod:`deploy.console.process`), so the console's own
-        Python work never holds the loop's interpreter lock (for a PC with cores to spare: it costs more
-        CPU in all); false (the default) serves from a thread of the loop's process
+    process : serve from a child process (:mod:`deploy.console.process`, the default), so the console's
+        own Python work never holds the loop's interpreter lock; false serves from a thread of the loop's
+        process (no child to start)
     """
     host: str = "127.0.0.1"
     port: int = 8470
@@ -72,7 +72,7 @@ class ConsoleConfig:
     tls_cert: str | None = None
     tls_key: str | None = None
     tls_client_ca: str | None = None
-    process: bool = False
+    process: bool = True
 
     @classmethod
     def from_config(cls, cfg: ArenaConfig, **overrides) -> "ConsoleConfig":
