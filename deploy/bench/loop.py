@@ -11,7 +11,9 @@ capture -> backend minus its tracker time, i.e. everything but the tracker:
   raw frames handed out back to back and stamped as they are handed out;
   stages ``grab`` (handed out -> in the loop: the frame source's checks),
   ``track``, ``controller``, ``light`` (``safelight``: to the backend's
-  call; ``backend_return``), ``observers``; ``loop_thread_cpu_ms_per_frame``.
+  call; ``backend_return``), ``observers``; ``loop_thread_cpu_ms``: the loop
+  thread's own CPU a step, in all, in the frame source (``grab``), in the
+  tracker and in everything else (``non_tracker``).
   ``in_process_mjpeg_recording``: frames as an MJPEG camera hands them over
   (stamped when taken, then decoded in the loop: ``grab`` is the decode) and
   recorded as they came; ``in_process_recording``: raw frames with the MCAP
@@ -129,6 +131,25 @@ def _stage_stats(rows: list[dict]) -> dict:
     return {k: _stats([r[k] for r in rows if k in r]) for k in names}
 
 
+class _CpuTimed:
+    """``obj`` with its method ``name`` timed in the calling thread's CPU (ms, into ``out``)."""
+
+    def __init__(self, obj, name, out):
+        self._obj, self._out = obj, out
+        fn = getattr(obj, name)
+
+        def timed(*a, **kw):
+            c0 = time.thread_time()
+            try:
+                return fn(*a, **kw)
+            finally:
+                out.append((time.thread_time() - c0) * 1000)
+        setattr(self, name, timed)
+
+    def __getattr__(self, name):
+        return getattr(self._obj, name)
+
+
 def _jpeg_source(jpegs, n):
     """Frames as an MJPEG camera hands them over: each one stamped when it is
     taken, then decoded (``deploy.frames.decode_jpeg``) and carrying its JPEG,
@@ -194,20 +215,28 @@ def _in_process(cfg, camera, reference, frames, n, record: bool, jpegs=None):
     # The first frame outside the clock: the whole-image marker search.
     pipe.process(Frame(frames[0], time.time(), 0))
     ticks = []
-    loop = Loop(TrackerPerception(source, pipe), make_controller("baseline", cfg), light, plant=NoPlant(),
-                clock=time.monotonic, observers=observers, strict=True)
-    cpu0 = time.thread_time()
+    # The loop thread's own CPU, by stage: what a stage costs whatever else the machine runs.
+    cpu = {"grab": [], "track": []}
+    timed_source, timed_pipe = _CpuTimed(source, "read", cpu["grab"]), _CpuTimed(pipe, "process", cpu["track"])
+    loop = Loop(TrackerPerception(timed_source, timed_pipe), make_controller("baseline", cfg), light,
+                plant=NoPlant(), clock=time.monotonic, observers=observers, strict=True)
     loop.start()
+    step_cpu = []
     while True:
+        c0 = time.thread_time()
         tick = loop.step()
         if tick is None:
             if loop.perception.ended:
                 break
             continue
+        step_cpu.append((time.thread_time() - c0) * 1000)
         n_applied = len(sink.applied)
         ticks.append((tick, sink.applied[-1] if n_applied else None, n_applied))
-    loop_cpu = time.thread_time() - cpu0
     loop.close()
+    n_steps = len(step_cpu)
+    grab_cpu, track_cpu = cpu["grab"][-n_steps:], cpu["track"][-n_steps:]
+    cpu_ms = {"step": _stats(step_cpu), "grab": _stats(grab_cpu), "track": _stats(track_cpu),
+              "non_tracker": _stats([a - b for a, b in zip(step_cpu, track_cpu)])}
     rows, non_tracker, prev = [], [], 0
     for tick, applied, n_applied in ticks:
         st = tick.stages_ms()
@@ -226,7 +255,7 @@ def _in_process(cfg, camera, reference, frames, n, record: bool, jpegs=None):
     stages = _stage_stats(rows)
     out = {"to_command": stages.pop("to_command"), "to_backend": stages.pop("to_backend"),
            "stages_ms": stages, "non_tracker_ms": _stats(non_tracker),
-           "loop_thread_cpu_ms_per_frame": round(1000 * loop_cpu / max(1, len(ticks)), 2),
+           "loop_thread_cpu_ms": cpu_ms,
            "robots_seen_last": int(pipe.last_state.n_robots) if pipe.last_state is not None else 0}
     if rec is not None:
         out["recorder_dropped_frames"] = rec.dropped
