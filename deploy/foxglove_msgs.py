@@ -267,7 +267,9 @@ def decode_image(msg) -> np.ndarray:
         ch = 1 if msg.encoding == "mono8" else 3
         a = np.frombuffer(msg.data, np.uint8).reshape(msg.height, msg.step)[:, :msg.width * ch]
         return a.reshape(msg.height, msg.width, ch) if ch == 3 else a.reshape(msg.height, msg.width)
-    img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
+    from .frames import decode_jpeg  # the live side's decoder: replay sees the same pixels
+
+    img = decode_jpeg(msg.data)
     if img is None:
         raise ValueError(f"undecodable {msg.format} image")
     return img

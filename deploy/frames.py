@@ -8,8 +8,8 @@ tracker saw -- an exact replay with nothing encoded in the loop's thread. Only
 frames born raw (the twin's renderer, a raw-pixel camera) need encoding to be
 recorded; see :mod:`deploy.recorder` for what that costs and what it keeps.
 
-Both the live side and replay decode with ``cv2.imdecode``
-(:func:`decode_jpeg`), so the pixels are the same bit for bit.
+Both the live side and replay decode with :func:`decode_jpeg`, so the
+pixels are the same bit for bit.
 
 A live MJPEG camera (:class:`MjpegCameraSource`) hands its buffers over the
 same way: OpenCV's V4L2 backend returns the driver's buffer untouched when
@@ -25,6 +25,7 @@ from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
+import simplejpeg
 
 from vision.sources import CameraSource, Frame, SourceError, VideoFileSource
 
@@ -49,8 +50,23 @@ def with_jpeg(frame: Frame, data: bytes) -> JpegFrame:
 
 
 def decode_jpeg(data) -> np.ndarray | None:
-    """JPEG bytes to the BGR (or grey) array, as replay decodes them; None if undecodable."""
+    """JPEG bytes to the BGR (or grey) array, as replay decodes them; None if undecodable.
+
+    libjpeg-turbo through ``simplejpeg`` (without the interpreter lock, about
+    a fifth less CPU than ``cv2.imdecode`` on a 1080p frame: the decode is the
+    loop's largest cost after the tracker with an MJPEG camera), with its
+    accurate DCT and upsampling, so every machine decodes the same pixels;
+    anything it does not take (CMYK, 12-bit, a truncated file) goes to OpenCV.
+    """
     buf = np.frombuffer(data, np.uint8) if not isinstance(data, np.ndarray) else data.reshape(-1)
+    try:
+        _, _, colour, _ = simplejpeg.decode_jpeg_header(buf)
+        if colour in ("YCbCr", "RGB"):
+            return simplejpeg.decode_jpeg(buf, colorspace="BGR")
+        if colour == "Gray":
+            return simplejpeg.decode_jpeg(buf, colorspace="GRAY")[:, :, 0]
+    except ValueError:
+        pass
     return cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
 
 

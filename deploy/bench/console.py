@@ -40,6 +40,8 @@ def add_arguments(parser):
     parser.add_argument("--rounds", type=int, default=2, help="runs of each case, interleaved")
     parser.add_argument("--robots", type=int, default=100, help="Kilobots in the scene")
     parser.add_argument("--fps", type=float, default=15.0, help="camera frame rate the loop is fed at")
+    parser.add_argument("--console-fps", type=float, default=None,
+                        help="most frames a second sent to the page (default: [console] fps's default)")
     parser.add_argument("--seed", type=int, default=0, help="twin and renderer seed")
 
 
@@ -202,6 +204,7 @@ def run(args) -> dict:
     driver = _browser()
     if driver is None:
         _say("no chromium/chromedriver: measuring the loop with the console but no viewer")
+    console_fps = args.console_fps or ConsoleConfig.fps
     lat = {"off": [], "thread": [], "process": []}
     cpu = {k: [] for k in lat}
     pub = {"thread": [], "process": []}
@@ -215,7 +218,7 @@ def run(args) -> dict:
                 # One console at a time, so each case's threads are its own.
                 session = None
                 if way != "off":
-                    session = ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=args.fps,
+                    session = ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=console_fps,
                                                                               process=way == "process"),
                                              speed=float("inf"))
                     url = session.start()
@@ -262,7 +265,7 @@ def run(args) -> dict:
             if d["drawn"] else None,
             # The page's side on this machine: decoding and drawing each frame.
             "browser_cpu_ms_per_frame": round(1000 * browser[way] / d["drawn"], 2) if d["drawn"] else None})
-    out.update({"fps": args.fps, "robots": args.robots, "resolution": "1920x1080", "rounds": int(args.rounds),
+    out.update({"fps": args.fps, "console_fps": console_fps, "robots": args.robots, "resolution": "1920x1080", "rounds": int(args.rounds),
                 "viewer": "headless chromium" if driver is not None else None,
                 "goals": {"p99_growth_ms": 2, "page_ms": 150}, "machine": "shared: 2 cores, other jobs running"})
     return out

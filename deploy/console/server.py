@@ -66,7 +66,7 @@ class ConsoleConfig:
     host: str = "127.0.0.1"
     port: int = 8470
     token: str | None = None
-    fps: float = 15.0
+    fps: float = 10.0
     image_width: int = 960
     jpeg_quality: int = 80
     tls_cert: str | None = None

@@ -14,6 +14,8 @@ let pending = null;        // the frame message whose image is on its way
 let clockOffset = 0;       // server wall clock minus ours, seconds
 let bestRtt = Infinity;
 let frameTimes = [];
+let lastPanel = -Infinity;
+const PANEL_MS = 250;     // how often the state panel is redrawn, ms
 let retry = 500;
 
 const operator = $("operator");
@@ -117,9 +119,12 @@ function draw(bmp, v) {
   for (const g of v.goals) poly(g.outline, g.current ? "#dc3cc8" : "rgba(220,60,200,0.45)", 2, true, g.current ? [] : [6, 4]);
   poly(v.path, "#ff9f40", 2, false, [8, 5]);
   for (const p of v.parts) poly(p.outline, "#3cc83c", 2, true);
+  // All robots in one path, stroked once: a stroke per robot cost the page more than the image.
   ctx.strokeStyle = "#00c8dc"; ctx.lineWidth = 1.5;
   const r = Math.max(2, v.robot_radius_px);
-  for (const [x, y] of v.robots) { ctx.beginPath(); ctx.arc(x, y, r, 0, 2 * Math.PI); ctx.stroke(); }
+  ctx.beginPath();
+  for (const [x, y] of v.robots) { ctx.moveTo(x + r, y); ctx.arc(x, y, r, 0, 2 * Math.PI); }
+  ctx.stroke();
   if (v.light) {
     ctx.beginPath(); ctx.arc(v.light.center[0], v.light.center[1], v.light.radius_px, 0, 2 * Math.PI);
     ctx.strokeStyle = "#ffd700"; ctx.lineWidth = 1.5; ctx.stroke();
@@ -132,11 +137,17 @@ function draw(bmp, v) {
   stats.frames += 1; stats.lastDelayMs = delayMs; stats.lastView = v;
   stats.delaysMs.push(delayMs); if (stats.delaysMs.length > 1000) stats.delaysMs.shift();
   const t = performance.now(); frameTimes.push(t); while (frameTimes.length && t - frameTimes[0] > 2000) frameTimes.shift();
-  $("delay").textContent = delayMs.toFixed(0);
-  // The image is shown as soon as it is read; until the tracker is done with it the overlay is the frame before's.
-  $("overlay-age").textContent = "+" + (v.state_capture_wall == null ? 0 : (v.capture_wall - v.state_capture_wall) * 1000).toFixed(0);
-  $("fps").textContent = (frameTimes.length / 2).toFixed(1);
-  panel(v);
+  // Text is re-laid out and repainted whenever it changes: the figures and the
+  // panel are rewritten a few times a second, not with every frame (an e-stop at once).
+  if (t - lastPanel >= PANEL_MS || v.light_status && v.light_status.state === "estop") {
+    lastPanel = t;
+    $("delay").textContent = delayMs.toFixed(0);
+    // The image is shown as soon as it is read; until the tracker is done with it the overlay is the frame before's.
+    $("overlay-age").textContent = "+" + (v.state_capture_wall == null ? 0
+      : (v.capture_wall - v.state_capture_wall) * 1000).toFixed(0);
+    $("fps").textContent = (frameTimes.length / 2).toFixed(1);
+    panel(v);
+  }
 }
 
 function badgeFor(state) { return { armed: "ok", safe: "warn", estop: "bad", fault: "bad" }[state] || "off"; }
