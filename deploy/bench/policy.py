@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ from controller.acreps import env_factory_for, task_kwargs, train
 from controller.embedding import RFFEmbedding, SupportEmbedding, SwarmBatch, mmd2_gram, mmd2_gram_fast
 from controller.kernels import Bandwidths, KernelSpec, StateBatch, state_kernel
 from controller.policy import GPPolicy
-from controller.rollout import EnvFactory, _load_target
+from controller.rollout import EnvFactory, _load_target, observation_arrays
 from controller.sparse_gp import fit_weighted_sparse_gp
 from controller.train_config import TrainConfig
 
@@ -98,23 +99,46 @@ def _mmd_errors(policy: GPPolicy, rng) -> dict:
 
 
 def _rollout_profile(policy: GPPolicy, env_target: str, seed: int, batch: int = 5, steps: int = 100) -> dict:
-    """Per-step cost inside a rollout worker: the batched decision and one env step."""
+    """Per-step cost inside a rollout worker: the batched decision and one env step.
+
+    ``env_target`` may make a single env (``batch`` of them are stepped one
+    after the other) or a batched ``gymnasium.vector`` env (one with
+    ``num_envs = batch``, stepped on arrays), as training handles either."""
     factory = EnvFactory(env_target, task_kwargs(EnvFactory(env_target).resolve(), w=0.0, part="square",
                                                  n_robots=15))
-    envs = [factory.make() for _ in range(batch)]
-    obs = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
+    probe = factory.make()
+    batched = isinstance(getattr(probe, "num_envs", None), int)
+    if batched:
+        if probe.num_envs != batch:
+            probe.close()
+            probe = replace(factory, kwargs={**factory.kwargs, "num_envs": batch}).make()
+        env = probe
+        light, robots = observation_arrays(env.reset(seed=[seed + i for i in range(batch)])[0])
+    else:
+        envs = [probe] + [factory.make() for _ in range(batch - 1)]
+        obs = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
     rngs = [np.random.default_rng([seed, i]) for i in range(batch)]
     t_dec = t_env = 0.0
     for _ in range(steps):
         t = time.perf_counter()
-        acts = policy.act_batch(StateBatch.from_observations(obs), rngs)
+        if batched:
+            states = StateBatch(light, SwarmBatch(robots, np.full(batch, robots.shape[1])))
+        else:
+            states = StateBatch.from_observations(obs)
+        acts = policy.act_batch(states, rngs)
         t_dec += time.perf_counter() - t
         t = time.perf_counter()
-        obs = [e.step(a)[0] for e, a in zip(envs, acts)]
+        if batched:
+            light, robots = observation_arrays(env.step(acts)[0])
+        else:
+            obs = [e.step(a)[0] for e, a in zip(envs, acts)]
         t_env += time.perf_counter() - t
+    for e in [env] if batched else envs:
+        e.close()
     return {"decision_ms_per_step_batch5": round(t_dec / steps * 1e3, 3),
             "env_ms_per_episode_step": round(t_env / (steps * batch) * 1e3, 3),
-            "decision_share": round(t_dec / (t_dec + t_env), 3)}
+            "decision_share": round(t_dec / (t_dec + t_env), 3),
+            "env_batched": batched}
 
 
 def run(args) -> dict:
