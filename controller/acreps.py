@@ -97,7 +97,8 @@ def prior_mean_for(cfg: TrainConfig) -> PushPrior | None:
     part = config_from_dict({"parts": [{"shape": cfg.task.part}]}).parts[0]
     return PushPrior(w=cfg.task.w, part_radius=part_radius(part), gain=cfg.gp.prior_gain,
                      max_action=cfg.gp.max_action, turn_fraction=cfg.gp.prior_turn_fraction,
-                     route_ccw=1.0 if cfg.gp.prior_route_ccw else 0.0)
+                     route_ccw=1.0 if cfg.gp.prior_route_ccw else 0.0, centre_gain=cfg.gp.prior_centre_gain,
+                     lead=cfg.gp.prior_lead)
 
 
 def _metadata(cfg: TrainConfig, iteration: int) -> dict:

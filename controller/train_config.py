@@ -11,7 +11,8 @@
           lstd_projection_ridge = 1e-8, epsilon = 0.5, kl_tolerance = 0.05, max_samples = 5000
 [gp]      n_support = 300, prior_variance = 0.1, noise_variance = 0.05,
           action_scale = 0.015, max_action = 0.015, prior_mean = "zero" | "push", prior_gain = 1.0,
-          prior_turn_fraction = 0.625, prior_route_ccw = false
+          prior_turn_fraction = 0.625, prior_route_ccw = false, prior_centre_gain = 2.0,
+          prior_lead = 0.05
 [kernel]  swarm_weight = 0.5, other_weight = 0.5, bandwidth_factor = 1.0,
           robot_bandwidth_points = 500, mmd_method = "auto", grid_spacing = 0.25
 ```
@@ -96,6 +97,13 @@ class GPConfig:
     # The field walks the swarm round the part counter-clockwise only
     # (PushPrior.route_ccw), not on the side it is already on.
     prior_route_ccw: bool = False
+    # While pushing, how hard the field draws the swarm to the middle of the
+    # face (PushPrior.centre_gain, per metre of the swarm's sideways offset).
+    prior_centre_gain: float = 2.0
+    # How far ahead of the swarm the field's light leads it round the part (m,
+    # PushPrior.lead): a phototaxis Kilobot near the middle of the spot reads
+    # too flat a gradient against its sensor noise and wanders.
+    prior_lead: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -193,7 +201,9 @@ def train_config_from_dict(data: dict, file: str | None = None) -> TrainConfig:
             prior_mean=s.choice("prior_mean", ("zero", "push"), x.prior_mean),
             prior_gain=s.float("prior_gain", x.prior_gain, min=0.0, max=2.0),
             prior_turn_fraction=s.float("prior_turn_fraction", x.prior_turn_fraction, min=0.0, max=1.0),
-            prior_route_ccw=s.bool("prior_route_ccw", x.prior_route_ccw))
+            prior_route_ccw=s.bool("prior_route_ccw", x.prior_route_ccw),
+            prior_centre_gain=s.float("prior_centre_gain", x.prior_centre_gain, min=0.0, max=10.0),
+            prior_lead=s.float("prior_lead", x.prior_lead, min=0.0, max=0.3, min_exclusive=True))
 
     def kernel(s, x):
         return KernelConfig(

@@ -1,4 +1,6 @@
 """The GP policy's prior mean (the hand-made push field) and the part-frame rollouts."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -155,3 +157,29 @@ def test_config_turn_fraction_sets_the_turning_push_line():
     assert train_config_from_dict({}).gp.prior_turn_fraction == PushPrior().turn_fraction
     with pytest.raises(ConfigError, match="prior_turn_fraction"):
         train_config_from_dict({"gp": {"prior_turn_fraction": 1.5}})
+
+
+def test_config_centre_gain_and_lead_set_the_push_field():
+    from arena.errors import ConfigError
+    from controller.acreps import prior_mean_for
+    from controller.train_config import train_config_from_dict
+
+    cfg = train_config_from_dict({"gp": {"prior_mean": "push", "prior_centre_gain": 3.0, "prior_lead": 0.09}})
+    prior = prior_mean_for(cfg)
+    assert prior.centre_gain == 3.0 and prior.lead == 0.09
+    default = train_config_from_dict({}).gp
+    assert (default.prior_centre_gain, default.prior_lead) == (PushPrior().centre_gain, PushPrior().lead)
+    # A swarm on its way round the part: the field's light is ``lead`` ahead of the swarm centre.
+    robots = _blob((0.0, -0.2))
+    states = StateBatch(robots.mean(0)[None], SwarmBatch.single(robots))
+    for lead in (0.05, 0.09):
+        target = replace(prior, lead=lead).targets(states)[0]
+        np.testing.assert_allclose(np.linalg.norm(target - robots.mean(0)), lead, rtol=1e-6)
+    # Pushing, a swarm off the push line draws the light against its offset, in proportion to the gain.
+    behind = _blob((-0.2, 0.02))
+    st = StateBatch(behind.mean(0)[None], SwarmBatch.single(behind))
+    ys = [replace(prior, centre_gain=g).targets(st)[0, 1] for g in (2.0, 3.0)]
+    assert ys[1] < ys[0] < 0.0
+    for key, bad in (("prior_centre_gain", -1.0), ("prior_lead", 0.0)):
+        with pytest.raises(ConfigError, match=key):
+            train_config_from_dict({"gp": {key: bad}})
