@@ -361,3 +361,29 @@ def test_an_mjpeg_camera_hands_out_its_buffers_as_they_came(tmp_path):
     assert [b.jpeg for b in back] == [f.jpeg for f in got] and rec.frames_encoded_after == 0
     with pytest.raises(SourceError, match="cannot open"):
         MjpegCameraSource(str(tmp_path / "no-such-camera"), backend=cv2.CAP_FFMPEG)
+
+
+def test_the_jpeg_decoder_gives_opencvs_pixels_and_falls_back_on_what_it_cannot_take():
+    """``decode_jpeg`` (libjpeg-turbo through simplejpeg) decodes colour and
+    grey JPEGs to exactly the pixels ``cv2.imdecode`` gives, so recordings made
+    either way replay the same; bytes it cannot take go to OpenCV."""
+    import cv2
+
+    from deploy import foxglove_msgs as fm
+    from deploy.frames import decode_jpeg
+
+    rng = np.random.default_rng(3)
+    img = np.clip(rng.normal(100, 30, (90, 130, 3)), 0, 255).astype(np.uint8)
+    for image in (img, img[:, :, 1].copy()):
+        for sampling in (cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444):
+            ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85, cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+                                                   sampling])
+            want = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+            got = decode_jpeg(buf.tobytes())
+            assert got.shape == want.shape and np.array_equal(got, want)
+            assert np.array_equal(fm.decode_image(fm.compressed_image(buf.tobytes(), 0.0)), want)
+    assert decode_jpeg(b"\xff\xd8 not a jpeg") is None
+    # A truncated file: whatever OpenCV makes of it (the fallback), nothing else.
+    cut = buf.tobytes()[: len(buf) // 3]
+    a, b = decode_jpeg(cut), cv2.imdecode(np.frombuffer(cut, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert (a is None and b is None) or np.array_equal(a, b)
