@@ -41,6 +41,7 @@ stop the light.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import logging
 import threading
@@ -122,12 +123,30 @@ class CameraNode(NodeShell):
     pipeline : tracker with ``process(frame) -> ArenaState``
     lost_after : float
         Seconds without a frame before the node says it lost its input.
+    frames : {"jpeg", "jpeg_async", "raw"}
+        ``lab.frames``, for frames born raw (a frame that came as JPEG goes on
+        the wire as it came, in every mode): ``"jpeg_async"`` tracks the raw
+        pixels, publishes the state and then has a thread of its own encode
+        the wire's JPEG (off the frame's latency; a recording of the wire
+        replays close, not exact; a frame whose encoder is still busy with
+        two others is not sent, and counted in ``images_skipped``);
+        ``"jpeg"`` and ``"raw"`` encode first and hand the tracker the
+        decoded JPEG (exact, an encode and a decode inside the latency).
     """
 
     def __init__(self, source, pipeline, session, topics: Topics, *, lost_after: float = 1.0,
-                 jpeg_quality: int = 90, publish_frames: bool = True, timings: bool = False):
+                 jpeg_quality: int = 90, publish_frames: bool = True, timings: bool = False,
+                 frames: str = "jpeg"):
         super().__init__("camera", session, topics)
+        if frames not in ("jpeg", "jpeg_async", "raw"):
+            raise ValueError(f"frames must be jpeg, jpeg_async or raw, got {frames!r}")
         self._timing = session.declare_publisher(timing_topic(topics, "camera")) if timings else None
+        self.frames_mode = frames
+        self.images_skipped = 0
+        self._pending = 0
+        self._pending_lock = threading.Lock()
+        self._encoder = (concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="camera-jpeg")
+                         if frames == "jpeg_async" and publish_frames else None)
         self.source = source
         self.pipeline = pipeline
         self.lost_after = lost_after
@@ -163,11 +182,11 @@ class CameraNode(NodeShell):
             self.event("stop")
 
     def step(self, frame, read: float | None = None) -> ArenaState:
-        """One frame: JPEG for the wire, the decoded JPEG to the tracker (so a
-        recording of the wire replays exactly), publish the state, then the
-        image (the controller waits on the state, nobody on the image). A
-        frame that came as JPEG (an MJPEG file, a recorded run) goes on the
-        wire as it came, with nothing encoded. Without frames on the wire the
+        """One frame: track, publish the state, then the image (the controller
+        waits on the state, nobody on the image). A frame that came as JPEG
+        (an MJPEG file or camera, a recorded run) goes on the wire as it came,
+        with nothing encoded; a frame born raw is encoded for the wire as
+        ``frames`` says (see the class). Without frames on the wire the
         tracker gets the frame itself.
 
         Parameters
@@ -177,12 +196,16 @@ class CameraNode(NodeShell):
         """
         wall = {"read": time.time() if read is None else read}
         msg = None
+        later = None
         if self.publish_frames:
             ns = int(round(frame.stamp * 1e9))
             jpeg = jpeg_of(frame)
             if jpeg is not None:
                 msg = fm.compressed_image(jpeg, fm.stamp_ns(ns))
                 frame = replace(frame, stamp=ns / 1e9)
+            elif self._encoder is not None:
+                frame = replace(frame, stamp=ns / 1e9)
+                later = (frame.image, ns)
             else:
                 msg = fm.compressed_image(fm.encode_jpeg(frame.image, self.jpeg_quality), fm.stamp_ns(ns))
                 frame = replace(frame, image=fm.decode_image(msg), stamp=ns / 1e9)
@@ -196,13 +219,35 @@ class CameraNode(NodeShell):
         if msg is not None:
             self._image.put(msg.SerializeToString())
             wall["image_published"] = time.time()
+        elif later is not None:
+            self._encode_later(*later)
         self.frames += 1
         if self._timing is not None:
             self._timing.put(json.dumps({"node": "camera", "seq": int(state.seq), "stamp": float(frame.stamp),
                                          "wall": wall}))
         return state
 
+    def _encode_later(self, image, ns: int) -> None:
+        with self._pending_lock:
+            if self._pending >= 2:
+                self.images_skipped += 1
+                return
+            self._pending += 1
+
+        def encode_and_send():
+            try:
+                msg = fm.compressed_image(fm.encode_jpeg(image, self.jpeg_quality), fm.stamp_ns(ns))
+                self._image.put(msg.SerializeToString())
+            except Exception:  # the state went out already; a lost image is logged, not fatal
+                log.exception("camera: encoding a frame for the wire failed")
+            finally:
+                with self._pending_lock:
+                    self._pending -= 1
+        self._encoder.submit(encode_and_send)
+
     def close(self) -> None:
+        if self._encoder is not None:
+            self._encoder.shutdown(wait=True)
         for ent in (self._state, self._image, self._timing):
             if ent is None:
                 continue

@@ -122,7 +122,7 @@ def run_camera(args) -> int:
 
     def body(session, stop):
         node = CameraNode(source, pipeline, session, topics, lost_after=max(1.0, lab.lost_input_s),
-                          publish_frames=not args.no_frames, timings=args.timings)
+                          publish_frames=not args.no_frames, timings=args.timings, frames=lab.frames)
         try:
             node.run(stop)
         finally:

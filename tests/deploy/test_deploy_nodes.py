@@ -249,3 +249,65 @@ def _console_url(proc) -> str:
         line = proc.stderr.readline()
     threading.Thread(target=lambda: [None for _ in proc.stderr], daemon=True).start()  # keep the pipe empty
     return line.split("console: open ", 1)[1].strip()
+
+
+def test_a_camera_node_with_raw_frames_tracks_them_raw_and_sends_their_jpeg_after_the_state(tmp_path):
+    """``lab.frames = "jpeg_async"``: a frame born raw is tracked as it is, its
+    state goes out at once and its JPEG after it, from the node's encoder
+    thread, over a real zenoh session on loopback; every image pairs with its
+    state by stamp."""
+    import cv2
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    from arena.messages import ArenaState
+    from deploy.nodes import CameraNode
+    from deploy.vision_scenarios import Scenario, write_clip
+    from vision import Pipeline
+    from vision.sources import VideoFileSource
+
+    scen = {"name": "rawcam", "table": {"width": 0.5, "height": 0.4},
+            "robots": {"count": 6, "spawn_x": 0.0, "spawn_y": 0.0, "spawn_spread": 0.1},
+            "light": {"radius": 0.08, "x": 0.1, "y": -0.05, "profile": "gaussian"},
+            "camera": {"width": 400, "height": 320, "px_per_mm": 0.8, "height_m": 1.2}}
+    video, ref, conf, _ = write_clip(Scenario("rawcam", scen, frames=6), tmp_path, seed=2)
+    cfg = load_config(conf)
+    topics = Topics(cfg.name)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    node_sess = open_session(ZenohConfig(mode="peer", listen=(ep,)))
+    sess = open_session(ZenohConfig(mode="peer", connect=(ep,)))
+    got = []
+    sess.declare_subscriber(topics.state, lambda s: got.append(("state", decode(s.payload.to_bytes(), ArenaState))))
+    sess.declare_subscriber(topics.camera_image,
+                            lambda s: got.append(("image", CompressedImage.FromString(s.payload.to_bytes()))))
+    time.sleep(0.5)  # the peers find each other
+    background = [cv2.imread(str(ref))]
+    pipe, twin_pipe = Pipeline(cfg), Pipeline(cfg)
+    pipe.learn_background(background)
+    twin_pipe.learn_background(background)
+    node = CameraNode(VideoFileSource(video), pipe, node_sess, topics, frames="jpeg_async")
+    try:
+        frames = list(VideoFileSource(video))
+        states = [node.step(f) for f in frames]
+        node.close()  # waits for the encoder
+        deadline = time.monotonic() + 10
+        while sum(k == "image" for k, _ in got) + node.images_skipped < len(frames) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        sess.close()
+        node_sess.close()
+    # The tracker saw the raw pixels: the same states as a tracker of its own on the same
+    # frames (stamped, as on the wire, in whole nanoseconds).
+    from dataclasses import replace
+
+    for f, st in zip(frames, states):
+        want = twin_pipe.process(replace(f, stamp=round(f.stamp * 1e9) / 1e9))
+        assert np.array_equal(st.robot_xy, want.robot_xy) and st.stamp == want.stamp
+    images = [m for k, m in got if k == "image"]
+    assert images and len(images) + node.images_skipped == len(frames)
+    # Every image names its frame's state (the console and the recorder pair them by stamp,
+    # whichever of the two keys a subscriber hears first).
+    state_ns = {round(v.stamp * 1e9) for k, v in got if k == "state"}
+    assert len(state_ns) == len(frames)
+    for m in images:
+        assert m.timestamp.seconds * 1_000_000_000 + m.timestamp.nanos in state_ns
+        assert cv2.imdecode(np.frombuffer(m.data, np.uint8), cv2.IMREAD_COLOR).shape == frames[0].image.shape
