@@ -35,11 +35,11 @@ def test_shipped_w1_policy_turns_the_square_on_seed_0():
     assert row["dtheta_deg"] > 80.0 and np.hypot(row["dx_m"], row["dy_m"]) < 0.03, row
 
 
-def test_shipped_phototaxis_w1_policy_turns_the_square_on_seed_17():
-    task = PushTask(distance=0.0, tolerance=0.03, time_limit=400.0, theta_deg=90.0, angle_tolerance_deg=10.0)
-    row = push_episode("policy", (str(POLICIES / "square_w1_phototaxis.npz"),), "phototaxis", 17, task)
+def test_shipped_phototaxis_w1_policy_turns_the_square_on_seed_0():
+    task = PushTask(distance=0.0, tolerance=0.03, time_limit=320.0, theta_deg=90.0, angle_tolerance_deg=10.0)
+    row = push_episode("policy", (str(POLICIES / "square_w1_phototaxis.npz"),), "phototaxis", 0, task)
     # The slower, spread phototaxis swarm turns the part by walking round it one way only.
-    assert row["success"] and row["time_s"] <= 320.0, row
+    assert row["success"] and row["time_s"] <= 290.0, row
     assert row["dtheta_deg"] > 80.0 and np.hypot(row["dx_m"], row["dy_m"]) < 0.03, row
 
 
