@@ -13,14 +13,16 @@ a real headless Chromium (Debian's chromium + chromedriver) watching it:
 - ``page``: capture -> frame drawn in the page, ms, p50 and p99 (goal <= 150 ms
   on loopback), and the frames the page drew out of those the loop made;
 - ``loop_thread_ms``: what the console's observer itself takes in the loop's
-  thread per step (publishing the snapshot), p50 and p99;
+  thread per step (offering the frame as it is read, completing the
+  snapshot after the step), p50 and p99;
 - ``console_cpu_ms_per_frame``: CPU time of the console (its threads in the
   loop's process, and the child process) per frame drawn in the page, and
   ``cpu_ms_per_frame_by_thread`` where it went: ``console`` (the web server's
   asyncio thread: Python, holding the interpreter lock the tracker needs),
   ``console-encode`` (scaling and JPEG, in OpenCV, without the lock),
   ``console-relay`` (the process case's feeder, asleep in its pipe) and
-  ``child process``.
+  ``child process``; ``browser_cpu_ms_per_frame``: the headless Chromium's
+  processes, per frame drawn (on a lab PC the browser may be elsewhere).
 
 Every case runs ``--rounds`` times, interleaved, so a change in the machine's
 load falls on all of them alike.
@@ -38,6 +40,8 @@ def add_arguments(parser):
     parser.add_argument("--rounds", type=int, default=2, help="runs of each case, interleaved")
     parser.add_argument("--robots", type=int, default=100, help="Kilobots in the scene")
     parser.add_argument("--fps", type=float, default=15.0, help="camera frame rate the loop is fed at")
+    parser.add_argument("--console-fps", type=float, default=None,
+                        help="most frames a second sent to the page (default: [console] fps's default)")
     parser.add_argument("--seed", type=int, default=0, help="twin and renderer seed")
 
 
@@ -97,10 +101,16 @@ def _run(cfg, camera, reference, frames, n, fps, session=None):
         ctrl = session.steer({"baseline": lambda: base}, "baseline")
 
         class _TimedConsole(ConsoleObserver):
+            # The loop thread's share: offering the frame when read, completing it after the step.
+            def on_frame(self, frame):
+                c0 = time.perf_counter()
+                super().on_frame(frame)
+                self._frame_ms = (time.perf_counter() - c0) * 1000
+
             def on_tick(self, tick):
                 c0 = time.perf_counter()
                 super().on_tick(tick)
-                publish.append((time.perf_counter() - c0) * 1000)
+                publish.append((time.perf_counter() - c0) * 1000 + getattr(self, "_frame_ms", 0.0))
         observers.append(_TimedConsole(session))
     to_cmd, cpu = [], []
     last_cpu = [None]
@@ -146,6 +156,35 @@ def _console_cpu_s(session=None) -> dict:
     return out
 
 
+def _browser_cpu_s(driver) -> float | None:
+    """CPU seconds so far of the browser's processes (chromedriver's descendants; Linux /proc)."""
+    import os
+
+    root = getattr(getattr(getattr(driver, "service", None), "process", None), "pid", None)
+    if root is None:
+        return None
+    tick = os.sysconf("SC_CLK_TCK")
+    parent, cpu = {}, {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as fh:
+                f = fh.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parent[int(d)] = int(f[1])
+        cpu[int(d)] = (int(f[11]) + int(f[12])) / tick
+
+    def under(pid):
+        while pid > 1:
+            pid = parent.get(pid, 0)
+            if pid == root:
+                return True
+        return False
+    return sum(c for pid, c in cpu.items() if under(pid))
+
+
 def _minus(a: dict, b: dict) -> dict:
     return {k: a[k] - b.get(k, 0.0) for k in a}
 
@@ -165,11 +204,13 @@ def run(args) -> dict:
     driver = _browser()
     if driver is None:
         _say("no chromium/chromedriver: measuring the loop with the console but no viewer")
+    console_fps = args.console_fps or ConsoleConfig.fps
     lat = {"off": [], "thread": [], "process": []}
     cpu = {k: [] for k in lat}
     pub = {"thread": [], "process": []}
     page = {way: {"delays": [], "drawn": 0} for way in pub}
     used = {way: {} for way in pub}
+    browser = {way: 0.0 for way in pub}
     try:
         for rnd in range(int(args.rounds)):
             for way in ("off", "thread", "process"):
@@ -177,7 +218,7 @@ def run(args) -> dict:
                 # One console at a time, so each case's threads are its own.
                 session = None
                 if way != "off":
-                    session = ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=args.fps,
+                    session = ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=console_fps,
                                                                               process=way == "process"),
                                              speed=float("inf"))
                     url = session.start()
@@ -186,7 +227,10 @@ def run(args) -> dict:
                     time.sleep(1.0)
                     driver.execute_script("window.kbarena.delaysMs = []; window.kbarena.frames = 0;")
                 c0 = _console_cpu_s(session) if session else {}
+                b0 = _browser_cpu_s(driver) if session is not None and driver is not None else None
                 got, p, c = _run(cfg, camera, reference, frames, n, args.fps, session)
+                if b0 is not None:
+                    browser[way] += _browser_cpu_s(driver) - b0
                 lat[way] += got
                 cpu[way] += c
                 if session is None:
@@ -218,8 +262,10 @@ def run(args) -> dict:
             # In the loop's process, the asyncio thread ("console") runs Python (holding the
             # interpreter lock); the encoder and the relay spend theirs mostly in OpenCV and the pipe.
             "cpu_ms_per_frame_by_thread": {k: round(1000 * v / d["drawn"], 2) for k, v in used[way].items()}
-            if d["drawn"] else None})
-    out.update({"fps": args.fps, "robots": args.robots, "resolution": "1920x1080", "rounds": int(args.rounds),
+            if d["drawn"] else None,
+            # The page's side on this machine: decoding and drawing each frame.
+            "browser_cpu_ms_per_frame": round(1000 * browser[way] / d["drawn"], 2) if d["drawn"] else None})
+    out.update({"fps": args.fps, "console_fps": console_fps, "robots": args.robots, "resolution": "1920x1080", "rounds": int(args.rounds),
                 "viewer": "headless chromium" if driver is not None else None,
                 "goals": {"p99_growth_ms": 2, "page_ms": 150}, "machine": "shared: 2 cores, other jobs running"})
     return out
