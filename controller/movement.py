@@ -50,7 +50,8 @@ FACE_CLOSING_COS = 0.3
 # Hysteresis of the choice of policy by w_des.
 W_HYSTERESIS = 0.0
 # Within this many position tolerances of the goal, a heading still out of
-# tolerance is turned by the turning policy (largest w) alone; 0: off.
+# tolerance is turned by the turning policy (largest w) alone; 0: off.  The
+# default of a set (``MovementPolicies.in_place``); the demo sets 3.
 IN_PLACE = 0.0
 # Largest turn of a world-axes push frame per decision (rad); 0: none.
 FRAME_TURN_RATE = 0.0
@@ -116,6 +117,8 @@ class MovementPolicies:
         # The goal's tolerances (m, rad), when known (PolicyController sets them).
         self.position_tolerance: float | None = None
         self.angle_tolerance: float | None = None
+        # Within this many position tolerances only the turner turns (None: IN_PLACE).
+        self.in_place: float | None = None
         self._idx: int | None = None          # the policy in use
         self._frame: PushFrame | None = None  # the last push frame of a world-axes policy
 
@@ -176,8 +179,9 @@ class MovementPolicies:
         idx = int(np.argmin(gap))
         if self._idx is not None and idx != self._idx and gap[idx] + W_HYSTERESIS > gap[self._idx]:
             idx = self._idx
-        if (IN_PLACE > 0 and self.position_tolerance is not None and self.angle_tolerance is not None
-                and float(np.linalg.norm(e_pos)) <= IN_PLACE * self.position_tolerance
+        in_place = IN_PLACE if self.in_place is None else self.in_place
+        if (in_place > 0 and self.position_tolerance is not None and self.angle_tolerance is not None
+                and float(np.linalg.norm(e_pos)) <= in_place * self.position_tolerance
                 and abs(float(e_rot)) > self.angle_tolerance):
             # Close to the goal position only the turner turns: a translating
             # policy pushes the part off the spot it has to turn on.
@@ -256,10 +260,12 @@ class PolicyController:
     def __init__(self, policies: MovementPolicies, part: int, goal_xy, goal_theta: float, *,
                  position_tolerance: float = 0.02, angle_tolerance: float = math.radians(10.0),
                  decision_period: float = 1.0, intensity: float = 1.0, radius: float = 0.2,
-                 rng: np.random.Generator | None = None):
+                 rng: np.random.Generator | None = None, in_place: float | None = None):
         self.policies = policies
         policies.position_tolerance = float(position_tolerance)
         policies.angle_tolerance = float(angle_tolerance)
+        if in_place is not None:
+            policies.in_place = float(in_place)
         self.part = int(part)
         self.goal = np.array([float(goal_xy[0]), float(goal_xy[1]), float(goal_theta)])
         self.position_tolerance = float(position_tolerance)

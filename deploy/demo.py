@@ -90,18 +90,24 @@ class _Progress:
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 SHIPPED_POLICIES = ("square_w0.npz", "square_w05.npz", "square_w1.npz")
+# The demo's set: the push and the turner, the turner alone within three
+# position tolerances of the goal (with w = 0.5 in the set, its push frame on a
+# small, swinging position error sent the swarm round the part, dragging it
+# further off in heading: 13 of 20 seeds, against 18).
+DEMO_POLICIES = ("square_w0.npz", "square_w1.npz")
+DEMO_IN_PLACE = 3.0
 
 
 def policy_controller_for(cfg: ArenaConfig, policy_dir: Path = POLICY_DIR) -> PolicyController:
     """The shipped policies (for the config's robot model) move the part on their own:
     their prior mean brings the swarm round the part, so no router is needed."""
     suffix = "_phototaxis" if cfg.robots.model == "phototaxis" else ""
-    names = [n.replace(".npz", f"{suffix}.npz") for n in SHIPPED_POLICIES]
+    names = [n.replace(".npz", f"{suffix}.npz") for n in DEMO_POLICIES]
     movers = load_movement_policies([policy_dir / n for n in names])
     g = cfg.goal
     return PolicyController(movers, g.part, (g.x, g.y), g.theta, position_tolerance=g.position_tolerance,
                             angle_tolerance=g.angle_tolerance, decision_period=1.0,
-                            radius=cfg.light.radius, intensity=cfg.light.intensity)
+                            radius=cfg.light.radius, intensity=cfg.light.intensity, in_place=DEMO_IN_PLACE)
 
 
 def twin_light(cfg: ArenaConfig, twin):

@@ -161,3 +161,22 @@ def test_a_one_way_walker_can_take_the_first_face_that_closes_the_error(monkeypa
         picks[cos] = (mp._face, float(np.dot(step.frame.to_world(np.array([0.0, 1.0])), err)))
     assert picks[1.0][0] == 3 and picks[0.0][0] == 2
     assert all(along > 0.0 for _, along in picks.values())
+
+
+def test_the_demo_set_hands_the_heading_near_the_goal_to_the_turner():
+    from arena.config import load_config
+    from deploy.commands.demo import DEFAULT_CONFIG
+    from deploy.demo import DEMO_IN_PLACE, policy_controller_for
+
+    assert mv.IN_PLACE == 0.0  # other users of a policy set keep the paper's choice by w_des
+    cfg = load_config(str(DEFAULT_CONFIG))
+    ctrl = policy_controller_for(cfg)
+    mp = ctrl.policies
+    assert sorted(mp.ws.tolist()) == [0.0, 1.0] and mp.in_place == DEMO_IN_PLACE == 3.0
+    robots = _blob((-0.2, 0.0))
+    tol = cfg.goal.position_tolerance
+    # 2.5 tolerances off and 20 deg to turn: w_des is 0.26 (the push), but the demo turns in place.
+    mp.act((0, 0, 0), (2.5 * tol, 0.0, math.radians(20.0)), robots.mean(0), robots)
+    assert mp.ws[mp._idx] == 1.0
+    mp.act((0, 0, 0), (3.5 * tol, 0.0, math.radians(20.0)), robots.mean(0), robots)
+    assert mp.ws[mp._idx] == 0.0
