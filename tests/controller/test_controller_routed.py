@@ -17,7 +17,8 @@ def _state(robots, stamp, light=(-0.2, 0.0)):
 def test_demo_policies_move_the_light_on_their_own():
     cfg = load_config(DEFAULT_CONFIG)
     ctrl = policy_controller_for(cfg)
-    assert isinstance(ctrl, PolicyController) and len(ctrl.policies.policies) >= 3
+    # The demo's set: the w = 0 pusher and the w = 1 turner.
+    assert isinstance(ctrl, PolicyController) and len(ctrl.policies.policies) == 2
     scattered = np.random.default_rng(0).normal([-0.3, 0.2], 0.05, size=(15, 2))
     cmd = ctrl.decide(_state(scattered, 0.0, light=tuple(np.mean(scattered, 0))))
     step = ctrl.last_step
