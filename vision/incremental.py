@@ -7,8 +7,8 @@ frames a Kilobot moves a millimetre or so, so once a robot is tracked its
 outline is refitted where the tracker expects it instead:
 
 1. **Refine in place.** Every robot the tracker follows is refitted from its
-   predicted centre by the same ray edge fit the full search ends with
-   (:func:`vision.robots.refine_centres`), all robots at once, with its
+   predicted centre by the ray edge fit the full search ends with
+   (:func:`vision.robots.refine_centres`; compiled, :mod:`vision.raycast`), with its
    known neighbours painted out as bare board (an analytic ray-disc test per
    ray, so a packed robot's outline stands against "board" all round). It is
    kept when the fit converged near the prediction, enough rays agree on
@@ -33,9 +33,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .robots import (_ANG16, _RING_IN, _RING_OUT, RobotDetections, RobotDetectorParams, _ring_samples, centre_level,
-                     find_peaks, led_directions, merge_close, vote)
-from .robots import _sampler as board_sampler
+from .robots import (_ANG16, _RING_OUT, RobotDetections, RobotDetectorParams, _ring_samples, centre_level, find_peaks,
+                     led_directions, merge_close, vote)
 
 
 def neighbours(uv: np.ndarray, reach: float, others: np.ndarray | None = None, k: int = 8) -> np.ndarray:
@@ -52,198 +51,17 @@ def neighbours(uv: np.ndarray, reach: float, others: np.ndarray | None = None, k
     return np.where((j >= 0)[..., None], pool[np.maximum(j, 0)], 1e9)
 
 
-def painted_sampler(sample, q: np.ndarray, r_paint: float):
-    """A sampler that reads, for robot i, its neighbours' discs (centres
-    ``q[i]`` (M, 2), radius ``r_paint``, refinement px) as bare board (1),
-    from the robot's own radius outwards. Exact per ray: where the ray
-    enters and leaves each disc. ``sample`` must return a new array."""
-    if q.shape[1] == 0:
-        return sample
-    q = q.astype(np.float32)
-    r2 = np.float32(r_paint ** 2)
-
-    def painted(uv, radius, rho, angles):
-        v = sample(uv, radius, rho, angles)
-        c, s = np.cos(angles).astype(np.float32), np.sin(angles).astype(np.float32)
-        d = q - uv[:, None, :].astype(np.float32)                # (N, M, 2)
-        along = d[..., 0, None] * c + d[..., 1, None] * s        # (N, M, A)
-        h2 = r2 - ((d ** 2).sum(-1)[..., None] - along ** 2)
-        h = np.sqrt(np.maximum(h2, 0))
-        miss = h2 <= 0
-        t_in = np.where(miss, np.inf, along - h).min(axis=1)     # (N, A)
-        t_out = np.where(miss, -np.inf, along + h).max(axis=1)
-        # Never inside the robot's own outline: a neighbour predicted too
-        # close (or a false one) must not wipe the robot out.
-        rr = radius.astype(np.float32)
-        t_in = np.maximum(t_in, rr[:, None])
-        t = rr[:, None] * np.asarray(rho, np.float32)[None, :]   # (N, J)
-        paint = (t[:, None, :] >= t_in[..., None]) & (t[:, None, :] <= t_out[..., None])
-        np.copyto(v, np.float32(1.0), where=paint)
-        return v
-    return painted
-
-
-def _fit_circles(e, w, B):
-    """Weighted least squares of e_k = r + dx cos_k + dy sin_k for every
-    robot at once. ``B`` (K, 6): 1, cos, sin, cos^2, cos sin, sin^2 of the
-    rays. Returns dx, dy, r, good."""
-    S = w @ B                                                  # (N, 6)
-    b = (w * e) @ B[:, :3]                                     # (N, 3)
-    S1, Sc, Ss, Scc, Scs, Sss = S.T
-    # Cramer's rule on the symmetric 3x3 normal equations.
-    c00 = Scc * Sss - Scs * Scs
-    c01 = Scs * Ss - Sc * Sss
-    c02 = Sc * Scs - Scc * Ss
-    det = S1 * c00 + Sc * c01 + Ss * c02
-    good = det > 1e-6 * np.maximum(S1, 1) ** 3
-    det = np.where(good, det, 1.0)
-    c11 = S1 * Sss - Ss * Ss
-    c12 = Sc * Ss - S1 * Scs
-    c22 = S1 * Scc - Sc * Sc
-    be, bc, bs = b.T
-    r = (c00 * be + c01 * bc + c02 * bs) / det
-    dx = (c01 * be + c11 * bc + c12 * bs) / det
-    dy = (c02 * be + c12 * bc + c22 * bs) / det
-    return dx, dy, r, good
-
-
-_RHO = np.arange(0.55, 1.5, 1.0 / 20.0).astype(np.float32)   # ray samples, in robot radii (as the full search)
-_RHO_K = int(np.argmax(_RHO >= 1.2))   # the samples from 1.2 R out: the board beyond
-
-
-def edge_steps(sample, uv: np.ndarray, radius: np.ndarray, rays: int):
-    """:func:`vision.robots.edge_points` (distance to the steepest
-    dark-to-light step along each ray, sub-sample, and its height), with
-    gathers along the last axis instead of index grids."""
-    ang = np.arange(rays) * (2 * np.pi / rays)
-    P = sample(uv, radius, _RHO, ang).astype(np.float32, copy=False)     # (N, K, J)
-    # Above the board level is a lit LED, glare or a glossy battery: clipped.
-    top = np.maximum(P[..., _RHO_K:].mean(axis=(1, 2)), 1.0)
-    P = np.minimum(P, (1.05 * top)[:, None, None])
-    d = P[..., 2:] - P[..., :-2]                                           # centred at j + 1
-    j = d.argmax(axis=2)[..., None]
-    dm = np.take_along_axis(d, j, 2)[..., 0]
-    dl = np.take_along_axis(d, np.maximum(j - 1, 0), 2)[..., 0]
-    dr = np.take_along_axis(d, np.minimum(j + 1, d.shape[2] - 1), 2)[..., 0]
-    den = dl - 2 * dm + dr
-    with np.errstate(divide="ignore", invalid="ignore"):
-        off = np.where(den < 0, 0.5 * (dl - dr) / den, 0.0)
-    off = np.clip(off, -0.5, 0.5)
-    e = (_RHO[0] + (j[..., 0] + 1 + off) * (1.0 / 20.0)) * radius[:, None]
-    return e, dm, np.cos(ang)[None, :], np.sin(ang)[None, :]
-
-
-def fit_outlines(sample, uv: np.ndarray, radius: np.ndarray, rays: int = 32, min_rays: int = 6,
-                 tolerances=(0.3, 0.15, 0.08)):
-    """One robust circle fit to the outer edge seen from ``uv`` per robot
-    (the fit :func:`vision.robots.refine_centres` iterates), in a few array
-    operations whatever the number of robots.
-
-    Parameters
-    ----------
-    sample : callable
-        ``sample(uv, radius, rho, angles)``: board-relative samples.
-    uv : (N, 2) float
-        Starting centres, refinement pixels.
-    radius : (N,) float
-        Expected radii, refinement pixels.
-    rays : int
-        Rays per robot.
-    min_rays : int
-        Fewest rays on the circle for a fit.
-    tolerances : tuple of float
-        Inlier bands (fractions of the radius) of the reweighting passes.
-
-    Returns
-    -------
-    uv : (N, 2) float
-        Fitted centres (the start where the fit failed).
-    fitted : (N,) bool
-    radius_fit : (N,) float
-        NaN where not fitted.
-    inliers : (N,) float
-        Fraction of the rays whose edge lies on the fitted circle.
-    """
-    e, h, cos, sin = edge_steps(sample, uv, radius, rays)
-    c, s = cos[0], sin[0]
-    B = np.stack([np.ones_like(c), c, s, c * c, c * s, s * s], 1)
-    e = e.astype(np.float64)
-    # Rays into a touching neighbour or its shadow show a weak step, or none.
-    q = (3 * h.shape[1]) // 4
-    hmax = np.partition(h, q, axis=1)[:, q:q + 1]
-    valid = h > 0.35 * hmax
-    r0 = radius.astype(np.float64)
-    use = valid
-    for tol in tolerances:
-        dx, dy, rr, good = _fit_circles(e, use.astype(np.float64), B)
-        rr = np.clip(rr, 0.75 * r0, 1.25 * r0)
-        res = e - (rr[:, None] + dx[:, None] * c + dy[:, None] * s)
-        use = valid & (np.abs(res) < np.maximum(tol * radius[:, None], 0.6))
-    dx, dy, rr, good = _fit_circles(e, use.astype(np.float64), B)
-    n_in = use.sum(1)
-    lim = 0.75 * r0
-    good &= (n_in >= min_rays) & (np.abs(dx) < lim) & (np.abs(dy) < lim) & (np.abs(rr - r0) < 0.25 * r0)
-    out = uv.astype(np.float64).copy()
-    out[good, 0] += dx[good]
-    out[good, 1] += dy[good]
-    return out, good, np.where(good, rr, np.nan), n_in / h.shape[1]
-
-
-_RING = np.r_[_RING_IN, _RING_OUT]
-
-
-def _robust_ratio(inner, outer):
-    """1 - median(inner) / max(upper quartile(outer), 1) over 16 angles
-    (the statistics of :func:`vision.robots.ring_contrast`), by one sort."""
-    a = np.sort(inner, axis=1)
-    b = np.sort(outer, axis=1)
-    ring = 0.5 * (a[:, 7] + a[:, 8])
-    board = np.maximum(b[:, 11] + 0.25 * (b[:, 12] - b[:, 11]), 1.0)
-    return 1.0 - ring / np.maximum(board, 1e-3)
-
-
-def ring_check(sample, colour, uv: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """The full search's two ring checks in one (the smaller contrast):
-    the PCB annulus against the board around it in the board-relative
-    samples (:func:`vision.robots.ring_contrast`) and in the brightest colour
-    channel (:func:`vision.robots.black_contrast`).
-
-    Parameters
-    ----------
-    sample : callable
-        Board-relative sampler (neighbours painted out).
-    colour : (H, W, 3) uint8 or None
-    uv : (N, 2) float
-        Centres, refinement pixels.
-    radius : (N,) float
-        Radii, refinement pixels.
-
-    Returns
-    -------
-    (N,) float
-        Contrast, 0..1 (about 0.6-0.8 on a Kilobot).
-    """
-    if len(uv) == 0:
-        return np.zeros(0)
-    k = len(_RING_IN)
-    v = sample(uv, radius, _RING, _ANG16)
-    con = _robust_ratio(v[..., :k].min(axis=2), v[..., k:].max(axis=2))
-    if colour is not None and colour.ndim == 3:
-        c = _ring_samples(colour, uv, radius, _RING, _ANG16).max(axis=3)
-        con = np.minimum(con, _robust_ratio(c[..., :k].min(axis=2).astype(np.float32),
-                                            c[..., k:].max(axis=2).astype(np.float32)))
-    return con
-
-
-def refine_tracked(sample, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDetectorParams,
-                   max_shift: float, min_inliers: float, others: np.ndarray | None = None):
+def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDetectorParams,
+                   max_shift: float, min_inliers: float, others: np.ndarray | None = None,
+                   colour_for: np.ndarray | None = None):
     """Refit robots from predicted centres, neighbours painted out.
 
     Parameters
     ----------
-    sample : callable
-        ``sample(uv, radius, rho, angles)``, board-relative samples of the
-        refinement image (:func:`board_sampler`).
+    images : (ref, board, f)
+        The refinement image (grey) and the board model ``f`` times coarser,
+        or a board-relative refinement image, None and 0
+        (:func:`vision.raycast.fit_outlines`).
     colour : (H, W, 3) uint8 or None
         The refinement image in colour (black ring check).
     uv : (N, 2) float
@@ -256,6 +74,8 @@ def refine_tracked(sample, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
         Fraction of the rays whose edge must lie on the fitted circle.
     others : (M, 2) float, optional
         Centres of robots (refinement px) painted out besides those in ``uv``.
+    colour_for : (N,) bool, optional
+        The robots the black ring check is made for (default: all).
 
     Returns
     -------
@@ -267,25 +87,18 @@ def refine_tracked(sample, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
     if n == 0:
         z = np.zeros(0)
         return np.zeros((0, 2)), np.zeros(0, bool), z, z, z
+    from .raycast import fit_outlines, ring_contrast   # numba: loaded on the first refit
+    ref, board, f = images
     # Only touching neighbours are painted (as the full search paints only
     # packed robots): a ray into one shows no step of its own robot's edge.
     # Painting a robot a gap away would cut its blurred edge short.
     q = neighbours(uv, 2.2 * float(rad.max()) + 1.0, others, k=6)
     r_paint = float(np.median(rad)) + 0.7
-    smp = painted_sampler(sample, q, r_paint)
-    new, fitted, rfit, inl = fit_outlines(smp, uv, rad, p.rays, p.min_rays)
-    # The edges are read once more from the new centre, as the full search
-    # does (a second reading takes the rms from 0.198 to 0.187 mm on the
-    # light sweep).
-    far = np.flatnonzero(fitted)
-    if len(far):
-        smp_f = painted_sampler(sample, q[far], r_paint)
-        n2, f2, r2, i2 = fit_outlines(smp_f, new[far], rad[far], p.rays, p.min_rays, (0.15, 0.08))
-        new[far] = np.where(f2[:, None], n2, new[far])
-        fitted[far] = f2
-        rfit[far] = r2
-        inl[far] = i2
-    con = ring_check(smp, colour, new, rad)
+    # The edges are read a second time from the fitted centre, as the full
+    # search does (that took the rms from 0.198 to 0.187 mm on the light
+    # sweep), around where each edge now lies.
+    new, fitted, rfit, inl = fit_outlines(ref, board, f, uv, rad, q, r_paint, p.rays, p.min_rays)
+    con = ring_contrast(ref, board, f, colour, new, rad, q, r_paint, colour_for)
     shift = np.hypot(*(new - uv).T)
     ok = fitted & (con >= p.min_contrast) & (inl >= min_inliers) & (shift <= max_shift * rad)
     return new, ok, rfit, inl, con
@@ -387,6 +200,7 @@ class IncrementalDetector:
         self.last_refined = 0      # robots confirmed in place on the last frame
         self.last_new = 0          # robots found by the search on the last frame
         self.last_boxes: list = []  # boxes (detection px) searched on the last frame
+        self._frame = 0
 
     def _radius(self, uv):
         f = self.p.ref_factor
@@ -428,15 +242,19 @@ class IncrementalDetector:
         rad = self._radius(pred)
         if len(pred) * 2000 > ref_img.size:
             # Many robots: dividing the whole image once costs less than
-            # sampling the board at every ray sample.
+            # reading the board at every ray sample.
             b = board if f == 1 else cv2.resize(board, (wr, hr), interpolation=cv2.INTER_LINEAR)
-            rel = cv2.divide(ref_img, cv2.max(b, 1e-3), dtype=cv2.CV_32F)
-
-            def sample(uv_, r_, rho, angles):
-                return _ring_samples(rel, uv_, r_, rho, angles)
+            images = (cv2.divide(ref_img, cv2.max(b, 1e-3), dtype=cv2.CV_32F), None, 0)
         else:
-            sample = board_sampler(ref_img, board, f)
-        uv, ok, rfit, inl, con = refine_tracked(sample, colour, pred, rad, p, self.max_shift, self.min_inliers)
+            images = (ref_img, board, f)
+        # A followed robot passed the black ring check when it was found: it
+        # is checked again on every fourth frame (a quarter of them each
+        # frame, so the cost stays flat), which is enough to drop a track
+        # that slid onto a coloured mark. New robots are always checked.
+        self._frame += 1
+        again = (np.arange(len(pred)) + self._frame) % 4 == 0
+        uv, ok, rfit, inl, con = refine_tracked(images, colour, pred, rad, p, self.max_shift, self.min_inliers,
+                                                colour_for=again)
         ok &= self._allowed(uv, mask, W, H)
         ok &= self._distinct(uv, inl + con, ok, rad)
         self.last_refined = int(ok.sum())
@@ -445,7 +263,7 @@ class IncrementalDetector:
         win = np.concatenate([pred[~ok], np.asarray(lost_uv, float).reshape(-1, 2)])
         cand = self._candidates(det, board, mask, kept, (win - (f - 1) / 2.0) / f) * f + (f - 1) / 2.0
         crad = self._radius(cand)
-        cu, cok, crf, cinl, ccon = refine_tracked(sample, colour, cand, crad, p, 0.75, self.min_inliers, others=kept)
+        cu, cok, crf, cinl, ccon = refine_tracked(images, colour, cand, crad, p, 0.75, self.min_inliers, others=kept)
         cok &= self._allowed(cu, mask, W, H)
         if len(cu) and len(kept):
             dist, _ = cKDTree(kept).query(cu)

@@ -170,7 +170,9 @@ class LightDetector:
             if keep.all():
                 break
             A, t, wgt = A[keep], t[keep], wgt[keep]
-            if len(t) < 12:
+            # Three samples per parameter: a held radius leaves three (a
+            # spot over a packed cluster shows only on a dozen robot tops).
+            if len(t) < 3 * A.shape[1]:
                 return None
         cx, cy = -c[1] / (2 * cc3), -c[2] / (2 * cc3)
         rad = float(np.sqrt(-2.0 / cc3))

@@ -218,8 +218,8 @@ def _ring_samples(img, uv, radius, rho, angles):
 
 
 _ANG16 = np.arange(16) * (2 * np.pi / 16)
-_RING_IN = np.array([0.66, 0.75, 0.84])
-_RING_OUT = np.array([1.2, 1.32, 1.45])
+_RING_IN = np.array([0.66, 0.75, 0.84])    # the PCB annulus, in robot radii
+_RING_OUT = np.array([1.2, 1.32, 1.45])    # the board around it
 
 
 def ring_contrast(sample, uv: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -262,7 +262,8 @@ def black_contrast(colour: np.ndarray | None, uv: np.ndarray, radius: np.ndarray
     return 1.0 - np.median(inner, axis=1) / board
 
 
-_RHO = np.arange(0.55, 1.5, 1.0 / 20.0).astype(np.float32)   # ray samples, in robot radii
+RHO = np.arange(0.55, 1.5, 1.0 / 20.0)     # ray samples, in robot radii
+_RHO = RHO.astype(np.float32)
 
 
 def _fit_circle(e, valid, cos, sin, r0, free_radius):
@@ -384,34 +385,10 @@ def led_directions(colour: np.ndarray | None, uv: np.ndarray, radius: np.ndarray
 
     The LED sits on a known circle; a coloured LED shows as chroma there, a
     white one as brightness above the ring's median."""
-    n = len(uv)
-    out = np.full((n, 2), np.nan)
-    if colour is None or colour.ndim != 3 or n == 0:
-        return out
-    ang = np.arange(samples) * (2 * np.pi / samples)
-    ca, sa = np.cos(ang), np.sin(ang)
-    r = offset * radius
-    mx = (uv[:, 0, None] + r[:, None] * ca[None]).astype(np.float32)
-    my = (uv[:, 1, None] + r[:, None] * sa[None]).astype(np.float32)
-    p = cv2.remap(colour, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.int16)
-    chroma = p.max(-1) - p.min(-1)
-    bright = p.max(-1)
-    # The LED covers a few of the samples: the median is the ring's own level.
-    level = np.maximum(chroma - np.median(chroma, axis=1, keepdims=True),
-                       bright - np.median(bright, axis=1, keepdims=True) - 20).astype(np.float32)
-    k = level.argmax(axis=1)
-    peak = level[np.arange(n), k]
-    # Circular mean of the samples around the peak (the LED spans a few samples).
-    w = np.clip(level - 0.4 * peak[:, None], 0, None)
-    d = (np.arange(samples)[None, :] - k[:, None] + samples // 2) % samples - samples // 2
-    w = np.where(np.abs(d) <= 3, w, 0.0)
-    vx = (w * ca[None]).sum(1)
-    vy = (w * sa[None]).sum(1)
-    ok = (peak >= min_level) & (np.hypot(vx, vy) > 0)
-    norm = np.hypot(vx, vy)
-    out[ok, 0] = vx[ok] / norm[ok]
-    out[ok, 1] = vy[ok] / norm[ok]
-    return out
+    if colour is None or colour.ndim != 3 or len(uv) == 0:
+        return np.full((len(uv), 2), np.nan)
+    from .raycast import led_directions as compiled   # numba, loaded on first use
+    return compiled(colour, uv, radius, offset, min_level, samples)
 
 
 # ---------------------------------------------------------------------------------------------- the call

@@ -4,7 +4,7 @@ Accuracy per scenario (sparse, dense cluster at the light, light sweeping over
 robots, strong vignetting, blur + noise + JPEG, lens distortion): rms_mm,
 recall, precision, id_switches_per_10k robot-frames, part_mm, part_deg,
 light_mm. Speed: frames per second of Pipeline.process, single-threaded
-(cv2.setNumThreads(1)), for 1920x1080 with 15 robots, 2048x2048 with 100 and
+(cv2.setNumThreads(1)), by the wall clock and by the thread's CPU time, for 1920x1080 with 15 robots, 2048x2048 with 100 and
 with 1000 robots.
 """
 from __future__ import annotations
@@ -49,13 +49,15 @@ def _speed(label, w, h, n, table, frames, seed):
     pipe = Pipeline(cfg, camera=feed.camera.model)
     pipe.learn_background(feed.reference(2))
     cv2.setNumThreads(1)
-    # First frame outside the clock: the whole-image marker search and grids.
-    pipe.process(Frame(distinct[0], 0.0, 0))
-    t0 = time.perf_counter()
-    for k in range(1, frames + 1):
+    # First frames outside the clock: the whole-image marker search and
+    # grids, then the compiled ray fits loading from their cache.
+    for k in range(3):
+        pipe.process(Frame(distinct[k], k / 15.0, k))
+    t0, c0 = time.perf_counter(), time.thread_time()
+    for k in range(3, frames + 3):
         pipe.process(Frame(distinct[k % len(distinct)], k / 15.0, k))
-    dt = time.perf_counter() - t0
-    return round(frames / dt, 1), pipe.last_state.n_robots
+    dt, dc = time.perf_counter() - t0, time.thread_time() - c0
+    return round(frames / dt, 1), round(frames / dc, 1), pipe.last_state.n_robots
 
 
 def run(args) -> dict:
@@ -63,7 +65,9 @@ def run(args) -> dict:
 
     from ..vision_scenarios import run_scenario, scenarios
     cv2.setNumThreads(1)
-    out = {"scenarios": {}, "fps": {}, "robots_seen": {}, "note": "single-threaded; CPU shared, figures noisy"}
+    out = {"scenarios": {}, "fps": {}, "cpu_fps": {}, "robots_seen": {},
+           "note": "single-threaded; fps by the wall clock, cpu_fps by the thread's CPU time (on a shared "
+                   "machine the wall clock also counts other processes' turns)"}
     if not args.no_accuracy:
         only = set(args.only.split(",")) if args.only else None
         for sc in scenarios():
@@ -78,7 +82,8 @@ def run(args) -> dict:
     if not args.no_speed:
         for label, w, h, n, table in SPEED_CASES:
             sys.stderr.write(f"bench tracker: speed {label} ...\n")
-            fps, seen = _speed(label, w, h, n, table, args.speed_frames, args.seed)
+            fps, cpu_fps, seen = _speed(label, w, h, n, table, args.speed_frames, args.seed)
             out["fps"][label] = fps
+            out["cpu_fps"][label] = cpu_fps
             out["robots_seen"][label] = seen
     return out
