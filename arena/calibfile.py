@@ -235,6 +235,14 @@ def _check_model(file, kind, m):
             singular = not abs(np.linalg.det(H)) >= 1e-12 or not np.linalg.cond(H) <= 1e12
         if singular:
             raise _bad(file, "H", "is singular (not a homography)")
+        # Table (metres) -> image: the table's centre must map to a finite
+        # point, with the image's horizon at least half a metre away from it.
+        with np.errstate(all="ignore"):
+            T = H if kind == "projector" else np.linalg.inv(H)
+            w0, reach = abs(T[2, 2]), abs(T[2, 0]) + abs(T[2, 1])
+            far = np.all(np.isfinite(T[:2, 2] / T[2, 2])) if w0 > 0 else False
+        if not (w0 > 0 and far and w0 >= 0.5 * reach):
+            raise _bad(file, "H", "puts the table's centre at or near the horizon (not a view of the table)")
     if kind == "table":
         _within(file, m, "z", -10.0, 10.0)
     if kind == "camera":
