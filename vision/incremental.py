@@ -96,7 +96,7 @@ def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
     r_paint = float(np.median(rad)) + 0.7
     # The edges are read a second time from the fitted centre, as the full
     # search does (that took the rms from 0.198 to 0.187 mm on the light
-    # sweep), around where each edge now lies.
+    # sweep).
     new, fitted, rfit, inl = fit_outlines(ref, board, f, uv, rad, q, r_paint, p.rays, p.min_rays)
     con = ring_contrast(ref, board, f, colour, new, rad, q, r_paint, colour_for)
     shift = np.hypot(*(new - uv).T)
@@ -200,7 +200,6 @@ class IncrementalDetector:
         self.last_refined = 0      # robots confirmed in place on the last frame
         self.last_new = 0          # robots found by the search on the last frame
         self.last_boxes: list = []  # boxes (detection px) searched on the last frame
-        self._frame = 0
 
     def _radius(self, uv):
         f = self.p.ref_factor
@@ -251,8 +250,7 @@ class IncrementalDetector:
         # is checked again on every fourth frame (a quarter of them each
         # frame, so the cost stays flat), which is enough to drop a track
         # that slid onto a coloured mark. New robots are always checked.
-        self._frame += 1
-        again = (np.arange(len(pred)) + self._frame) % 4 == 0
+        again = (np.arange(len(pred)) + self.plan.k) % 4 == 0
         uv, ok, rfit, inl, con = refine_tracked(images, colour, pred, rad, p, self.max_shift, self.min_inliers,
                                                 colour_for=again)
         ok &= self._allowed(uv, mask, W, H)

@@ -33,18 +33,28 @@ RHO_BOARD = 1.2   # the samples from here out see the board beyond the robot
 
 
 @njit(cache=True, inline="always")
-def _bilinear(img, x, y):
-    h, w = img.shape[0], img.shape[1]
+def _corners(h, w, x, y):
+    """The pixel block a bilinear read at (x, y) uses, borders replicated:
+    x0, y0, x1, y1 and the weights fx, fy."""
     x = min(max(x, 0.0), w - 1.0)
     y = min(max(y, 0.0), h - 1.0)
     x0 = int(x)
     y0 = int(y)
-    x1 = min(x0 + 1, w - 1)
-    y1 = min(y0 + 1, h - 1)
-    fx = x - x0
-    fy = y - y0
+    return x0, y0, min(x0 + 1, w - 1), min(y0 + 1, h - 1), x - x0, y - y0
+
+
+@njit(cache=True, inline="always")
+def _bilinear(img, x, y):
+    x0, y0, x1, y1, fx, fy = _corners(img.shape[0], img.shape[1], x, y)
     top = img[y0, x0] * (1.0 - fx) + img[y0, x1] * fx
     bot = img[y1, x0] * (1.0 - fx) + img[y1, x1] * fx
+    return top * (1.0 - fy) + bot * fy
+
+
+@njit(cache=True, inline="always")
+def _bilinear_channel(img, ch, x0, y0, x1, y1, fx, fy):
+    top = img[y0, x0, ch] * (1.0 - fx) + img[y0, x1, ch] * fx
+    bot = img[y1, x0, ch] * (1.0 - fx) + img[y1, x1, ch] * fx
     return top * (1.0 - fy) + bot * fy
 
 
@@ -188,8 +198,8 @@ def _robust_fit(e, hgt, ca, sa, r, tolerances, min_rays, valid, use):
     return dx, dy, rr, ok, n_in
 
 
-@njit(cache=True, inline="always")
-def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, tolerances, tolerances2, window):
+@njit(cache=True)
+def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, tolerances, tolerances2):
     n = uv.shape[0]
     J = rho.shape[0]
     out = uv.copy()
@@ -202,7 +212,6 @@ def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, to
         ca[k] = math.cos(k * 2.0 * math.pi / rays)
         sa[k] = math.sin(k * 2.0 * math.pi / rays)
     P = np.empty((rays, J))
-    P2 = np.empty((rays, 2 * max(window, 0) + 3))
     t0 = np.empty(rays)
     e = np.empty(rays)
     hgt = np.empty(rays)
@@ -218,20 +227,12 @@ def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, to
         cap = 1.05 * max(_sample_rays(ref, board, f, q, i, x0, y0, r, r2, ca, sa, t0, step, P), 1.0)
         _edge_steps(P, t0, step, cap, e, hgt)
         dx, dy, rr, ok, n_in = _robust_fit(e, hgt, ca, sa, r, tolerances, min_rays, valid, use)
-        if ok and window != 0:
+        if ok and len(tolerances2):
             # Read the edges once more from the new centre, as the full
-            # search does: along the whole ray, or only around where each
-            # ray's edge now lies.
-            x1 = x0 + dx
-            y1 = y0 + dy
-            if window < 0:
-                _sample_rays(ref, board, f, q, i, x1, y1, r, r2, ca, sa, t0, step, P)
-                _edge_steps(P, t0, step, cap, e, hgt)
-            else:
-                for k in range(rays):
-                    t0[k] = max(e[k] - dx * ca[k] - dy * sa[k] - (window + 1) * step, 0.0)
-                _sample_rays(ref, board, f, q, i, x1, y1, r, r2, ca, sa, t0, step, P2)
-                _edge_steps(P2, t0, step, cap, e, hgt)
+            # search does (a centre off by d sees the outline d^2 / 4R too
+            # close on average, which moves it where some rays are out).
+            _sample_rays(ref, board, f, q, i, x0 + dx, y0 + dy, r, r2, ca, sa, t0, step, P)
+            _edge_steps(P, t0, step, cap, e, hgt)
             dx2, dy2, rr, ok, n_in = _robust_fit(e, hgt, ca, sa, r, tolerances2, min_rays, valid, use)
             dx += dx2
             dy += dy2
@@ -246,7 +247,7 @@ def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, to
 
 def fit_outlines(ref: np.ndarray, board: np.ndarray, f: int, uv: np.ndarray, radius: np.ndarray,
                  neighbours: np.ndarray | None = None, r_paint: float = 0.0, rays: int = 32,
-                 min_rays: int = 6, tolerances=(0.3, 0.15, 0.08), reread=(0.15, 0.08), window: int = -1):
+                 min_rays: int = 6, tolerances=(0.3, 0.15, 0.08), reread=(0.15, 0.08)):
     """One robust circle fit to the outer edge seen from ``uv``, per robot.
 
     Along each ray the edge is the steepest dark-to-light step of the
@@ -279,11 +280,8 @@ def fit_outlines(ref: np.ndarray, board: np.ndarray, f: int, uv: np.ndarray, rad
     tolerances : tuple of float
         Inlier bands of the reweighting passes, fractions of the radius.
     reread : tuple of float
-        Inlier bands of the second reading from the fitted centre.
-    window : int
-        Samples (of 0.05 radii) either side of each ray's edge read again
-        from the fitted centre; -1 for the whole ray again, 0 for one
-        reading only.
+        Inlier bands of the second reading, from the fitted centre; empty
+        for one reading only.
 
     Returns
     -------
@@ -300,7 +298,7 @@ def fit_outlines(ref: np.ndarray, board: np.ndarray, f: int, uv: np.ndarray, rad
     ref, board, f = _images(ref, board, f)
     return _fit_outlines(ref, board, f, uv, np.ascontiguousarray(radius, np.float64), q, float(r_paint),
                          int(rays), RHO, int(min_rays), np.asarray(tolerances, np.float64),
-                         np.asarray(reread, np.float64), int(window))
+                         np.asarray(reread, np.float64))
 
 
 @njit(cache=True, inline="always")
@@ -313,7 +311,7 @@ def _ring_stat(inner, outer, a, b):
     return 1.0 - ring / max(bd, 1e-3)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ring_in, ring_out, angles):
     # use_colour (N,): which robots the colour check is made for
     n = uv.shape[0]
@@ -368,20 +366,10 @@ def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ri
 @njit(cache=True, inline="always")
 def _brightest(colour, x, y):
     """The brightest channel of a colour image at (x, y), each read bilinearly."""
-    h, w = colour.shape[0], colour.shape[1]
-    x = min(max(x, 0.0), w - 1.0)
-    y = min(max(y, 0.0), h - 1.0)
-    x0 = int(x)
-    y0 = int(y)
-    x1 = min(x0 + 1, w - 1)
-    y1 = min(y0 + 1, h - 1)
-    fx = x - x0
-    fy = y - y0
+    x0, y0, x1, y1, fx, fy = _corners(colour.shape[0], colour.shape[1], x, y)
     best = -math.inf
     for ch in range(colour.shape[2]):
-        top = colour[y0, x0, ch] * (1.0 - fx) + colour[y0, x1, ch] * fx
-        bot = colour[y1, x0, ch] * (1.0 - fx) + colour[y1, x1, ch] * fx
-        best = max(best, top * (1.0 - fy) + bot * fy)
+        best = max(best, _bilinear_channel(colour, ch, x0, y0, x1, y1, fx, fy))
     return best
 
 
@@ -454,21 +442,12 @@ def _led_directions(colour, uv, radius, offset, min_level, samples):
     for i in range(n):
         r = offset * radius[i]
         for k in range(samples):
-            x = min(max(uv[i, 0] + r * ca[k], 0.0), w - 1.0)
-            y = min(max(uv[i, 1] + r * sa[k], 0.0), h - 1.0)
-            x0 = int(x)
-            y0 = int(y)
-            x1 = min(x0 + 1, w - 1)
-            y1 = min(y0 + 1, h - 1)
-            fx = x - x0
-            fy = y - y0
+            x0, y0, x1, y1, fx, fy = _corners(h, w, uv[i, 0] + r * ca[k], uv[i, 1] + r * sa[k])
             hi = -math.inf
             lo = math.inf
             for ch in range(colour.shape[2]):
-                top = colour[y0, x0, ch] * (1.0 - fx) + colour[y0, x1, ch] * fx
-                bot = colour[y1, x0, ch] * (1.0 - fx) + colour[y1, x1, ch] * fx
                 # Whole grey levels, as the camera delivers them.
-                v = math.floor(top * (1.0 - fy) + bot * fy + 0.5)
+                v = math.floor(_bilinear_channel(colour, ch, x0, y0, x1, y1, fx, fy) + 0.5)
                 hi = max(hi, v)
                 lo = min(lo, v)
             chroma[k] = hi - lo
