@@ -56,6 +56,19 @@ class AssemblyParams:
     # The light leaves a finished push at once (``BaselineParams.release``),
     # for every push of the plan, the first of the next waypoint included.
     release: bool = True
+    # A part keeps sliding after its push stops -- phototaxis Kilobots take
+    # about 2 s to turn away from it -- by about this many seconds (s) of its
+    # speed: a push ends once the part, at its speed over the last
+    # ``speed_window`` (s), would come to rest within the aimed tolerance
+    # (0: once it is there).
+    coast_time: float = 0.0
+    speed_window: float = 1.0
+    # After the last waypoint the light holds the swarm this long (s) and
+    # the placed parts are checked again once they have come to rest.
+    settle_time: float = 10.0
+    # How often (s) the way in for the current push is checked for a placed
+    # part that has been shoved into it (``_blocker``).
+    block_check: float = 2.0
     routing: RoutingParams = field(default_factory=RoutingParams)
 
 
@@ -152,19 +165,25 @@ class AssemblyController:
         self._pushing = False
         self._others_at = None
         self._router_ctrl: BaselineController | None = None
+        self._track: list[tuple[float, float, float]] = []
+        self._through_at: float | None = None
+        self._settled_all = False
+        self._blocked_at = -math.inf
 
     @property
     def done(self) -> bool:
-        return self.k >= len(self.queue)
+        return self.k >= len(self.queue) and self._settled_all
 
     @property
     def waypoint(self) -> Waypoint | None:
-        return None if self.done else self.queue[self.k][0]
+        return None if self.k >= len(self.queue) else self.queue[self.k][0]
 
     @property
     def phase(self) -> str:
         if self.done:
             return "done"
+        if self.k >= len(self.queue):
+            return "settling"
         inner = getattr(self._pusher, "phase", "start")
         return f"wp {self.k + 1}/{len(self.queue)} part {self.waypoint.part}: {inner}"
 
@@ -175,13 +194,46 @@ class AssemblyController:
         return None
 
     @staticmethod
-    def reached(state: ArenaState, w: Waypoint, factor: float = 1.0) -> bool:
+    def reached(state: ArenaState, w: Waypoint, factor: float = 1.0, ahead=(0.0, 0.0)) -> bool:
+        """Whether ``w``'s part is within ``factor`` of its tolerances, or
+        would be once moved by ``ahead`` (m, table frame)."""
         try:
             ps = state.part(w.part)
         except KeyError:
             return False
-        return bool(math.hypot(w.x - ps.x, w.y - ps.y) <= factor * w.position_tolerance
+        return bool(math.hypot(w.x - ps.x - ahead[0], w.y - ps.y - ahead[1]) <= factor * w.position_tolerance
                     and abs(float(wrap_angle(w.theta - ps.theta))) <= factor * w.angle_tolerance)
+
+    def _coast(self, state: ArenaState) -> tuple[float, float]:
+        """Where (m, table frame) the current waypoint's part would slide on
+        to if its push stopped now: ``coast_time`` of its recent velocity."""
+        p = self.params
+        w = self.waypoint
+        if p.coast_time <= 0 or w is None:
+            return 0.0, 0.0
+        try:
+            ps = state.part(w.part)
+        except KeyError:
+            return 0.0, 0.0
+        t = float(state.stamp)
+        if self._track and not 0.0 < t - self._track[-1][0] <= p.speed_window:
+            self._track.clear()
+        self._track.append((t, ps.x, ps.y))
+        while len(self._track) > 2 and self._track[1][0] <= t - p.speed_window:
+            self._track.pop(0)
+        t0, x0, y0 = self._track[0]
+        if t - t0 < 0.5 * p.speed_window:
+            return 0.0, 0.0
+        k = p.coast_time / (t - t0)
+        return k * (ps.x - x0), k * (ps.y - y0)
+
+    def _arrived(self, state: ArenaState) -> bool:
+        w = self.waypoint
+        return self.reached(state, w, self.params.aim_factor) or (
+            self._pushing_now() and self.reached(state, w, self.params.aim_factor, self._coast(state)))
+
+    def _pushing_now(self) -> bool:
+        return getattr(self._router_ctrl, "phase", None) == "push"
 
     def push_mode(self, state: ArenaState) -> tuple[str, float]:
         """How the current waypoint is being pushed: ``("translate" | "rotate",
@@ -195,7 +247,90 @@ class AssemblyController:
             return f"policy w={float(ws[int(np.argmin(np.abs(ws - wd)))]):g}", wd
         return ("rotate" if wd >= self.base_params.rotate_above else "translate"), wd
 
+    def _way_in_clearance(self, state: ArenaState, w: Waypoint) -> float:
+        """How close (m) a translating push of ``w``'s part straight at ``w``
+        brings its swarm to another part on the way in: from the staging
+        point behind the part to the face it meets."""
+        return float(clearance(self._way_in(state, w), self._others(state, w.part)).min())
+
+    def _way_in(self, state: ArenaState, w: Waypoint) -> np.ndarray:
+        """The swarm's way in (12 points, table m) for ``_way_in_clearance``."""
+        cfg = self.plan.part(w.part)
+        ps = state.part(w.part)
+        c, s = math.cos(ps.theta), math.sin(ps.theta)
+        cx, cy = part_centroid(cfg)
+        com = np.array([ps.x + c * cx - s * cy, ps.y + s * cx + c * cy])
+        d = np.array([w.x, w.y]) - com
+        u = d / max(float(np.linalg.norm(d)), 1e-9)
+        rim = outline_on_table(cfg, ps.pose) - com
+        front = float((rim @ u).min())
+        packed = self.robot_radius * math.sqrt(max(state.n_robots, 1) / 0.85)
+        bp = self.base_params
+        reach = part_radius(cfg) + self.robot_radius + bp.standoff + packed
+        return com - u * reach + np.linspace(0.0, 1.0, 12)[:, None] * u * (reach + front - self.robot_radius)
+
+    def _blocker(self, state: ArenaState, w: Waypoint) -> int | None:
+        """The placed part that stands in the way of pushing ``w``'s part
+        straight at ``w`` (closer to the way in than a robot's radius), when
+        that part is off its place and can itself be pushed back clear of
+        the others; else None. A part shoved on into a neighbour can only
+        be brought back from that neighbour's side: pushing the neighbour
+        home first brings both back."""
+        way = self._way_in(state, w)
+        worst, worst_d = None, self.robot_radius
+        for ps in state.parts:
+            if ps.id == w.part or ps.id not in self.placed:
+                continue
+            d = float(clearance(way, pieces_at(self.plan.part(ps.id), ps.pose)).min())
+            if d < worst_d:
+                worst, worst_d = ps.id, d
+        if worst is None:
+            return None
+        home = self.placed[worst]
+        if self.reached(state, home, self.params.aim_factor) or any(q.part == worst for q, _ in self.queue[self.k:]):
+            return None
+        return worst if self._way_in_clearance(state, home) >= self.robot_radius else None
+
+    def _check_blocked(self, state: ArenaState) -> bool:
+        """Every ``block_check`` s while the current part is off its waypoint:
+        a placed part in the way (``_blocker``) is pushed home first."""
+        t = float(state.stamp)
+        if t - self._blocked_at < self.params.block_check:
+            return False
+        self._blocked_at = t
+        w = self.waypoint
+        try:
+            if self.reached(state, w, self.params.aim_factor) or self._router_ctrl.final_turn:
+                return False
+            pid = self._blocker(state, w)
+        except KeyError:
+            return False
+        if pid is None:
+            return False
+        self.queue.insert(self.k, (self.placed[pid], True))
+        self._pusher = None
+        self._pushing = self._pushing_now()
+        return True
+
+    def _next_push_back(self, state: ArenaState) -> None:
+        """Of the push-backs due now, the one whose swarm can come in clear of
+        the other parts goes first: a part shoved into a neighbour can only
+        be pushed back from that neighbour's side, and pushing the neighbour
+        back first (from its free side) often brings both home."""
+        end = self.k
+        while end < len(self.queue) and self.queue[end][1]:
+            end += 1
+        if end - self.k < 2:
+            return
+        try:
+            room = [self._way_in_clearance(state, q) for q, _ in self.queue[self.k:end]]
+        except KeyError:
+            return
+        best = self.k + int(np.argmax(room))
+        self.queue.insert(self.k, self.queue.pop(best))
+
     def _start(self, state: ArenaState) -> None:
+        self._next_push_back(state)
         w, replaced = self.queue[self.k]
         cfg = self.plan.part(w.part)
         bp = BaselineParams(**{**self.base_params.__dict__, "part_radius": part_radius(cfg),
@@ -212,6 +347,7 @@ class AssemblyController:
         if self._last is not None and not (self.params.release and self._pushing):
             ctrl.follow_on(self._last)
         self.router.path = None
+        self._track = []
         self._router_ctrl = ctrl
         aimed = dataclasses.replace(w, position_tolerance=a * w.position_tolerance, angle_tolerance=a * w.angle_tolerance)
         self._pusher = ctrl if self.learned is None else self.learned(aimed, ctrl)
@@ -268,22 +404,43 @@ class AssemblyController:
         if self.plan.final_waypoints()[w.part] == w:
             self.placed[w.part] = w
         self.k += 1
-        self._pushing = getattr(self._router_ctrl, "phase", None) == "push"
+        self._pushing = self._pushing_now()
         self._pusher = None
-        # Any placed part knocked out of place goes back before the plan goes on.
+        # The part just brought in may still be sliding: it is checked at the
+        # next waypoint or once everything has settled.
+        self._check_placed(state, skip=w.part)
+        if self.k >= len(self.queue):
+            self._through_at = float(state.stamp)
+
+    def _check_placed(self, state: ArenaState, skip: int | None = None) -> None:
+        """Any placed part knocked out of place goes back before the plan goes on."""
         for pid, pw in self.placed.items():
             pending = any(q.part == pid for q, _ in self.queue[self.k:])
-            if not pending and not self.reached(state, pw, self.params.slip_factor):
+            if pid != skip and not pending and not self.reached(state, pw, self.params.slip_factor):
                 self.queue.insert(self.k, (pw, True))
 
     # ------------------------------------------------------------ the decision
     def decide(self, state: ArenaState) -> LightCommand:
         if not state.stale:
-            while not self.done and self._pusher is not None and (
-                    self.reached(state, self.waypoint, self.params.aim_factor) or self._settled(state)):
+            while self.k < len(self.queue) and self._pusher is not None and (
+                    self._arrived(state) or self._settled(state)):
                 self._finish(state)
             if self.done:
                 return self._emit(state, self._hold_xy(state), 0.0)
+            if self.k >= len(self.queue):
+                # Every waypoint reached: hold the swarm where it is, away from
+                # the parts, until they have stopped; then check them all.
+                if self._through_at is None:
+                    self._through_at = float(state.stamp)
+                if float(state.stamp) - self._through_at < self.params.settle_time:
+                    return self._emit(state, self._swarm_xy(state), self.intensity)
+                self._check_placed(state)
+                if self.k >= len(self.queue):
+                    self._settled_all = True
+                    return self._emit(state, self._hold_xy(state), 0.0)
+                self._through_at = None
+            if self._pusher is not None:
+                self._check_blocked(state)
             if self._pusher is None:
                 self._start(state)
                 if self.reached(state, self.waypoint, self.params.aim_factor):
@@ -292,6 +449,18 @@ class AssemblyController:
             return self._emit(state, self._hold_xy(state), 0.0 if self._last is None else self._last.intensity)
         cmd = self._pusher.decide(state)
         return self._emit(state, (cmd.x, cmd.y), cmd.intensity, cmd.radius)
+
+    def _swarm_xy(self, state: ArenaState):
+        """The swarm's median (the robots near the light, as the pushers
+        count it): a light there stops robots pressing on a part soonest."""
+        if not state.n_robots:
+            return self._hold_xy(state)
+        xy = state.robot_xy
+        if state.light is not None:
+            near = np.linalg.norm(xy - [state.light.x, state.light.y], axis=1) <= self.light_radius
+            if near.sum() >= max(3, 0.4 * len(xy)):
+                xy = xy[near]
+        return tuple(np.median(xy, axis=0))
 
     def _hold_xy(self, state: ArenaState):
         if self._last is not None:

@@ -111,6 +111,14 @@ class BaselineParams:
     # or past the part, it draws the robots on and they push the part on by
     # a centimetre or two -- past its place, or into a placed neighbour.
     release: bool = False
+    # Among other parts (``clearance`` given): an approach that stalls short
+    # of its staging point counts as arrived only if the swarm's straight
+    # way to the part keeps ``stall_clear`` of its packed radius from every
+    # other part -- else the push would drive it through a placed neighbour
+    # (the staging point of a part pressed against another lies beyond
+    # that one). After ``stall_refusals`` refusals it pushes regardless.
+    stall_clear: float = 0.25
+    stall_refusals: int = 4
 
 
 @dataclass
@@ -141,6 +149,8 @@ class BaselineController:
     _box: tuple | None = None
     _released: bool = False
     _shape: tuple | None = None
+    # Stalled approaches refused for want of a clear way in, this push.
+    refused: int = 0
 
     def reset(self):
         self._enter("gather")
@@ -348,6 +358,29 @@ class BaselineController:
                 return candidates[int(ok[0])]
         return u, lateral
 
+    def _way_clear(self, state: ArenaState, centre, part, com, u, lateral: float) -> bool:
+        """Whether the swarm's straight way from ``centre`` to the face a push
+        along ``u`` at ``lateral`` meets keeps ``stall_clear`` of its packed
+        radius from every other part (always, without ``clearance``, or once
+        ``stall_refusals`` stalled approaches have been refused)."""
+        p = self.params
+        if self.clearance is None or self.refused >= p.stall_refusals:
+            return True
+        depth = self.contact_depth(part, u, lateral)
+        n = np.array([-u[1], u[0]])
+        contact = com + u * ((-0.5 * p.part_radius if depth is None else depth) - p.robot_radius) + n * lateral
+        way = np.asarray(centre, float) + np.linspace(0.0, 1.0, 12)[:, None] * (contact - np.asarray(centre, float))
+        return float(self.clearance(state, way).min()) >= p.stall_clear * self._packed(state)
+
+    def _way_in(self, state: ArenaState, centre, part, com, u, lateral: float) -> bool:
+        """Whether a stalled approach may push from where the swarm is
+        (``_way_clear``); a refusal starts the stall clock again."""
+        if self._way_clear(state, centre, part, com, u, lateral):
+            return True
+        self.refused += 1
+        self._best, self._best_at = math.inf, None
+        return False
+
     def _enter(self, phase: str, centre=None):
         if self.params.release and self.phase == "push" and phase != "push":
             self._released = True
@@ -427,7 +460,7 @@ class BaselineController:
             if self.bound is not None:
                 behind_point = self._clamp(behind_point)
             gap = float(np.linalg.norm(centre - behind_point))
-            if gap < p.arrive or self._stalled(gap, state.stamp):
+            if gap < p.arrive or (self._stalled(gap, state.stamp) and self._way_in(state, centre, part, c_part, u, lateral)):
                 self._enter("push")
             else:
                 if self.router is not None:

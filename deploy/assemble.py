@@ -22,7 +22,7 @@ from arena.atomic import atomic_write
 from arena.config import ArenaConfig
 from arena.geometry import wrap_angle
 from arena.shapes import outline_on_table
-from controller.assembly import AssemblyController
+from controller.assembly import AssemblyController, AssemblyParams
 from controller.movement import PolicyController, load_movement_policies
 from controller.plan import AssemblyPlan
 from controller.routed import RoutedPolicyController
@@ -35,6 +35,12 @@ from .overlay import YELLOW
 from .video import OverlayVideo
 
 PLAN_DIR = Path(__file__).resolve().parent / "plans"
+# How long (s) a part slides on at its speed once its push stops, per robot
+# model (``AssemblyParams.coast_time``): measured on the twin, a square pushed
+# by phototaxis robots at 3-8 mm/s goes on by 7-15 mm in the next 5 s (with the
+# light sent to the swarm's median, the quickest stop tried); by direct robots
+# 2-6 mm.
+COAST_TIME = {"direct": 0.0, "phototaxis": 2.0}
 GREY = (150, 150, 150)
 
 
@@ -86,9 +92,10 @@ def assembly_controller(cfg: ArenaConfig, plan: AssemblyPlan, pusher: str = "han
                                      angle_tolerance=w.angle_tolerance, decision_period=1.0,
                                      radius=cfg.light.radius, intensity=cfg.light.intensity)
             return RoutedPolicyController(router, mover)
+    params = AssemblyParams(coast_time=COAST_TIME.get(cfg.robots.model, 0.0))
     return AssemblyController(plan, (cfg.table.width, cfg.table.height), robot_radius=cfg.robots.radius,
                               light_radius=cfg.light.radius, intensity=cfg.light.intensity,
-                              bound=cfg.table.polygon, learned=learned)
+                              bound=cfg.table.polygon, learned=learned, params=params)
 
 
 def part_errors(plan: AssemblyPlan, poses: dict[int, np.ndarray]) -> dict[int, tuple[float, float]]:

@@ -58,11 +58,28 @@ def test_waypoints_in_order_and_a_knocked_part_is_pushed_back():
     # Part 1 arrives but has shoved part 0 out of its tolerance: part 0 goes back.
     cmd = ctrl.decide(_state(20.0, [(-0.09, 0.0, 0.0), (0.05, 0.0, 0.0)], swarm, swarm.mean(0)))
     assert ctrl.waypoint.part == 0 and ctrl.records[-1].replaced and cmd.intensity > 0
-    ctrl.decide(_state(30.0, [(-0.05, 0.0, 0.0), (0.05, 0.0, 0.0)], swarm, swarm.mean(0)))
-    assert ctrl.done and ctrl.phase == "done"
+    # Every waypoint reached: the light holds the swarm at its median while
+    # the parts come to rest, then every placed part is checked once more.
+    hold = ctrl.decide(_state(30.0, [(-0.05, 0.0, 0.0), (0.05, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert not ctrl.done and ctrl.phase == "settling" and ctrl.waypoint is None
+    assert hold.intensity > 0 and math.hypot(hold.x - np.median(swarm[:, 0]), hold.y - np.median(swarm[:, 1])) < 1e-9
     assert [r.part for r in ctrl.records] == [0, 1, 0]
-    last = ctrl.decide(_state(31.0, [(-0.05, 0.0, 0.0), (0.05, 0.0, 0.0)], swarm, swarm.mean(0)))
+    last = ctrl.decide(_state(41.0, [(-0.05, 0.0, 0.0), (0.05, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.done and ctrl.phase == "done"
     assert last.intensity == 0.0 and last.seq == 5
+
+
+def test_a_part_that_slid_out_of_place_while_settling_is_pushed_back():
+    plan = _plan()
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    swarm = _swarm([-0.4, 0.0])
+    ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl.decide(_state(10.0, [(-0.05, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl.decide(_state(20.0, [(-0.05, 0.0, 0.0), (0.055, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.phase == "settling"
+    # Part 1 slid on into part 0, which it shoved 2 cm out of its place.
+    ctrl.decide(_state(31.0, [(-0.07, 0.0, 0.0), (0.035, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert not ctrl.done and ctrl.waypoint.part == 0 and ctrl.records[-1].replaced
 
 
 def test_approach_leads_the_light_along_an_astar_path_round_the_other_part():
@@ -135,12 +152,12 @@ def test_a_final_turn_ends_inside_its_zone_once_the_heading_is_in():
     ctrl.decide(turned)
     assert ctrl.k == 1 and ctrl._router_ctrl.final_turn
     ctrl.decide(near)
-    assert ctrl.done
+    assert ctrl.waypoint is None and ctrl.phase == "settling"
     # A part that arrives there by translation, heading never off, is still
     # pushed on to the aimed tolerance.
     fresh = AssemblyController(plan, (1.2, 0.9))
     fresh.decide(near)
-    assert fresh.k == 1 and not fresh.done
+    assert fresh.k == 1 and fresh.waypoint is not None and not fresh.done
 
 
 def test_the_learned_pusher_hands_the_final_turn_to_the_hand_coded_one():
@@ -290,3 +307,96 @@ def test_the_light_leaves_a_stopped_push_at_once_instead_of_crawling_back():
     beside = _swarm([0.0, -0.2])
     nxt = ctrl.decide(_state(0.4, [(0.0, 0.0, 0.0)], beside, (jump.x, jump.y)))
     assert math.hypot(nxt.x - jump.x, nxt.y - jump.y) <= 0.008 * 0.2 + 1e-9
+
+
+def _shoved_pair(part0_x, part1_x):
+    """The placed-pair plan with part 0 placed and part 1 on its waypoint; both at ``x`` (m)."""
+    plan = _placed_pair_plan()
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    swarm = _swarm([0.3, 0.2])
+    ctrl.decide(_state(0.0, [(-0.065, 0.0, 0.0), (0.3, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.k == 1 and 0 in ctrl.placed
+    return ctrl, _state(1.0, [(part0_x, 0.0, 0.0), (part1_x, 0.0, 0.0)], swarm, swarm.mean(0))
+
+
+def test_a_placed_part_shoved_into_the_way_of_the_next_push_goes_home_first():
+    # Part 1 was pushed on past its place into part 0, which it shoved 15 mm
+    # left: part 1 can only come back from part 0's side, so part 0 (free
+    # behind) is pushed home first, and part 1 with it.
+    ctrl, shoved = _shoved_pair(-0.08, 0.04)
+    ctrl.decide(shoved)
+    assert ctrl.waypoint.part == 0 and ctrl.records[-1].replaced
+    assert [w.part for w, _ in ctrl.queue[ctrl.k:]] == [0, 1]
+    # Part 0 within its aimed tolerance: nothing to push home, part 1 goes on.
+    ctrl, shoved = _shoved_pair(-0.07, 0.04)
+    ctrl.decide(shoved)
+    assert ctrl.waypoint.part == 1 and [w.part for w, _ in ctrl.queue[ctrl.k:]] == [1]
+
+
+def test_push_backs_start_with_the_part_that_can_be_reached_clear_of_the_others():
+    # Both squares slid left together; part 1 can only be pushed back from
+    # part 0's side, part 0 from its free left: part 0 goes back first.
+    plan = _placed_pair_plan()
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    swarm = _swarm([-0.4, 0.2])
+    ctrl.decide(_state(0.0, [(-0.065, 0.0, 0.0), (0.055, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.phase == "settling"
+    slid = _state(11.0, [(-0.095, 0.0, 0.0), (0.025, 0.0, 0.0)], swarm, swarm.mean(0))
+    ctrl.decide(slid)
+    assert [w.part for w, _ in ctrl.queue[ctrl.k:]] == [0, 1] and ctrl.waypoint.part == 0
+    assert all(replaced for _, replaced in ctrl.queue[ctrl.k:])
+    assert ctrl._way_in_clearance(slid, ctrl.queue[ctrl.k + 1][0]) == 0.0
+    assert ctrl._way_in_clearance(slid, ctrl.queue[ctrl.k][0]) > 0.1
+
+
+def test_a_push_ends_once_the_part_would_slide_into_its_place():
+    from controller.assembly import AssemblyParams
+
+    plan = _plan()
+    swarm = _swarm([-0.4, 0.0])
+
+    def run(coast_time):
+        ctrl = AssemblyController(plan, (1.2, 0.9), params=AssemblyParams(coast_time=coast_time))
+        ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+        ctrl._router_ctrl.phase = "push"
+        # Part 0 comes in along +x at 6 mm/s, from 24 mm short of its place to 18 mm.
+        for k in range(6):
+            ctrl.decide(_state(0.2 * (k + 1), [(-0.074 + 0.0012 * k, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+            ctrl._router_ctrl.phase = "push"
+        return ctrl
+
+    # Sliding 12 mm on in 2 s would bring it inside the aimed 12 mm.
+    assert run(2.0).k == 1
+    assert run(0.0).k == 0
+
+
+def test_a_stalled_approach_does_not_push_through_another_part():
+    from controller.assembly import clearance
+    from controller.baseline import BaselineController, BaselineParams, Goal
+
+    # The swarm is stuck at (-0.35, 0), short of its staging point; a placed
+    # square sits between it and the part it is to push along +x.
+    other = [np.array([[-0.2, -0.04], [-0.12, -0.04], [-0.12, 0.04], [-0.2, 0.04]])]
+    swarm = _swarm([-0.35, 0.0])
+
+    def run(clear):
+        ctrl = BaselineController(Goal(0, 0.3, 0.0, 0.0), BaselineParams(part_radius=0.0707),
+                                  clearance=(lambda state, pts: clearance(pts, other)) if clear else None)
+        ctrl.phase = "approach"
+        for k in range(400):
+            ctrl.decide(_state(0.2 * k, [(0.0, 0.0, 0.0)], swarm, swarm.mean(0)))
+            if ctrl.phase == "push":
+                return 0.2 * k, ctrl.refused
+        return None, ctrl.refused
+
+    # Without the other part known: the stall counts as arrival after 15 s.
+    t, refused = run(False)
+    assert 15.0 <= t < 16.0 and refused == 0
+    # With it: refused four times (15 s each), then it pushes regardless.
+    t, refused = run(True)
+    assert 75.0 <= t < 77.0 and refused == 4
+    # Stalled above the part, its way down to the part's back face clear:
+    # the push starts at the first stall.
+    swarm = _swarm([-0.05, 0.25])
+    t, refused = run(True)
+    assert 15.0 <= t < 16.0 and refused == 0
