@@ -96,8 +96,10 @@ def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
     r_paint = float(np.median(rad)) + 0.7
     # The edges are read a second time from the fitted centre, as the full
     # search does (that took the rms from 0.198 to 0.187 mm on the light
-    # sweep).
-    new, fitted, rfit, inl = fit_outlines(ref, board, f, uv, rad, q, r_paint, p.rays, p.min_rays)
+    # sweep); a robot with no touching neighbour, followed to within a
+    # tenth of a radius, is read once (about half the fit's cost).
+    new, fitted, rfit, inl = fit_outlines(ref, board, f, uv, rad, q, r_paint, p.rays, p.min_rays,
+                                          reread_from=0.1)
     con = ring_contrast(ref, board, f, colour, new, rad, q, r_paint, colour_for)
     shift = np.hypot(*(new - uv).T)
     ok = fitted & (con >= p.min_contrast) & (inl >= min_inliers) & (shift <= max_shift * rad)

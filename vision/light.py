@@ -60,9 +60,9 @@ def _weighted_lstsq(A: np.ndarray, t: np.ndarray, w: np.ndarray) -> np.ndarray:
     """argmin_c sum w (A c - t)^2 through the normal equations (a few
     columns over thousands of cells: far cheaper than an SVD); lstsq
     where they are singular."""
-    Aw = A * w[:, None]
+    Aw = A.T * w
     try:
-        return np.linalg.solve(Aw.T @ A, Aw.T @ t)
+        return np.linalg.solve(Aw @ A, Aw @ t)
     except np.linalg.LinAlgError:
         sw = np.sqrt(w)[:, None]
         return np.linalg.lstsq(A * sw, t * sw[:, 0], rcond=None)[0]
@@ -104,7 +104,7 @@ class LightDetector:
         (the lamp's gain on robot tops, where robots hide the board)."""
         # Only cells above the excess can count: they are picked out first,
         # on the grid, so the cost follows the spot and not the grid.
-        ok = valid & self._inside(xy) & (gain.astype(np.float64) - 1.0 > self.min_excess)
+        ok = valid & self._inside(xy) & (gain > np.float32(1.0 + self.min_excess))
         e = gain[ok].astype(np.float64) - 1.0
         p = xy[ok].reshape(-1, 2).astype(np.float64)
         wx = np.ones(len(e))
@@ -149,12 +149,16 @@ class LightDetector:
     def _gaussian(self, e, p, radius: float | None = None, wx=None) -> LightFit | None:
         """Weighted least squares of ln e = c0 + c1 x + c2 y + c3 (x^2 + y^2);
         with ``radius`` given, c3 = -2 / radius^2 is held."""
-        o = np.average(p, axis=0, weights=e)   # centred coordinates, for conditioning
+        o = e @ p / e.sum()   # centred coordinates, for conditioning
         q = p - o
-        r2 = (q ** 2).sum(1)
+        r2 = q[:, 0] ** 2 + q[:, 1] ** 2
         y = np.log(e)
         c3 = None if radius is None else -2.0 / radius ** 2
-        A = np.c_[np.ones(len(q)), q, r2] if c3 is None else np.c_[np.ones(len(q)), q]
+        A = np.empty((len(q), 3 if c3 is not None else 4))
+        A[:, 0] = 1.0
+        A[:, 1:3] = q
+        if c3 is None:
+            A[:, 3] = r2
         t = y if c3 is None else y - c3 * r2
         # var(ln e) ~ sigma^2 / e^2: weight by e^2.
         wgt = e * e * (1.0 if wx is None else wx)
@@ -165,7 +169,7 @@ class LightDetector:
                 return None
             # Drop cells that disagree strongly (a shadow or robot the mask missed).
             res = t - A @ c
-            rms = float(np.sqrt(np.average(res ** 2, weights=wgt)))
+            rms = float(np.sqrt((res * res) @ wgt / wgt.sum()))
             keep = np.abs(res) < max(3.0 * rms, 0.05)
             if keep.all():
                 break

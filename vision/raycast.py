@@ -199,7 +199,7 @@ def _robust_fit(e, hgt, ca, sa, r, tolerances, min_rays, valid, use):
 
 
 @njit(cache=True)
-def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, tolerances, tolerances2):
+def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, tolerances, tolerances2, reread_from):
     n = uv.shape[0]
     J = rho.shape[0]
     out = uv.copy()
@@ -227,10 +227,18 @@ def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, to
         cap = 1.05 * max(_sample_rays(ref, board, f, q, i, x0, y0, r, r2, ca, sa, t0, step, P), 1.0)
         _edge_steps(P, t0, step, cap, e, hgt)
         dx, dy, rr, ok, n_in = _robust_fit(e, hgt, ca, sa, r, tolerances, min_rays, valid, use)
-        if ok and len(tolerances2):
+        alone = True
+        for m in range(q.shape[1]):
+            alone = alone and q[i, m, 0] > 1e8
+        if ok and len(tolerances2) and (not alone or dx * dx + dy * dy > (reread_from * r) ** 2):
             # Read the edges once more from the new centre, as the full
             # search does (a centre off by d sees the outline d^2 / 4R too
             # close on average, which moves it where some rays are out).
+            # A robot with no neighbour painted, from a start closer than
+            # ``reread_from`` radii, is read once: that is under 0.03 px,
+            # not worth half the fit's cost. Next to a painted neighbour a
+            # small move is no sign of a good start: the painted disc holds
+            # the first fit near it.
             _sample_rays(ref, board, f, q, i, x0 + dx, y0 + dy, r, r2, ca, sa, t0, step, P)
             _edge_steps(P, t0, step, cap, e, hgt)
             dx2, dy2, rr, ok, n_in = _robust_fit(e, hgt, ca, sa, r, tolerances2, min_rays, valid, use)
@@ -247,7 +255,8 @@ def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, to
 
 def fit_outlines(ref: np.ndarray, board: np.ndarray, f: int, uv: np.ndarray, radius: np.ndarray,
                  neighbours: np.ndarray | None = None, r_paint: float = 0.0, rays: int = 32,
-                 min_rays: int = 6, tolerances=(0.3, 0.15, 0.08), reread=(0.15, 0.08)):
+                 min_rays: int = 6, tolerances=(0.3, 0.15, 0.08), reread=(0.15, 0.08),
+                 reread_from: float = 0.0):
     """One robust circle fit to the outer edge seen from ``uv``, per robot.
 
     Along each ray the edge is the steepest dark-to-light step of the
@@ -282,6 +291,10 @@ def fit_outlines(ref: np.ndarray, board: np.ndarray, f: int, uv: np.ndarray, rad
     reread : tuple of float
         Inlier bands of the second reading, from the fitted centre; empty
         for one reading only.
+    reread_from : float
+        A robot with no neighbour painted is read a second time only where
+        the first fit moved its centre more than this many radii from
+        ``uv`` (0: always); one with neighbours always is.
 
     Returns
     -------
@@ -298,7 +311,7 @@ def fit_outlines(ref: np.ndarray, board: np.ndarray, f: int, uv: np.ndarray, rad
     ref, board, f = _images(ref, board, f)
     return _fit_outlines(ref, board, f, uv, np.ascontiguousarray(radius, np.float64), q, float(r_paint),
                          int(rays), RHO, int(min_rays), np.asarray(tolerances, np.float64),
-                         np.asarray(reread, np.float64))
+                         np.asarray(reread, np.float64), float(reread_from))
 
 
 @njit(cache=True, inline="always")

@@ -105,11 +105,16 @@ def frame_health(image: np.ndarray, frozen: bool = False) -> str:
         return "black"
     if np.count_nonzero(sub >= 250) > SATURATED_FRACTION * sub.size:
         return "saturated"
-    rows = g[:: max(1, h // 48), : min(w, 2048)].astype(np.float32)
+    # Neighbouring pixels along 16 rows: a view of anything is smooth at
+    # the pixel scale, static is not (some 16,000 pairs: the correlation to
+    # within 0.01).
+    rows = g[:: max(1, h // 16), : min(w, 1024)].astype(np.float32)
     a, b = rows[:, :-1].ravel(), rows[:, 1:].ravel()
-    sa, sb = float(a.std()), float(b.std())
+    a -= a.mean()
+    b -= b.mean()
+    sa, sb = float(np.sqrt(a @ a)), float(np.sqrt(b @ b))
     if sa > 0 and sb > 0:
-        corr = float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb))
+        corr = float(a @ b) / (sa * sb)
         if corr < NOISE_CORRELATION:
             return "noise"
     return "ok"

@@ -25,6 +25,21 @@ def test_a_robot_is_refitted_to_its_centre_from_a_start_a_third_of_a_radius_off(
         assert (inl > 0.9).all()
 
 
+def test_a_close_start_is_read_once_and_a_far_one_twice_both_to_the_centre():
+    truth = np.array([[60.3, 55.7], [140.8, 60.2]])
+    img = _grey(draw_frame((200, 120), truth, R, noise=1.0, blur=0.6))
+    board = np.full((120, 200), 170, np.float32)
+    # 0.05 R and 0.35 R off: the first is under the second reading's threshold.
+    start = truth + [[0.5, -0.3], [-2.0, 3.5]]
+    once, fitted, _, _ = fit_outlines(img, board, 1, start, np.full(2, R), reread_from=0.1)
+    always, _, _, _ = fit_outlines(img, board, 1, start, np.full(2, R))
+    assert fitted.all()
+    assert np.abs(once - truth).max() < 0.1, once - truth
+    # The far start is read twice either way; the close one only with 0.
+    assert np.array_equal(once[1], always[1])
+    assert not np.array_equal(once[0], always[0])
+
+
 def test_a_neighbour_painted_out_as_board_leaves_the_robot_whole_even_predicted_too_close():
     truth = np.array([[80.0, 60.0], [80.0 + 2 * R, 60.0]])
     img = _grey(draw_frame((160, 120), truth, R, noise=1.0, blur=0.6))
