@@ -41,6 +41,11 @@ PLAN_DIR = Path(__file__).resolve().parent / "plans"
 # light sent to the swarm's median, the quickest stop tried); by direct robots
 # 2-6 mm.
 COAST_TIME = {"direct": 0.0, "phototaxis": 2.0}
+# Whether the light leaves a stopped push at once (``AssemblyParams.release``):
+# phototaxis robots left with the light over the part push it on; direct
+# robots stop as soon as the light moves back, and with the release the
+# first push of c-and-t took 373-494 s instead of 175-178 s (seeds 0-2).
+RELEASE = {"direct": False, "phototaxis": True}
 GREY = (150, 150, 150)
 
 
@@ -92,7 +97,8 @@ def assembly_controller(cfg: ArenaConfig, plan: AssemblyPlan, pusher: str = "han
                                      angle_tolerance=w.angle_tolerance, decision_period=1.0,
                                      radius=cfg.light.radius, intensity=cfg.light.intensity)
             return RoutedPolicyController(router, mover)
-    params = AssemblyParams(coast_time=COAST_TIME.get(cfg.robots.model, 0.0))
+    params = AssemblyParams(coast_time=COAST_TIME.get(cfg.robots.model, 0.0),
+                            release=RELEASE.get(cfg.robots.model, True))
     return AssemblyController(plan, (cfg.table.width, cfg.table.height), robot_radius=cfg.robots.radius,
                               light_radius=cfg.light.radius, intensity=cfg.light.intensity,
                               bound=cfg.table.polygon, learned=learned, params=params)
