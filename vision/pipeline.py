@@ -147,20 +147,38 @@ class Pipeline:
 
     def _entry_mask(self) -> np.ndarray | None:
         """Detection pixels near the image border over the table, where a
-        robot comes into view (None when the whole table is in view)."""
+        robot comes into view (None when the whole table is in view).
+
+        Only where the table runs on out of view, across the image's edge,
+        can a robot drive in: a strip along a wall inside the frame is table
+        in full view, searched by the band like the rest."""
         w, h = self.det_size
-        u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
-        b = 2.0 * self.robot_params.radius
-        strip = (u < b) | (v < b) | (u > w - 1 - b) | (v > h - 1 - b)
-        px = self.det_map.work_to_camera(np.c_[u[strip], v[strip]])
-        xy = self.full_map.to_table(px, self.vcfg.robots.z)
+        b = int(math.ceil(2.0 * self.robot_params.radius))
         r = self.cfg.robots.radius
-        inside = ((np.abs(xy[:, 0]) < self.cfg.table.width / 2 - r) & (np.abs(xy[:, 1]) < self.cfg.table.height / 2 - r))
-        if not inside.any():
-            return None
+
+        def on_table(u, v):
+            xy = self.full_map.to_table(self.det_map.work_to_camera(np.c_[u, v].astype(float)), self.vcfg.robots.z)
+            return ((np.abs(xy[:, 0]) < self.cfg.table.width / 2 - r) &
+                    (np.abs(xy[:, 1]) < self.cfg.table.height / 2 - r))
+
         m = np.zeros((h, w), np.uint8)
-        m[v[strip][inside].astype(int), u[strip][inside].astype(int)] = 1
-        return m
+        cols, rows = np.arange(w), np.arange(h)
+        for side in ("top", "bottom", "left", "right"):
+            along = cols if side in ("top", "bottom") else rows
+            edge = {"top": 0, "bottom": h - 1, "left": 0, "right": w - 1}[side]
+            depth = np.arange(min(b, h if side in ("top", "bottom") else w))
+            depth = depth if edge == 0 else edge - depth
+            # The table at the image's edge, then the strip inward of it.
+            if side in ("top", "bottom"):
+                open_ = on_table(along, np.full(len(along), edge))
+                uu, vv = np.meshgrid(along[open_], depth)
+            else:
+                open_ = on_table(np.full(len(along), edge), along)
+                vv, uu = np.meshgrid(along[open_], depth)
+            if uu.size:
+                ins = on_table(uu.ravel(), vv.ravel())
+                m[vv.ravel()[ins], uu.ravel()[ins]] = 1
+        return m if m.any() else None
 
     def _det_grid_xy(self) -> np.ndarray:
         if self._det_xy is None:

@@ -101,3 +101,26 @@ def test_a_robot_lost_for_a_while_is_searched_for_where_it_was():
     assert ids[2] is not None
     # Back where it was: the same track, at once.
     assert ids[back] == ids[2] and ids[back + 1] == ids[2], ids
+
+
+def test_robots_are_watched_for_at_the_image_border_only_where_the_table_runs_out_of_view():
+    from sim.camera import SyntheticCamera
+    from vision.pipeline import Pipeline
+
+    def entry(table_w):
+        d = {"table": {"width": table_w, "height": 0.4},
+             "robots": {"count": 4, "spawn_x": 0.0, "spawn_y": 0.0, "spawn_spread": 0.1},
+             "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2},
+             "vision": {"robots": {"incremental": True}}}
+        cfg = config_from_dict(d, "entry.toml")
+        return Pipeline(cfg, camera=SyntheticCamera.from_config(cfg, seed=0).model).incremental.plan.entry
+
+    # The whole table in view (its walls 30 px inside the frame): nothing enters.
+    assert entry(0.5) is None
+    # A table wider than the view: robots drive in at the left and right edges only.
+    m = entry(0.8)
+    assert m is not None
+    cols = np.flatnonzero(m.any(axis=0))
+    w = m.shape[1]
+    assert cols.min() == 0 and cols.max() == w - 1
+    assert not m[:, w // 4: 3 * w // 4].any()
