@@ -31,9 +31,10 @@ from pymunk._chipmunk import lib
 from arena.config import ArenaConfig, PartConfig
 from arena.geometry import wrap_angle
 
-from .kilobots import make_model
-from .light import BatchLight
 from .bodyio import BodyIO
+from .direct_steps import DirectSteps
+from .kilobots import DirectModel, make_model
+from .light import BatchLight
 from .world import _SANG, _SPOS, _STEP_READ, _STEP_STRIDE, _SVEL, SCALE, Twin
 
 _F = pb.BodyFields
@@ -58,6 +59,8 @@ class TwinBatch:
     """
 
     solver = lib.cpSpaceStep
+    #: as Twin.compiled
+    compiled = True
 
     def __init__(self, cfg: ArenaConfig, k: int, seed: int = 0):
         if k < 1:
@@ -89,6 +92,9 @@ class TwinBatch:
         rows = first._n_rows
         self._read = np.zeros((self.k, rows + 1, _STRIDE))      # one spare row: see BodyIO
         self._write = np.zeros((self.k, rows, 2))
+        # the direct model's steps of all arenas in one compiled call
+        self._direct = DirectSteps(self._read, self._write, first._sel_robot, first._sel_ctrl, cfg.robots,
+                                   cfg.light, self.dt, SCALE, _SPOS, _SVEL)
         for j in range(self.k):
             self.swap(j, first if j == 0 else Twin(cfg, seed=seed + j))
 
@@ -117,6 +123,7 @@ class TwinBatch:
         self.twins[j] = twin
         io = BodyIO(twin._space, _STEP_READ, _F.VELOCITY, read_into=self._read[j], write_from=self._write[j])
         self._calls[j] = (io,) + io.calls()
+        self._direct.bind(j, io)
         return old
 
     def _give_back(self, j: int, twin: Twin) -> None:
@@ -142,7 +149,20 @@ class TwinBatch:
             each(space, it, data)
 
     def step(self, n: int = 1) -> None:
-        """``n`` physics steps of every arena."""
+        """``n`` physics steps of every arena. The direct model's run as
+        one compiled call for all arenas (sim/direct_steps.py), the same
+        operations in the same order as the numpy loop."""
+        n = int(n)
+        if self.compiled and type(self.model) is DirectModel and self._direct.ready():
+            if n > 0:
+                lt = self.light
+                self._direct.run(n, lt.xy, lt.target_xy, lt.radius_k, self.model.dir)
+                for tw in self.twins:
+                    tw._steps += n
+            return
+        self._python_steps(n)
+
+    def _python_steps(self, n: int) -> None:
         dt = self.dt
         model, light = self.model, self.light
         k, rows = self.k, self._layout[0]

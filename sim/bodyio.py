@@ -122,6 +122,20 @@ class BodyIO:
         return not (s._bodies_to_check or s._add_later or s._remove_later or s._post_step_callbacks
                     or s._handlers or s.threaded)
 
+    def settle(self) -> None:
+        """What ``Space.step`` does before the solver when bodies were added
+        since the last step: check their mass and moment, and forget them.
+        A space just built is then :meth:`plain` and may go straight to the
+        solver on its first step too."""
+        s = self.space
+        if not s._bodies_to_check:
+            return
+        for b in s._bodies_to_check:
+            if b.body_type == pymunk.Body.DYNAMIC and not (0 < b.mass < float("inf") and b.moment > 0):
+                raise ValueError(f"dynamic bodies need a mass > 0 and < inf and a moment > 0: {b} has "
+                                 f"mass {b.mass}, moment {b.moment}")
+        s._bodies_to_check.clear()
+
     def stepper(self):
         """A function ``f(dt)`` stepping the space: the C solver itself when
         :meth:`plain`, else ``Space.step``. Take a new one after changing the

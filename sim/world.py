@@ -26,7 +26,8 @@ from arena.geometry import nearest_on_edges, points_in_polygon, se2_apply, wrap_
 from arena.messages import ArenaState, LightObs, PartState
 
 from .bodyio import BodyIO
-from .kilobots import make_model
+from .direct_steps import DirectSteps
+from .kilobots import DirectModel, make_model
 from .light import LightState, TwinLight
 from .parts import build_part, part_geometry
 from .scene import Scene
@@ -65,6 +66,10 @@ class TwinSnapshot:
 
 
 class Twin:
+    #: the direct model's steps as one compiled call (False: the numpy loop,
+    #: the same numbers; kept to check them against each other)
+    compiled = True
+
     def __init__(self, cfg: ArenaConfig, seed: int | None = None):
         self.cfg = cfg
         self.seed = cfg.sim.seed if seed is None else int(seed)
@@ -120,6 +125,12 @@ class Twin:
         ctrl = out[self._sel_ctrl] if isinstance(self._sel_ctrl, slice) else None
         self._views = (a[self._sel_robot, _SPOS:_SPOS + 2], a[:, _SVEL:_SVEL + 2], out, ctrl)
         self._xy = np.zeros((self.n_robots, 2))
+        # the direct model's steps in one compiled call (sim/direct_steps.py)
+        self._direct = None
+        if isinstance(self._sel_robot, slice) and isinstance(self._sel_ctrl, slice):
+            self._direct = DirectSteps(reads[None], out[None], self._sel_robot, self._sel_ctrl,
+                                       self.cfg.robots, self.cfg.light, self.dt, SCALE, _SPOS, _SVEL)
+            self._direct.bind(0, self._io)
 
     # ------------------------------------------------------------ placement
     def free_spots(self, n: int, center, spread: float, ring: float | None = None,
@@ -180,7 +191,17 @@ class Twin:
         """``n`` physics steps. Each reads every body in one batch call, asks
         the locomotion model for the robots' velocities and writes every
         body's velocity back in one call: the robots' and parts' as the solver
-        left them, the control bodies' as commanded."""
+        left them, the control bodies' as commanded. The direct model's
+        steps run as one compiled call (sim/direct_steps.py), the same
+        operations in the same order."""
+        n = int(n)
+        if self.compiled and type(self.model) is DirectModel and self._direct is not None:
+            if self._direct.ready():
+                self._direct_steps(n)
+                return
+        self._python_steps(n)
+
+    def _python_steps(self, n: int) -> None:
         dt = self.dt
         model, light, xy = self.model, self.light, self._xy
         command, update = model.command, light.update
@@ -190,7 +211,7 @@ class Twin:
         multiply, copyto = np.multiply, np.copyto
         inv = 1.0 / SCALE
         steps = self._steps
-        for _ in range(int(n)):
+        for _ in range(n):
             update(dt)
             rfa.num = 0
             each(space, get, rdata)
@@ -207,6 +228,16 @@ class Twin:
             solve(dt)
             steps += 1
             self._steps = steps
+
+    def _direct_steps(self, n: int) -> None:
+        if n <= 0:
+            return
+        s = self.light.state
+        light = np.array([[s.x, s.y]])
+        target = np.array([[s.target_x, s.target_y]])
+        self._direct.run(n, light, target, np.array([s.radius]), self.model.dir)
+        s.x, s.y = float(light[0, 0]), float(light[0, 1])
+        self._steps += n
 
     def advance(self, seconds: float) -> None:
         if not seconds >= 0.0:

@@ -61,53 +61,50 @@ def _batched(k: int, seeds, acts, robots: int) -> tuple[float, float, np.ndarray
     return wall, cpu, np.array(finals), list(envs.values())
 
 
-def _timed(solve, acc: list):
-    def timed(*a):
-        c0 = time.process_time()
-        solve(*a)
-        acc[0] += time.process_time() - c0
-    return timed
-
-
 def solver_share(k: int, seeds, acts, robots: int) -> dict:
-    """The same episodes once more with the pymunk solver call timed inside
-    the step (CPU): single env and batch of ``k``. ``solver_us_per_step``
-    is what one arena's solver call costs a physics step, ``solver_share``
-    its part of the whole: the single env's speed over the solver's alone
-    bounds what batching can gain."""
-    from pymunk._chipmunk import lib
-
+    """The same episodes once more with the pymunk solver calls timed inside
+    the compiled step loop (thread CPU, sim.direct_steps.DirectSteps.solver_clock):
+    single env and batch of ``k``. ``step_us`` is what one arena's physics
+    step costs in all (the env's whole step over its physics steps),
+    ``solver_us_per_step`` the part inside the solver call, ``solver_share``
+    their ratio. The solver is not shared between arenas, so the single
+    env's ``step_us`` over the batch's ``solver_us_per_step`` bounds what
+    batching can gain."""
     out = {}
-    acc = [0.0]
     env = make_twin_env(robots=robots, shape="square", model="direct")
-    timed = _timed(lib.cpSpaceStep, acc)
-    total = 0.0
+    solver = total = 0
     for s, ep in zip(seeds, acts):
         env.reset(seed=int(s))
-        ptr = env.twin._space._space
-        env.twin._io.stepper = lambda p=ptr: (lambda dt: timed(p, dt))
-        c0 = time.process_time()
+        clock = env.twin._direct
+        clock.solver_clock = True
+        c0 = time.thread_time_ns()
         for a in ep:
             env.step(a)
-        total += time.process_time() - c0
-    n_phys = len(seeds) * len(acts[0]) * 10
-    out["single"] = {"step_us": round(total / n_phys * 1e6, 1), "solver_us_per_step": round(acc[0] / n_phys * 1e6, 1),
-                     "solver_share": round(acc[0] / total, 3)}
-    acc[0] = 0.0
-    total = 0.0
+        total += time.thread_time_ns() - c0
+        solver += clock.solver_ns
+        clock.solver_clock = False
+    out["single"] = _share(total, solver, len(seeds) * len(acts[0]) * 10)
     venv = make_twin_vector_env(num_envs=k, robots=robots, shape="square", model="direct")
-    venv.batch.solver = _timed(lib.cpSpaceStep, acc)
+    clock = venv.batch._direct
+    solver = total = 0
     for c in range(0, len(seeds) - k + 1, k):
         venv.reset(seed=[int(x) for x in seeds[c:c + k]])
         chunk = np.ascontiguousarray(acts[c:c + k].transpose(1, 0, 2))
-        c0 = time.process_time()
+        clock.solver_clock = True
+        c0 = time.thread_time_ns()
         for a in chunk:
             venv.step(a)
-        total += time.process_time() - c0
-    n_phys = (len(seeds) // k) * k * len(acts[0]) * 10
-    out[str(k)] = {"step_us": round(total / n_phys * 1e6, 1), "solver_us_per_step": round(acc[0] / n_phys * 1e6, 1),
-                   "solver_share": round(acc[0] / total, 3)}
+        total += time.thread_time_ns() - c0
+        solver += clock.solver_ns
+        clock.solver_clock = False
+    out[str(k)] = _share(total, solver, (len(seeds) // k) * k * len(acts[0]) * 10)
     return out
+
+
+def _share(total_ns: int, solver_ns: int, physics_steps: int) -> dict:
+    return {"step_us": round(total_ns / physics_steps / 1e3, 1),
+            "solver_us_per_step": round(solver_ns / physics_steps / 1e3, 1),
+            "solver_share": round(solver_ns / max(total_ns, 1), 3)}
 
 
 def env_throughput(sizes, steps: int, robots: int = ROBOTS, seed: int = 0, rounds: int = 2) -> dict:
