@@ -15,7 +15,7 @@ import gymnasium as gym
 from arena.config import PART_SHAPES, ROBOT_MODELS, ArenaConfig, config_from_dict, load_config
 from arena.errors import ConfigError
 from sim.env import KilobotPushEnv
-from sim.vector_env import KilobotPushVectorEnv
+from sim.vector_env import NOISE_STREAMS, KilobotPushVectorEnv
 
 ENV_ID = "kbarena/KilobotPush-v0"
 
@@ -68,11 +68,16 @@ def make_twin_vector_env(cfg: ArenaConfig | str | Path | None = None, *, num_env
                          w: float = 0.0, seed: int | None = None, **env_kwargs) -> KilobotPushVectorEnv:
     """A :class:`sim.vector_env.KilobotPushVectorEnv` of ``num_envs``
     episodes stepped together in one process; the other arguments as
-    :func:`make_twin_env`."""
+    :func:`make_twin_env`, and ``noise_streams`` ("batch" or "episode":
+    the phototaxis sensor noise from one generator for all, or each
+    episode's own, which makes every episode the single env's)."""
     cfg = push_config(cfg, robots=robots, shape=shape, model=model)
     _check_w(cfg, w)
     if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
         raise ConfigError(cfg.file, "num_envs", f"must be a whole number >= 1, got {num_envs!r}")
+    streams = env_kwargs.get("noise_streams", "batch")
+    if streams not in NOISE_STREAMS:
+        raise ConfigError(cfg.file, "noise_streams", f"must be one of {', '.join(NOISE_STREAMS)}; got {streams!r}")
     return KilobotPushVectorEnv(num_envs, cfg, w=w, seed=seed, **env_kwargs)
 
 

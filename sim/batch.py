@@ -39,6 +39,7 @@ from .world import _SANG, _SPOS, _STEP_READ, _STEP_STRIDE, _SVEL, SCALE, Twin
 
 _F = pb.BodyFields
 _STRIDE = _STEP_STRIDE
+NOISE = ("batch", "arena")
 
 
 class TwinBatch:
@@ -56,15 +57,22 @@ class TwinBatch:
     seed : int
         Arena ``j`` starts as ``Twin(cfg, seed=seed + j)``; the batch model's
         own noise (the phototaxis sensor) is seeded from it too.
+    noise : {"batch", "arena"}
+        Where the phototaxis sensor noise comes from: one generator for the
+        whole batch (seeded from ``seed``), or each arena's own twin's, so
+        that an arena draws what a single twin of its seed would and goes
+        on bit for bit as it.
     """
 
     solver = lib.cpSpaceStep
     #: as Twin.compiled
     compiled = True
 
-    def __init__(self, cfg: ArenaConfig, k: int, seed: int = 0):
+    def __init__(self, cfg: ArenaConfig, k: int, seed: int = 0, noise: str = "batch"):
         if k < 1:
             raise ValueError(f"need at least one arena, got {k}")
+        if noise not in NOISE:
+            raise ValueError(f"noise must be one of {', '.join(NOISE)}; got {noise!r}")
         self.cfg = cfg
         self.k = int(k)
         self.dt = cfg.sim.dt
@@ -77,6 +85,8 @@ class TwinBatch:
             raise ValueError(f"the {cfg.robots.model!r} robot model cannot be batched "
                              "(it needs per-robot state rows and a per-robot light and clock); "
                              "use the single env")
+        if noise == "arena" and hasattr(self.model, "streams"):
+            self.model.streams = [None] * self.k          # filled by swap()
         self.light = BatchLight(cfg.light, cfg.table.polygon, self.k, self.n)
         self._xy = np.zeros((self.k * self.n, 2))
         self._clock = np.zeros(self.k * self.n)
@@ -119,6 +129,8 @@ class TwinBatch:
         for key, v in twin.model.get_state().items():
             state[key][rows] = v
         self.model.set_state(state)
+        if getattr(self.model, "streams", None) is not None:
+            self.model.streams[j] = twin.model.rng
         self.light.load(j, twin.light.get_state())
         self.twins[j] = twin
         io = BodyIO(twin._space, _STEP_READ, _F.VELOCITY, read_into=self._read[j], write_from=self._write[j])

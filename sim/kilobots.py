@@ -168,6 +168,11 @@ class PhototaxisModel:
         self._sensor_at = cfg.sensor_offset * complex(math.cos(self.sensor_angle), math.sin(self.sensor_angle))
         self._facing = complex(math.cos(self.sensor_facing), math.sin(self.sensor_facing))
         self._table_dt = None
+        #: None: the sensor noise of every robot comes from ``rng``; a list of
+        #: generators, one per arena when one model steps many (sim.batch):
+        #: each arena's robots draw from their own, as a single twin's would
+        self.streams = None
+        self._reading = None
 
     @property
     def heading(self) -> np.ndarray:
@@ -204,17 +209,34 @@ class PhototaxisModel:
         d2 = d.real * d.real
         d2 += d.imag * d.imag
         r = light.intensity_sq(d2) * gain
-        r += self.rng.normal(0.0, self.cfg.sensor_noise * ADC_LEVELS, self.n)
+        r += self._noise(self._reading)
         np.maximum(r, 0.0, out=r)
         np.minimum(r, ADC_LEVELS, out=r)
         np.rint(r, out=r)
         r *= 1.0 / ADC_LEVELS
         return r
 
+    def _noise(self, due) -> np.ndarray:
+        """The sensor noise of every robot (10-bit units). With per-arena
+        streams an arena draws only when one of its robots reads, as a
+        single twin does; the others get zeros (their readings are dropped)."""
+        sd = self.cfg.sensor_noise * ADC_LEVELS
+        if self.streams is None:
+            return self.rng.normal(0.0, sd, self.n)
+        k = len(self.streams)
+        per = self.n // k
+        out = np.zeros(self.n)
+        reads = np.ones(k, dtype=bool) if due is None else due.reshape(k, per).any(axis=1)
+        for j in np.flatnonzero(reads):
+            out[j * per:(j + 1) * per] = self.streams[j].normal(0.0, sd, per)
+        return out
+
     def command(self, t: float, xy: np.ndarray, light, dt: float) -> np.ndarray:
         due = self.next_sense <= t + 1e-9
         if due.any():
+            self._reading = due           # whose readings count, for per-arena noise
             r = self.sense(xy, light)
+            self._reading = None
             # best is -1 before the first reading and r >= 0: no drop then
             drop = r < self.best * (1.0 - self.cfg.threshold)
             if not due.all():

@@ -7,8 +7,11 @@ observation, reward, truncation and start states (reset options ``init`` and
 sub-environment reset with seed ``s`` starts exactly where ``KilobotPushEnv``
 reset with ``s`` starts (the start is drawn by a single env and loaded into
 the arena) and, the arenas being independent, goes on bit for bit as the
-single env would under the same actions (the direct model; the phototaxis
-model's sensor noise comes from one generator for the batch). The arenas
+single env would under the same actions: always with the direct model, and
+with the phototaxis model when ``noise_streams="episode"`` (each episode's
+sensor noise from its own twin's generator, as in the single env; the
+default ``"batch"`` draws every robot's noise from one generator for the
+batch, which gives other, equally likely episodes). The arenas
 step together in a :class:`sim.batch.TwinBatch`.
 
 Autoreset follows gymnasium's default ``NEXT_STEP`` mode: the step after a
@@ -31,6 +34,8 @@ from .env import INITS, KilobotPushEnv
 from .reward import push_reward
 
 _RESET_KEYS = ("init", "light_radius")
+# the env's names for sim.batch.TwinBatch's noise sources
+NOISE_STREAMS = {"batch": "batch", "episode": "arena"}
 
 
 class KilobotPushVectorEnv(VectorEnv):
@@ -38,7 +43,9 @@ class KilobotPushVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, cfg: ArenaConfig | None = None, *, w: float = 0.0,
                  episode_steps: int = 250, init: str = "mixed", light_radius: float = 0.165,
-                 seed: int | None = None):
+                 seed: int | None = None, noise_streams: str = "batch"):
+        if noise_streams not in NOISE_STREAMS:
+            raise ValueError(f"noise_streams must be one of {', '.join(NOISE_STREAMS)}; got {noise_streams!r}")
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         self.num_envs = int(num_envs)
@@ -52,7 +59,9 @@ class KilobotPushVectorEnv(VectorEnv):
         self.single_action_space = self._starter.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.batch = TwinBatch(self.cfg, self.num_envs, seed=self.cfg.sim.seed if seed is None else int(seed))
+        self.noise_streams = noise_streams
+        self.batch = TwinBatch(self.cfg, self.num_envs, seed=self.cfg.sim.seed if seed is None else int(seed),
+                               noise=NOISE_STREAMS[noise_streams])
         self._t = np.zeros(self.num_envs, dtype=np.int64)
         self._ended = np.zeros(self.num_envs, dtype=bool)
         self._rng = np.random.default_rng(seed)

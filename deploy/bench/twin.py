@@ -202,10 +202,13 @@ def _env_throughput(args) -> dict:
         f"{ROBOTS} robots, direct model, square part, default arena, random actions; single and batched run "
         f"the same {r['episodes']} episodes x {r['steps_per_episode']} steps (same_episodes: their final states "
         f"agree bit for bit), resets not timed, best of {r['rounds']} rounds; solver: CPU microseconds per "
-        "physics step of one arena, all of it (step_us) and inside the pymunk solver call (solver_us_per_step), "
-        "timed in one more run of the same episodes, single env and the largest batch: the solver is not "
-        "shared between arenas, so single step_us / solver_us_per_step bounds the batched speed-up; "
-        "fixed_cost: one physics step of an arena with no robots and no parts")
+        "physics step of one arena, all of it (step_us: the env's whole step over its physics steps) and inside "
+        "the pymunk solver call (solver_us_per_step, thread CPU read around each call inside the compiled step "
+        "loop), timed in one more run of the same episodes, single env and the largest batch: the solver is not "
+        "shared between arenas, so the single env's step_us over the batch's solver_us_per_step bounds the "
+        "batched speed-up; fixed_cost: one physics step of an arena with no robots and no parts (fixed_step_*: "
+        "the twin's step; fixed_solver_*: cpSpaceStep alone called from a Python loop, the call's own cost "
+        "included)")
     return out
 
 

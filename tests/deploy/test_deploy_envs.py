@@ -24,6 +24,8 @@ def test_registered_id_gives_single_and_batched_env():
         make_env("kbarena/NoSuchEnv-v0")
     with pytest.raises(ConfigError, match="num_envs"):
         make_twin_vector_env(num_envs=0)
+    with pytest.raises(ConfigError, match="noise_streams"):
+        make_twin_vector_env(num_envs=2, noise_streams="robot")
 
 
 def test_rollouts_through_the_batched_env_equal_one_env_per_episode():

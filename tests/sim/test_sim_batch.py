@@ -101,3 +101,24 @@ def test_throughput_bench_runs_the_same_episodes_both_ways():
     assert set(sv) == {"single", "3"} and 0 < sv["3"]["solver_share"] < 1 and sv["single"]["solver_us_per_step"] > 0
     fixed = empty_step_us(steps=50)
     assert fixed["fixed_solver_cpu_us"] >= 0 and fixed["fixed_step_us"] > 0
+
+
+def test_phototaxis_episodes_with_their_own_noise_are_the_single_env():
+    cfg = _cfg(model="phototaxis")                         # sensor noise on (the default 0.02)
+    single = KilobotPushEnv(cfg)
+    venv = KilobotPushVectorEnv(3, cfg, noise_streams="episode")
+    shared = KilobotPushVectorEnv(3, cfg)
+    seeds = [5, 6, 7]
+    venv.reset(seed=seeds, options={"init": "light_circle"})
+    shared.reset(seed=seeds, options={"init": "light_circle"})
+    acts = np.random.default_rng(2).uniform(-0.01, 0.01, (8, 3, 2))
+    got = [venv.step(a)[0]["robots"].copy() for a in acts]
+    other = [shared.step(a)[0]["robots"].copy() for a in acts]
+    for j in range(3):
+        single.reset(seed=seeds[j], options={"init": "light_circle"})
+        for t in range(8):
+            o, *_ = single.step(acts[t, j])
+            np.testing.assert_array_equal(o["robots"], got[t][j])
+    assert not np.array_equal(got[-1], other[-1])           # one stream for the batch: other episodes
+    with pytest.raises(ValueError, match="noise_streams"):
+        KilobotPushVectorEnv(2, cfg, noise_streams="robot")
