@@ -32,7 +32,7 @@ from arena.config import ArenaConfig, PartConfig
 from arena.geometry import wrap_angle
 
 from .bodyio import BodyIO
-from .direct_steps import DirectSteps
+from .direct_steps import BODY_LAYOUT, DirectSteps
 from .kilobots import DirectModel, make_model
 from .light import BatchLight
 from .world import _SANG, _SPOS, _STEP_READ, _STEP_STRIDE, _SVEL, SCALE, Twin
@@ -103,8 +103,8 @@ class TwinBatch:
         self._read = np.zeros((self.k, rows + 1, _STRIDE))      # one spare row: see BodyIO
         self._write = np.zeros((self.k, rows, 2))
         # the direct model's steps of all arenas in one compiled call
-        self._direct = DirectSteps(self._read, self._write, first._sel_robot, first._sel_ctrl, cfg.robots,
-                                   cfg.light, self.dt, SCALE, _SPOS, _SVEL)
+        self._direct = DirectSteps(self.k, self.n, cfg.robots, cfg.light, self.dt, SCALE) \
+            if BODY_LAYOUT is not None else None
         for j in range(self.k):
             self.swap(j, first if j == 0 else Twin(cfg, seed=seed + j))
 
@@ -135,7 +135,8 @@ class TwinBatch:
         self.twins[j] = twin
         io = BodyIO(twin._space, _STEP_READ, _F.VELOCITY, read_into=self._read[j], write_from=self._write[j])
         self._calls[j] = (io,) + io.calls()
-        self._direct.bind(j, io)
+        if self._direct is not None:
+            self._direct.bind(j, io, twin._robot_bodies, twin._ctrl_bodies)
         return old
 
     def _give_back(self, j: int, twin: Twin) -> None:
@@ -165,7 +166,7 @@ class TwinBatch:
         one compiled call for all arenas (sim/direct_steps.py), the same
         operations in the same order as the numpy loop."""
         n = int(n)
-        if self.compiled and type(self.model) is DirectModel and self._direct.ready():
+        if self.compiled and type(self.model) is DirectModel and self._direct is not None and self._direct.ready():
             if n > 0:
                 lt = self.light
                 self._direct.run(n, lt.xy, lt.target_xy, lt.radius_k, self.model.dir)

@@ -1,21 +1,28 @@
 """Physics steps of the direct model as one compiled call per ``advance``.
 
-A 15-robot step spends a quarter of its time in the pymunk solver; the rest
+A 15-robot step spent a quarter of its time in the pymunk solver; the rest
 went to the Python around it: a dozen numpy calls of 1 to 6 us each on
 arrays of 15 rows (the light's motion, the model's velocity towards the
 light, the copies into the write buffer), and the interpreter between them.
-Here the whole loop of ``n`` steps runs in one numba function: the light's
-target motion, the batch read of every body (pymunk's own C iterator,
-called through its address), the direct model, the batch write and the C
-solver, arena after arena. It does exactly what the Python path does, in
+Here the whole loop of ``n`` steps runs in one numba function, arena after
+arena: the light's target motion, each robot's position read from its
+body, the direct model, each control body's velocity written, and the C
+solver called through its address. It does what the numpy loop does, in
 the same order, with the same floating-point operations one by one (IEEE
 products, quotients and square roots, libm's ``hypot``, no fused
 multiply-adds), so trajectories are the same to the bit
-(tests/sim/test_sim_reference.py pins them).
+(tests/sim/test_sim_reference.py pins them, tests/sim/test_sim_direct_steps.py
+checks the two loops against each other).
+
+Bodies are read and written in place: a robot's position and a control
+body's velocity are two doubles each in chipmunk's ``cpBody``, at offsets
+found at import by probing a body (:func:`body_layout`; no layout, no
+compiled loop). The numpy loop writes every body's velocity back, the
+robots' and parts' unchanged: ``cpBodySetVelocity`` would only also wake
+the body, which matters to sleeping, and the twin's spaces never sleep.
 
 Only plain spaces go this way: nothing queued for pymunk's wrapper and no
-Python callbacks (see :meth:`sim.bodyio.BodyIO.plain`); the C calls are the
-ones :class:`sim.bodyio.BodyIO` makes.
+Python callbacks (see :meth:`sim.bodyio.BodyIO.plain`).
 """
 from __future__ import annotations
 
@@ -27,9 +34,10 @@ import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
+import pymunk
 from pymunk._chipmunk import ffi, lib
 
-from .bodyio import _GET, _SET, BodyIO
+from .bodyio import BodyIO
 
 
 def address(cdata) -> int:
@@ -37,30 +45,14 @@ def address(cdata) -> int:
     return int(ffi.cast("uintptr_t", cdata))
 
 
-_EACH = address(ffi.addressof(lib, "cpSpaceEachBody"))
 _STEP = address(ffi.addressof(lib, "cpSpaceStep"))
-_GET_FN, _SET_FN = address(_GET), address(_SET)
 # libc's clock_gettime, for timing the solver inside the loop (DirectSteps.solver_clock)
 _CLOCK_GETTIME = ctypes.cast(ctypes.CDLL(None).clock_gettime, ctypes.c_void_p).value
 
 
-# C calls and a store through addresses held as 64-bit integers (pointers
+# C calls, loads and stores through addresses held as 64-bit integers (pointers
 # on the platforms pymunk ships for): the compiled function keeps no
 # process-specific pointer, so numba can cache it on disk.
-@intrinsic
-def _call_ppp(typingctx, fn, a, b, c):
-    """``void fn(void *a, void *b, void *c)``."""
-    sig = types.void(fn, a, b, c)
-
-    def codegen(context, builder, signature, args):
-        i64 = ir.IntType(64)
-        fnty = ir.FunctionType(ir.VoidType(), [i64, i64, i64])
-        builder.call(builder.inttoptr(args[0], fnty.as_pointer()), list(args[1:]))
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
 @intrinsic
 def _call_pd(typingctx, fn, a, x):
     """``void fn(void *a, double x)``."""
@@ -89,41 +81,45 @@ def _call_ip(typingctx, fn, a, b):
 
 
 @intrinsic
-def _store_i32(typingctx, addr, value):
-    """``*(int *)addr = value``."""
+def _load_f64(typingctx, addr):
+    """``*(double *)addr``."""
+    sig = types.float64(addr)
+
+    def codegen(context, builder, signature, args):
+        return builder.load(builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
+
+    return sig, codegen
+
+
+@intrinsic
+def _store_f64(typingctx, addr, value):
+    """``*(double *)addr = value``."""
     sig = types.void(addr, value)
 
     def codegen(context, builder, signature, args):
-        i32 = ir.IntType(32)
-        ptr = builder.inttoptr(args[0], i32.as_pointer())
-        builder.store(builder.trunc(args[1], i32), ptr)
+        builder.store(args[1], builder.inttoptr(args[0], ir.DoubleType().as_pointer()))
         return context.get_dummy_value()
 
     return sig, codegen
 
 
 # ip: integer parameters, fp: float parameters (see DirectSteps.__init__)
-_K, _N, _ROWS, _R0, _RSTEP, _C0, _CSTEP, _POS, _VEL, _TARGET, _RADIUS_ONLY, _WSIZE, _TIMED = range(13)
-# handles: the C functions, the clock's buffer, then five addresses per arena
-_EACH_AT, _STEP_AT, _GET_AT, _SET_AT, _CLOCK_AT, _TIMESPEC_AT, _ARENA0 = range(7)
+_K, _N, _P_OFF, _V_OFF, _TARGET, _RADIUS_ONLY, _TIMED = range(7)
+# handles: the solver, the clock and its buffer, then one space per arena
+_STEP_AT, _CLOCK_AT, _TIMESPEC_AT, _ARENA0 = range(4)
 _DT, _INV, _SCALE, _MS, _REACH = range(5)
 _THREAD_CPUTIME = time.CLOCK_THREAD_CPUTIME_ID
 
 
 @njit(cache=True)
-def _run(steps, ip, fp, handles, reads, writes, light, target, radius, heading, timer):
+def _run(steps, ip, fp, handles, robots, ctrls, light, target, radius, heading, timer):
     """``steps`` physics steps of ``k`` arenas (see DirectSteps.run)."""
-    k, n, rows = ip[_K], ip[_N], ip[_ROWS]
-    r0, rstep, c0, cstep = ip[_R0], ip[_RSTEP], ip[_C0], ip[_CSTEP]
-    po, vo = ip[_POS], ip[_VEL]
-    target_motion, radius_only, wsize = ip[_TARGET] != 0, ip[_RADIUS_ONLY] != 0, ip[_WSIZE]
-    timed, clock, ts = ip[_TIMED] != 0, handles[_CLOCK_AT], handles[_TIMESPEC_AT]
-    each, solve, get, put = handles[_EACH_AT], handles[_STEP_AT], handles[_GET_AT], handles[_SET_AT]
+    k, n, p_off, v_off = ip[_K], ip[_N], ip[_P_OFF], ip[_V_OFF]
+    target_motion, radius_only = ip[_TARGET] != 0, ip[_RADIUS_ONLY] != 0
+    timed, solve, clock, ts = ip[_TIMED] != 0, handles[_STEP_AT], handles[_CLOCK_AT], handles[_TIMESPEC_AT]
     dt, inv, scale_up, ms, reach = fp[_DT], fp[_INV], fp[_SCALE], fp[_MS], fp[_REACH]
     for _ in range(steps):
         for j in range(k):
-            a = _ARENA0 + 5 * j
-            space, rdata, rnum, wdata, wnum = handles[a], handles[a + 1], handles[a + 2], handles[a + 3], handles[a + 4]
             # the light (sim.light.TwinLight.update / BatchLight.update)
             if target_motion:
                 dx = target[j, 0] - light[j, 0]
@@ -135,21 +131,12 @@ def _run(steps, ip, fp, handles, reads, writes, light, target, radius, heading, 
                 else:
                     light[j, 0] += dx * reach / d
                     light[j, 1] += dy * reach / d
-            # every body read (BodyIO.read)
-            _store_i32(rnum, 0)
-            _call_ppp(each, space, get, rdata)
-            rd = reads[j]
-            wr = writes[j]
-            # the bodies' velocities as the solver left them go back as they are
-            for r in range(rows):
-                wr[r, 0] = rd[r, vo]
-                wr[r, 1] = rd[r, vo + 1]
             lx, ly, rad = light[j, 0], light[j, 1], radius[j]
             for i in range(n):
                 # sim.kilobots.DirectModel.command, robot by robot
-                ri = r0 + i * rstep
-                px = rd[ri, po] * inv
-                py = rd[ri, po + 1] * inv
+                h = j * n + i
+                px = _load_f64(robots[h] + p_off) * inv
+                py = _load_f64(robots[h] + p_off + 8) * inv
                 ddx = lx - px
                 ddy = ly - py
                 sx = ddx * ddx
@@ -165,16 +152,11 @@ def _run(steps, ip, fp, handles, reads, writes, light, target, radius, heading, 
                 vx = ddx * s
                 vy = ddy * s
                 if dist * s > 1e-6:
-                    h = j * n + i
                     heading[h, 0] = vx
                     heading[h, 1] = vy
-                ci = c0 + i * cstep
-                wr[ci, 0] = vx * scale_up
-                wr[ci, 1] = vy * scale_up
-            # every velocity written (BodyIO.write), then the solver
-            _store_i32(wnum, 0)
-            _call_ppp(each, space, put, wdata)
-            _store_i32(wnum, wsize)
+                _store_f64(ctrls[h] + v_off, vx * scale_up)
+                _store_f64(ctrls[h] + v_off + 8, vy * scale_up)
+            space = handles[_ARENA0 + j]
             if timed:
                 # timer[0:2]: a timespec; timer[2]: ns spent in the solver
                 _call_ip(clock, _THREAD_CPUTIME, ts)
@@ -186,62 +168,81 @@ def _run(steps, ip, fp, handles, reads, writes, light, target, radius, heading, 
                 _call_pd(solve, space, dt)
 
 
+def body_layout() -> tuple[int, int] | None:
+    """Byte offsets of a body's position and velocity (two doubles each) in
+    chipmunk's ``cpBody``, found by setting a probe body's and reading its
+    memory back; None when no single place holds them."""
+    found = []
+    for body_type in (pymunk.Body.DYNAMIC, pymunk.Body.KINEMATIC):
+        offsets = None
+        for p, v in (((1.25, -2.75), (3.125, -4.625)), ((-7.5, 9.0625), (11.25, -0.375))):
+            b = pymunk.Body(1.0, 2.0, body_type=body_type)
+            b.position, b.velocity = p, v
+            raw = np.frombuffer(ffi.buffer(ffi.cast("char *", b._body), 8 * _PROBE), dtype=np.float64)
+            where = tuple(tuple(8 * i for i in range(_PROBE - 1) if raw[i] == x[0] and raw[i + 1] == x[1])
+                          for x in (p, v))
+            if any(len(w) != 1 for w in where):
+                return None
+            pair = (where[0][0], where[1][0])
+            if offsets not in (None, pair):
+                return None
+            offsets = pair
+        found.append(offsets)
+    return found[0] if found[0] == found[1] else None
+
+
+_PROBE = 16                 # doubles of a cpBody searched (its pointers, mass, moment, cog, p, v, ...)
+BODY_LAYOUT = body_layout()
+
+
 class DirectSteps:
-    """The compiled step loop over ``k`` arenas of one layout.
+    """The compiled step loop over ``k`` arenas of ``n`` robots each.
 
     Parameters
     ----------
-    reads, writes : numpy.ndarray
-        (k, rows + 1, 5) and (k, rows, 2) float64: the arenas' read buffers
-        (angle, position, velocity per body, pymunk units) and write buffers
-        (velocity per body), which :meth:`bind` ties to their spaces.
-    robot_rows, ctrl_rows : slice
-        Batch rows of the robots and of their control bodies (the same in
-        every arena).
+    k, n : int
+        Arenas, and robots in each.
     robots_cfg, light_cfg
         The arenas' ``robots`` and ``light`` config sections.
     dt : float
         Physics step (s).
     scale : float
         pymunk units per metre.
-    pos, vel : int
-        Columns of the position and velocity in a read row.
     """
 
-    def __init__(self, reads: np.ndarray, writes: np.ndarray, robot_rows: slice, ctrl_rows: slice,
-                 robots_cfg, light_cfg, dt: float, scale: float, pos: int, vel: int):
-        k, rows = writes.shape[0], writes.shape[1]
-        if reads.shape[:2] != (k, rows + 1):
-            raise ValueError(f"reads must hold ({k}, {rows + 1}, ...) rows, got {reads.shape}")
-        r0, _, rstep = robot_rows.indices(rows)
-        c0, _, cstep = ctrl_rows.indices(rows)
-        self.k, self.n = k, len(range(*robot_rows.indices(rows)))
-        self.ios: list = [None] * k        # kept alive: the handles point into them
-        self.handles = np.zeros(_ARENA0 + 5 * k, dtype=np.int64)
+    def __init__(self, k: int, n: int, robots_cfg, light_cfg, dt: float, scale: float):
+        if BODY_LAYOUT is None:
+            raise RuntimeError("this pymunk's cpBody layout is not known: use the numpy step loop")
+        self.k, self.n = int(k), int(n)
+        self.ios: list = [None] * self.k          # kept alive: the addresses point into them
+        self.handles = np.zeros(_ARENA0 + self.k, dtype=np.int64)
         #: [timespec seconds, nanoseconds, solver CPU ns] while solver_clock
         self.timer = np.zeros(3, dtype=np.int64)
-        self.handles[:_ARENA0] = _EACH, _STEP, _GET_FN, _SET_FN, _CLOCK_GETTIME, self.timer.ctypes.data
-        ip = np.zeros(13, dtype=np.int64)
-        ip[[_K, _N, _ROWS, _R0, _RSTEP, _C0, _CSTEP, _POS, _VEL]] = k, self.n, rows, r0, rstep, c0, cstep, pos, vel
+        self.handles[:_ARENA0] = _STEP, _CLOCK_GETTIME, self.timer.ctypes.data
+        self.robots = np.zeros(self.k * self.n, dtype=np.int64)
+        self.ctrls = np.zeros(self.k * self.n, dtype=np.int64)
+        ip = np.zeros(7, dtype=np.int64)
+        ip[[_K, _N, _P_OFF, _V_OFF]] = self.k, self.n, BODY_LAYOUT[0], BODY_LAYOUT[1]
         ip[_TARGET] = light_cfg.motion == "target"
         ip[_RADIUS_ONLY] = bool(robots_cfg.light_radius_only)
         self.ip = ip
         self.fp = np.array([dt, 1.0 / scale, scale, float(robots_cfg.max_speed), light_cfg.max_speed * dt])
-        self.reads, self.writes = reads, writes
 
-    def bind(self, j: int, io: BodyIO) -> None:
-        """Arena ``j`` is the space of ``io``, which reads into ``reads[j]``
-        and writes from ``writes[j]``."""
-        (rfa, _, space, _, rdata), (wfa, _, _, _, wdata, wsize) = io.calls()
-        a = _ARENA0 + 5 * j
-        self.handles[a:a + 5] = address(space), address(rdata), address(rfa), address(wdata), address(wfa)
-        self.ip[_WSIZE] = wsize
-        self.ios[j] = io
+    def bind(self, j: int, io: BodyIO, robots: list, ctrls: list) -> None:
+        """Arena ``j`` is the space of ``io``, with these robot and control
+        bodies (``n`` each, in robot order)."""
+        if len(robots) != self.n or len(ctrls) != self.n:
+            raise ValueError(f"arena {j} needs {self.n} robots and control bodies, got {len(robots)}, {len(ctrls)}")
+        rows = slice(j * self.n, (j + 1) * self.n)
+        self.robots[rows] = [address(b._body) for b in robots]
+        self.ctrls[rows] = [address(b._body) for b in ctrls]
+        self.handles[_ARENA0 + j] = address(io.space._space)
+        self.ios[j] = (io, robots, ctrls)
 
     def ready(self) -> bool:
         """True when every arena may go straight to the solver (see
         :meth:`sim.bodyio.BodyIO.plain`)."""
-        for io in self.ios:
+        for io, _, _ in self.ios:
             io.settle()
             if not io.plain():
                 return False
@@ -281,5 +282,5 @@ class DirectSteps:
         heading : numpy.ndarray
             (k * n, 2) the direct model's heading directions, updated in place.
         """
-        _run(int(steps), self.ip, self.fp, self.handles, self.reads, self.writes, light, target, radius, heading,
+        _run(int(steps), self.ip, self.fp, self.handles, self.robots, self.ctrls, light, target, radius, heading,
              self.timer)

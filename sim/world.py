@@ -26,7 +26,7 @@ from arena.geometry import nearest_on_edges, points_in_polygon, se2_apply, wrap_
 from arena.messages import ArenaState, LightObs, PartState
 
 from .bodyio import BodyIO
-from .direct_steps import DirectSteps
+from .direct_steps import BODY_LAYOUT, DirectSteps
 from .kilobots import DirectModel, make_model
 from .light import LightState, TwinLight
 from .parts import build_part, part_geometry
@@ -127,10 +127,9 @@ class Twin:
         self._xy = np.zeros((self.n_robots, 2))
         # the direct model's steps in one compiled call (sim/direct_steps.py)
         self._direct = None
-        if isinstance(self._sel_robot, slice) and isinstance(self._sel_ctrl, slice):
-            self._direct = DirectSteps(reads[None], out[None], self._sel_robot, self._sel_ctrl,
-                                       self.cfg.robots, self.cfg.light, self.dt, SCALE, _SPOS, _SVEL)
-            self._direct.bind(0, self._io)
+        if BODY_LAYOUT is not None:
+            self._direct = DirectSteps(1, self.n_robots, self.cfg.robots, self.cfg.light, self.dt, SCALE)
+            self._direct.bind(0, self._io, self._robot_bodies, self._ctrl_bodies)
 
     # ------------------------------------------------------------ placement
     def free_spots(self, n: int, center, spread: float, ring: float | None = None,
