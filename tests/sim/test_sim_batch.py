@@ -122,3 +122,17 @@ def test_phototaxis_episodes_with_their_own_noise_are_the_single_env():
     assert not np.array_equal(got[-1], other[-1])           # one stream for the batch: other episodes
     with pytest.raises(ValueError, match="noise_streams"):
         KilobotPushVectorEnv(2, cfg, noise_streams="robot")
+
+
+@pytest.mark.parametrize("w", [0.0, 0.25, 0.5, 1.0])
+def test_batched_rewards_are_the_single_env_rewards_bit_for_bit(w):
+    from sim.reward import push_reward
+    from sim.vector_env import push_rewards
+    rng = np.random.default_rng(int(w * 8))
+    scale = 10.0 ** rng.integers(-7, 0, (4000, 1))
+    delta = rng.normal(0.0, 1.0, (4000, 3)) * scale
+    delta[:5] = [[0.0, 0.0, 0.0], [-1e-6, 0.0, 0.0], [1e-3, -2e-3, 0.0], [0.0, 0.0, -0.1], [-0.02, 0.01, 0.3]]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        got = push_rewards(delta, w)
+        want = np.array([push_reward(dx, dy, dth, w) for dx, dy, dth in delta.tolist()])
+    np.testing.assert_array_equal(got, want)
