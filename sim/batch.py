@@ -31,13 +31,15 @@ from pymunk._chipmunk import lib
 from arena.config import ArenaConfig, PartConfig
 from arena.geometry import wrap_angle
 
-from .kilobots import make_model
-from .light import BatchLight
 from .bodyio import BodyIO
+from .direct_steps import BODY_LAYOUT, DirectSteps
+from .kilobots import DirectModel, make_model
+from .light import BatchLight
 from .world import _SANG, _SPOS, _STEP_READ, _STEP_STRIDE, _SVEL, SCALE, Twin
 
 _F = pb.BodyFields
 _STRIDE = _STEP_STRIDE
+NOISE = ("batch", "arena")
 
 
 class TwinBatch:
@@ -55,13 +57,22 @@ class TwinBatch:
     seed : int
         Arena ``j`` starts as ``Twin(cfg, seed=seed + j)``; the batch model's
         own noise (the phototaxis sensor) is seeded from it too.
+    noise : {"batch", "arena"}
+        Where the phototaxis sensor noise comes from: one generator for the
+        whole batch (seeded from ``seed``), or each arena's own twin's, so
+        that an arena draws what a single twin of its seed would and goes
+        on bit for bit as it.
     """
 
     solver = lib.cpSpaceStep
+    #: as Twin.compiled
+    compiled = True
 
-    def __init__(self, cfg: ArenaConfig, k: int, seed: int = 0):
+    def __init__(self, cfg: ArenaConfig, k: int, seed: int = 0, noise: str = "batch"):
         if k < 1:
             raise ValueError(f"need at least one arena, got {k}")
+        if noise not in NOISE:
+            raise ValueError(f"noise must be one of {', '.join(NOISE)}; got {noise!r}")
         self.cfg = cfg
         self.k = int(k)
         self.dt = cfg.sim.dt
@@ -74,6 +85,8 @@ class TwinBatch:
             raise ValueError(f"the {cfg.robots.model!r} robot model cannot be batched "
                              "(it needs per-robot state rows and a per-robot light and clock); "
                              "use the single env")
+        if noise == "arena" and hasattr(self.model, "streams"):
+            self.model.streams = [None] * self.k          # filled by swap()
         self.light = BatchLight(cfg.light, cfg.table.polygon, self.k, self.n)
         self._xy = np.zeros((self.k * self.n, 2))
         self._clock = np.zeros(self.k * self.n)
@@ -89,6 +102,9 @@ class TwinBatch:
         rows = first._n_rows
         self._read = np.zeros((self.k, rows + 1, _STRIDE))      # one spare row: see BodyIO
         self._write = np.zeros((self.k, rows, 2))
+        # the direct model's steps of all arenas in one compiled call
+        self._direct = DirectSteps(self.k, self.n, cfg.robots, cfg.light, self.dt, SCALE) \
+            if BODY_LAYOUT is not None else None
         for j in range(self.k):
             self.swap(j, first if j == 0 else Twin(cfg, seed=seed + j))
 
@@ -113,10 +129,14 @@ class TwinBatch:
         for key, v in twin.model.get_state().items():
             state[key][rows] = v
         self.model.set_state(state)
+        if getattr(self.model, "streams", None) is not None:
+            self.model.streams[j] = twin.model.rng
         self.light.load(j, twin.light.get_state())
         self.twins[j] = twin
         io = BodyIO(twin._space, _STEP_READ, _F.VELOCITY, read_into=self._read[j], write_from=self._write[j])
         self._calls[j] = (io,) + io.calls()
+        if self._direct is not None:
+            self._direct.bind(j, io, twin._robot_bodies, twin._ctrl_bodies)
         return old
 
     def _give_back(self, j: int, twin: Twin) -> None:
@@ -142,7 +162,20 @@ class TwinBatch:
             each(space, it, data)
 
     def step(self, n: int = 1) -> None:
-        """``n`` physics steps of every arena."""
+        """``n`` physics steps of every arena. The direct model's run as
+        one compiled call for all arenas (sim/direct_steps.py), the same
+        operations in the same order as the numpy loop."""
+        n = int(n)
+        if self.compiled and type(self.model) is DirectModel and self._direct is not None and self._direct.ready():
+            if n > 0:
+                lt = self.light
+                self._direct.run(n, lt.xy, lt.target_xy, lt.radius_k, self.model.dir)
+                for tw in self.twins:
+                    tw._steps += n
+            return
+        self._python_steps(n)
+
+    def _python_steps(self, n: int) -> None:
         dt = self.dt
         model, light = self.model, self.light
         k, rows = self.k, self._layout[0]
