@@ -521,6 +521,10 @@ def run(args) -> dict:
     if unknown:
         from arena.errors import ArenaError
         raise ArenaError(f"--cases: unknown case(s) {', '.join(sorted(unknown))}; choose in_process, nodes, recorder")
+    if "recorder" in cases and not args.recorder_seconds * 30 >= 1:
+        from arena.errors import ArenaError
+        raise ArenaError(f"--recorder-seconds {args.recorder_seconds:g}: record at least one 30 fps frame "
+                         "(1/30 s), or leave recorder out of --cases")
     _say(f"rendering {min(n, 30)} frames, 1920x1080, {args.robots} robots")
     cfg, camera, reference, frames = _scene(args.robots, args.seed, min(n, 30))
     out = {"robots": args.robots, "resolution": "1920x1080"}

@@ -34,3 +34,10 @@ def test_missing_config_exits_2(tmp_path):
     r = subprocess.run([sys.executable, "-m", "deploy.cli", "demo", "--config", str(tmp_path / "none.toml")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "no such file" in r.stderr
+
+
+def test_loop_bench_with_no_recorder_seconds_names_the_option(capsys):
+    # Checked before any frame is rendered: an instant one-line error, not a crash at the end.
+    assert main(["bench", "loop", "--no-nodes", "--cases", "recorder", "--recorder-seconds", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--recorder-seconds 0" in err and "Traceback" not in err
