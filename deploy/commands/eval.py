@@ -49,7 +49,9 @@ def register(subparsers):
     q.add_argument("--baseline", action="store_true", help="also run the hand-coded baseline controller")
     q.add_argument("--sample", action="store_true",
                    help="also run the policy with its exploration noise (default: mean action only)")
-    q.add_argument("--seeds", type=int, default=20, help="start states (seeds 0..N-1, default 20)")
+    q.add_argument("--seeds", type=int, default=20, help="start states (seeds F..F+N-1, default 20)")
+    q.add_argument("--first-seed", type=int, default=0,
+                   help="first seed F (default 0; another F repeats the measurement on fresh start states)")
     q.add_argument("--models", default="direct,phototaxis", help="robot models, comma-separated")
     q.add_argument("--distance", type=float, default=0.3, help="push distance along +x, m (0.3; 0 with --rotate)")
     q.add_argument("--rotate", type=float, default=0.0,
@@ -66,14 +68,15 @@ def register(subparsers):
     q.set_defaults(func=run_push)
 
     d = sub.add_parser("demo", help="the twin demo on many seeds: success rate of a controller",
-                       description="Run `kbarena demo` (no video, no recording) on seeds 0..N-1 and report "
+                       description="Run `kbarena demo` (no video, no recording) on seeds F..F+N-1 and report "
                                    "the success rate, time to goal and final errors; JSON on stdout and in --out.")
     d.add_argument("--config", default=None, help="arena config (default: deploy/configs/demo.toml)")
     d.add_argument("--controller", choices=("baseline", "policy"), default="policy",
                    help="the shipped learned movement policies (default) or the hand-coded baseline")
     d.add_argument("--state", choices=("truth", "tracker"), default="truth",
                    help="what the controller acts on (default truth; tracker renders every frame, much slower)")
-    d.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 (default 20)")
+    d.add_argument("--seeds", type=int, default=20, help="seeds F..F+N-1 (default 20)")
+    d.add_argument("--first-seed", type=int, default=0, help="first seed F (default 0)")
     d.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     d.add_argument("--out", default="demo_eval.json", help="JSON to write")
     d.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -127,6 +130,7 @@ def run_push(args) -> int:
     if bad or not models:
         raise ConfigError(None, "--models", f"must be direct and/or phototaxis, got {args.models!r}")
     _positive("--seeds", args.seeds)
+    _positive("--first-seed", args.first_seed, minimum=0)
     _positive("--workers", args.workers)
     _positive("--robots", args.robots)
     if not (0.0 if args.rotate else 0.01) <= args.distance <= 1.0:
@@ -143,7 +147,8 @@ def run_push(args) -> int:
                     robots=args.robots, theta_deg=args.rotate, shape=args.shape,
                     angle_tolerance_deg=args.angle_tolerance if args.rotate else 180.0)
     rows = push_eval(args.policy, baseline=args.baseline, seeds=args.seeds, models=tuple(models), task=task,
-                     workers=args.workers, progress=not args.quiet, sample=args.sample)
+                     workers=args.workers, first_seed=args.first_seed, progress=not args.quiet,
+                     sample=args.sample)
     summary = summarise_push(rows)
     report = {"task": task.__dict__, "policies": {p: {"w": m.get("w"), "iterations": m.get("iterations"),
                                                       "robot_model": m.get("robot_model")}
@@ -185,13 +190,14 @@ def run_demo_eval(args) -> int:
     from deploy.commands.demo import DEFAULT_CONFIG
 
     _positive("--seeds", args.seeds)
+    _positive("--first-seed", args.first_seed, minimum=0)
     _positive("--workers", args.workers)
     out = Path(args.out)
     if out.suffix.lower() != ".json":
         raise ConfigError(None, "--out", f"must be a .json file, got {args.out!r}")
     config = str(args.config or DEFAULT_CONFIG)
     cfg = load_config(config)  # a bad config fails here, before any work
-    jobs = [(config, args.controller, args.state, s) for s in range(args.seeds)]
+    jobs = [(config, args.controller, args.state, s) for s in range(args.first_seed, args.first_seed + args.seeds)]
     rows = []
     bar = tqdm(total=len(jobs), desc="demo runs", unit="run", file=sys.stderr, disable=args.quiet)
     try:

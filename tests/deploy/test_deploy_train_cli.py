@@ -82,6 +82,11 @@ def test_plot_value_and_evaluations_on_a_tiny_policy(tiny_policy, tmp_path):
     assert set(summary) == {"direct", "phototaxis"}
     assert set(summary["direct"]) == {"policy", "baseline"}
     assert len(list(csv.DictReader(open(out.with_suffix(".csv"))))) == 4
+    # --first-seed repeats a measurement on other start states.
+    out2 = tmp_path / "push2.json"
+    assert main(["eval", "push", "--policy", str(tiny_policy), "--seeds", "2", "--first-seed", "5", "--models", "direct",
+                 "--time-limit", "2", "--workers", "1", "--out", str(out2), "--quiet"]) == 0
+    assert [int(r["seed"]) for r in csv.DictReader(open(out2.with_suffix(".csv")))] == [5, 6]
 
 
 def _one_line_error(capsys, argv, *words):
@@ -126,6 +131,8 @@ def test_bad_arguments_exit_2(tmp_path, tiny_policy, capsys):
     _one_line_error(capsys, ["train", "--config", str(cfg)], "t.toml", "cannot import")
     _one_line_error(capsys, ["eval", "swarm-size", "--policy", str(tiny_policy), "--sizes", "5,x"], "--sizes")
     _one_line_error(capsys, ["eval", "push", "--policy", str(tiny_policy), "--models", "fast"], "--models")
+    _one_line_error(capsys, ["eval", "push", "--policy", str(tiny_policy), "--first-seed", "-1"], "--first-seed")
+    _one_line_error(capsys, ["eval", "demo", "--first-seed", "-3"], "--first-seed")
     _one_line_error(capsys, ["plot", "value", "--policy", str(tiny_policy), "--out", "v.jpg"], "--out")
 
 
@@ -149,13 +156,13 @@ def test_eval_demo_runs_the_demo_on_seeds_and_reports(tmp_path, capsys):
     cfg = tmp_path / "short.toml"
     cfg.write_text(demo.replace("time_limit = 900", "time_limit = 3"))
     out = tmp_path / "demo.json"
-    assert main(["eval", "demo", "--config", str(cfg), "--seeds", "1", "--workers", "1", "--quiet",
-                 "--out", str(out)]) == 0
+    assert main(["eval", "demo", "--config", str(cfg), "--seeds", "1", "--first-seed", "3", "--workers", "1",
+                 "--quiet", "--out", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert [r["seed"] for r in report["runs"]] == [0]
+    assert [r["seed"] for r in report["runs"]] == [3]
     s = report["summary"]
     # Three seconds are far too short to push the part 0.32 m: the run fails, and says where it ended.
     assert s["seeds"] == 1 and s["successes"] == 0 and s["success_rate"] == 0.0
-    assert [f["seed"] for f in s["failed"]] == [0] and s["failed"][0]["position_error_mm"] > 250
+    assert [f["seed"] for f in s["failed"]] == [3] and s["failed"][0]["position_error_mm"] > 250
     assert json.loads(capsys.readouterr().out)["seeds"] == 1
     _one_line_error(capsys, ["eval", "demo", "--out", "demo.txt"], "--out")
