@@ -12,6 +12,7 @@ push task against the hand-coded baseline).
 from __future__ import annotations
 
 import csv
+import io
 import math
 import multiprocessing as mp
 import sys
@@ -190,11 +191,14 @@ def plot_swarm_size(rows: list[dict], out_png: Path, title: str) -> Path:
 
 
 def write_rows_csv(path: Path, rows: list[dict]) -> Path:
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return path
+    """Write ``rows`` (dicts with the same keys) as a CSV in one step: a run
+    killed while writing leaves the previous file, never half of one."""
+    from arena.atomic import atomic_write
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    return atomic_write(path, buf.getvalue())
 
 
 # ------------------------------------------------------------------ push task
