@@ -153,7 +153,7 @@ class Pipeline:
         can a robot drive in: a strip along a wall inside the frame is table
         in full view, searched by the band like the rest."""
         w, h = self.det_size
-        b = int(math.ceil(2.0 * self.robot_params.radius))
+        b = 2.0 * self.robot_params.radius
         r = self.cfg.robots.radius
 
         def on_table(u, v):
@@ -161,24 +161,22 @@ class Pipeline:
             return ((np.abs(xy[:, 0]) < self.cfg.table.width / 2 - r) &
                     (np.abs(xy[:, 1]) < self.cfg.table.height / 2 - r))
 
-        m = np.zeros((h, w), np.uint8)
         cols, rows = np.arange(w), np.arange(h)
-        for side in ("top", "bottom", "left", "right"):
-            along = cols if side in ("top", "bottom") else rows
-            edge = {"top": 0, "bottom": h - 1, "left": 0, "right": w - 1}[side]
-            depth = np.arange(min(b, h if side in ("top", "bottom") else w))
-            depth = depth if edge == 0 else edge - depth
-            # The table at the image's edge, then the strip inward of it.
-            if side in ("top", "bottom"):
-                open_ = on_table(along, np.full(len(along), edge))
-                uu, vv = np.meshgrid(along[open_], depth)
-            else:
-                open_ = on_table(np.full(len(along), edge), along)
-                vv, uu = np.meshgrid(along[open_], depth)
-            if uu.size:
-                ins = on_table(uu.ravel(), vv.ravel())
-                m[vv.ravel()[ins], uu.ravel()[ins]] = 1
-        return m if m.any() else None
+        # Where each image edge itself is over the table, then the strip inward of it.
+        top, bottom = on_table(cols, np.zeros(w)), on_table(cols, np.full(w, h - 1))
+        left, right = on_table(np.zeros(h), rows), on_table(np.full(h, w - 1), rows)
+        u, v = np.meshgrid(cols, rows)
+        near = (((v < b) & top[u]) | ((v > h - 1 - b) & bottom[u]) |
+                ((u < b) & left[v]) | ((u > w - 1 - b) & right[v]))
+        if not near.any():
+            return None
+        uu, vv = u[near], v[near]
+        ins = on_table(uu, vv)
+        if not ins.any():
+            return None
+        m = np.zeros((h, w), np.uint8)
+        m[vv[ins], uu[ins]] = 1
+        return m
 
     def _det_grid_xy(self) -> np.ndarray:
         if self._det_xy is None:
