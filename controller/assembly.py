@@ -409,8 +409,6 @@ class AssemblyController:
         # The part just brought in may still be sliding: it is checked at the
         # next waypoint or once everything has settled.
         self._check_placed(state, skip=w.part)
-        if self.k >= len(self.queue):
-            self._through_at = float(state.stamp)
 
     def _check_placed(self, state: ArenaState, skip: int | None = None) -> None:
         """Any placed part knocked out of place goes back before the plan goes on."""

@@ -45,9 +45,6 @@ NOISE = ("batch", "arena")
 class TwinBatch:
     """``k`` arenas of ``cfg``, stepped together.
 
-    ``solver`` is the C call ``f(space, dt)`` that steps one arena's space
-    (a timing wrapper may stand in for it to see what the solver costs).
-
     Parameters
     ----------
     cfg : ArenaConfig
@@ -64,7 +61,6 @@ class TwinBatch:
         on bit for bit as it.
     """
 
-    solver = lib.cpSpaceStep
     #: as Twin.compiled
     compiled = True
 
@@ -194,7 +190,7 @@ class TwinBatch:
         for io, (rfa, _e, space, get, rdata), (wfa, _f, _s, put, wdata, wnum) in self._calls:
             straight = io.plain()
             arenas.append((rfa, get, rdata, wfa, put, wdata, wnum, space,
-                           self.solver if straight else None, None if straight else io.space.step))
+                           lib.cpSpaceStep if straight else None, None if straight else io.space.step))
         # each robot's clock, as a single twin computes it: steps * dt; one
         # number while every arena's episode started together
         steps = [tw._steps for tw in self.twins]
