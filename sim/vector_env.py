@@ -31,54 +31,11 @@ from arena.geometry import wrap_angle
 
 from .batch import TwinBatch
 from .env import INITS, KilobotPushEnv
+from .reward import push_rewards
 
 _RESET_KEYS = ("init", "light_radius")
 # the env's names for sim.batch.TwinBatch's noise sources
 NOISE_STREAMS = {"batch": "batch", "episode": "arena"}
-
-
-def push_rewards(delta: np.ndarray, w: float) -> np.ndarray:
-    """:func:`sim.reward.push_reward` of every row of ``delta``, the same
-    floats as one call a row (what the single env gets).
-
-    One call a row costs 30 to 160 us, a sixth of a batched arena's step.
-    Here the elementwise ufuncs (products, sums, the arctangent, abs, sign)
-    run over the whole batch: numpy's loops give an element the same bits
-    whatever the array's length. The powers are the exception: a numpy
-    scalar's ``**`` is libm's ``pow``, an array's ``**`` is a square root
-    or a vectorised pow that differs in the last bit, so they are taken one
-    Python float at a time, which is libm's ``pow`` again.
-
-    Parameters
-    ----------
-    delta : numpy.ndarray
-        (k, 3) the part's displacement per episode: dx, dy (m), dtheta (rad).
-    w : float
-        Translation/rotation ratio in [0, 1].
-
-    Returns
-    -------
-    numpy.ndarray
-        (k,) rewards (dimensionless).
-    """
-    if not 0.0 <= w <= 1.0:
-        raise ValueError(f"w must be within [0, 1], got {w}")
-    # the order of operations of arena/reward.py, expression by expression
-    phi = np.asarray(w, dtype=np.float64) * np.pi / 2
-    cos, sin = np.cos(phi), np.sin(phi)
-    dx, dy, dtheta = delta[:, 0], delta[:, 1], delta[:, 2]
-    dth_r = dtheta * cos - dx * sin
-    dx_r = dtheta * sin + dx * cos
-    turn = np.abs(np.arctan(dth_r / (dx_r + 1e-6)) / (np.pi / 2))
-    sgn = np.sign(dx_r)
-    side = 0.5 * np.abs(dy)
-    out = np.empty(len(delta))
-    for i, (t, xr, tr, sg, sd) in enumerate(zip(turn.tolist(), dx_r.tolist(), dth_r.tolist(), sgn.tolist(),
-                                                 side.tolist())):
-        a1 = t ** 0.5
-        r = (1 - a1) ** 2 * 100 * (xr ** 2 + tr ** 2) ** 0.3 * (sg + 1) + (sg - 1) * xr * (-30)
-        out[i] = r - sd
-    return out
 
 
 class KilobotPushVectorEnv(VectorEnv):
