@@ -82,8 +82,11 @@ def _painted_span(q, i, x, y, c, s, r2):
         h2 = r2 - (dx * dx + dy * dy - along * along)
         if h2 > 0.0:
             h = math.sqrt(h2)
-            t_in = min(t_in, along - h)
-            t_out = max(t_out, along + h)
+            # Only discs ahead: the ray's line runs on behind its start
+            # through the neighbour opposite, which must not paint this side.
+            if along + h > 0.0:
+                t_in = min(t_in, along - h)
+                t_out = max(t_out, along + h)
     return t_in, t_out
 
 

@@ -110,6 +110,10 @@ def _scene(robots: int, seed: int, n: int):
         frames.append(cam.render(twin.scene())[0])
         if k % 5 == 4:
             _say(f"rendered {k + 1}/{n} frames")
+    # Played forward then back (the robots turn round), never from the last
+    # frame straight to the first: that jump would lose every track once a
+    # cycle and time the search for them, which a real camera never shows.
+    frames += frames[-2:0:-1]
     return cfg, cam.model, reference, frames
 
 

@@ -52,6 +52,22 @@ def test_a_neighbour_painted_out_as_board_leaves_the_robot_whole_even_predicted_
         assert inl[0] > 0.9
 
 
+def test_a_robot_caged_by_six_painted_neighbours_is_refitted_from_a_start_off_centre():
+    # Hexagonal packing: every ray's line meets a neighbour on one side or
+    # the other. Only the discs ahead of a ray may paint it; the one behind
+    # its start once painted every ray from the start's own radius, which
+    # held the fit where it began.
+    centre = np.array([100.0, 100.0])
+    ring = centre + 2 * R * np.c_[np.cos(np.arange(6) * np.pi / 3), np.sin(np.arange(6) * np.pi / 3)]
+    truth = np.vstack([centre, ring])
+    img = _grey(draw_frame((200, 200), truth, R, noise=1.0, blur=0.6))
+    board = np.full((200, 200), 170, np.float32)
+    for off in ([1.5, 0.0], [-1.0, 1.2]):
+        uv, fitted, _, _ = fit_outlines(img, board, 1, centre[None] + off, np.array([R]), ring[None], R + 0.7)
+        assert fitted[0]
+        assert np.hypot(*(uv[0] - centre)) < 0.35, (off, uv[0] - centre)
+
+
 def test_the_ring_check_tells_a_robot_from_bare_board_and_from_a_coloured_disc():
     truth = np.array([[50.0, 50.0]])
     img = draw_frame((200, 100), truth, R, noise=1.0)
