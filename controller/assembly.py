@@ -27,7 +27,7 @@ from arena.geometry import wrap_angle
 from arena.messages import ArenaState, LightCommand
 from arena.shapes import outline_on_table, part_centroid, part_outline, part_radius
 
-from .baseline import BaselineController, BaselineParams, Goal
+from .baseline import BaselineController, BaselineParams, Goal, followers, packed_radius, way_in
 from .movement import desired_w
 from .plan import AssemblyPlan, Waypoint, pieces_at
 from .routing import Grid, RoutingParams, carrot, sample_outline
@@ -56,6 +56,23 @@ class AssemblyParams:
     # The light leaves a finished push at once (``BaselineParams.release``),
     # for every push of the plan, the first of the next waypoint included.
     release: bool = True
+    # Without ``release``, a push that stops with its part within this many
+    # position tolerances of its waypoint still releases the light
+    # (``BaselineParams.release_within``), and so does the hand-over to the
+    # next waypoint once a part has arrived (0: neither).
+    release_within: float = 0.0
+    # A translating push's light stays within this many metres past where its
+    # part's rear face will be once in place (``BaselineParams.stop_margin``;
+    # None: the full ``push_leash``).
+    stop_margin: float | None = None
+    # An approach refused its way in ``BaselineParams.stall_refusals`` times
+    # lets its waypoint wait behind the next one (``_check_refused``) rather
+    # than push through whatever part is in the way.
+    defer_refused: bool = False
+    # A final turn with every face's push pressing its part into another
+    # pushes one the swarm reaches clear of the others
+    # (``BaselineParams.press_fallback``) rather than the face it is behind.
+    press_fallback: bool = False
     # A part keeps sliding after its push stops -- phototaxis Kilobots take
     # about 2 s to turn away from it -- by about this many seconds (s) of its
     # speed: a push ends once the part, at its speed over the last
@@ -145,6 +162,11 @@ class AssemblyController:
         self.table = (float(table[0]), float(table[1]))
         self.params = params or AssemblyParams()
         self.base_params = baseline or BaselineParams()
+        plain = BaselineParams()
+        for name in ("release", "release_within", "stop_margin", "press_fallback"):
+            if getattr(self.base_params, name) != getattr(plain, name):
+                raise ValueError(f"BaselineParams.{name} is set per push by the assembly controller: "
+                                 f"give it as AssemblyParams.{name}")
         self.robot_radius = robot_radius
         self.light_radius = light_radius
         self.intensity = intensity
@@ -162,13 +184,14 @@ class AssemblyController:
         self.seq = 0
         self._last: LightCommand | None = None
         self._pusher = None
-        self._pushing = False
+        self._release_next = False
         self._others_at = None
         self._router_ctrl: BaselineController | None = None
         self._track: list[tuple[float, float, float]] = []
         self._through_at: float | None = None
         self._settled_all = False
         self._blocked_at = -math.inf
+        self._deferred: set[tuple[Waypoint, bool]] = set()
 
     @property
     def done(self) -> bool:
@@ -235,6 +258,11 @@ class AssemblyController:
     def _pushing_now(self) -> bool:
         return getattr(self._router_ctrl, "phase", None) == "push"
 
+    def _releasing(self) -> bool:
+        """Whether the push being left now hands the next one the light
+        released (``BaselineController.releases``) rather than still moving."""
+        return self._pushing_now() and self._router_ctrl.releases()
+
     def push_mode(self, state: ArenaState) -> tuple[str, float]:
         """How the current waypoint is being pushed: ``("translate" | "rotate",
         w_des)`` for the hand pusher (rotate above ``rotate_above``), or
@@ -264,10 +292,9 @@ class AssemblyController:
         u = d / max(float(np.linalg.norm(d)), 1e-9)
         rim = outline_on_table(cfg, ps.pose) - com
         front = float((rim @ u).min())
-        packed = self.robot_radius * math.sqrt(max(state.n_robots, 1) / 0.85)
-        bp = self.base_params
-        reach = part_radius(cfg) + self.robot_radius + bp.standoff + packed
-        return com - u * reach + np.linspace(0.0, 1.0, 12)[:, None] * u * (reach + front - self.robot_radius)
+        reach = part_radius(cfg) + self.robot_radius + self.base_params.standoff \
+            + packed_radius(self.robot_radius, state.n_robots)
+        return way_in(com, u, reach, front - self.robot_radius, n=12)
 
     def _blocker(self, state: ArenaState, w: Waypoint) -> int | None:
         """The placed part that stands in the way of pushing ``w``'s part
@@ -309,8 +336,37 @@ class AssemblyController:
             return False
         self.queue.insert(self.k, (self.placed[pid], True))
         self._pusher = None
-        self._pushing = self._pushing_now()
+        self._release_next = self._releasing()
         return True
+
+    def _check_refused(self, state: ArenaState) -> bool:
+        """An approach refused ``stall_refusals`` times for want of a clear
+        way in would next push regardless, through whatever part is in the
+        way (a square pushed back towards the block from beyond it drives
+        the swarm through its neighbours). Instead: a part already within
+        its tolerance counts as arrived; else its waypoint waits behind the
+        next one of another part (once, until some waypoint is reached:
+        pushing that part changes the way in); only with nothing else to do
+        does it push regardless. True if the waypoint counted as arrived."""
+        rc = self._router_ctrl
+        if not self.params.defer_refused or rc is None or rc.phase != "approach" \
+                or rc.refused < rc.params.stall_refusals:
+            return False
+        item = self.queue[self.k]
+        try:
+            if self.reached(state, item[0], self.params.slip_factor):
+                self._finish(state)
+                return True
+        except KeyError:
+            return False
+        later = [j for j in range(self.k + 1, len(self.queue)) if self.queue[j][0].part != item[0].part]
+        if item in self._deferred or not later:
+            return False
+        self._deferred.add(item)
+        self.queue.insert(later[0], self.queue.pop(self.k))
+        self._pusher = None
+        self._release_next = False
+        return False
 
     def _next_push_back(self, state: ArenaState) -> None:
         """Of the push-backs due now, the one whose swarm can come in clear of
@@ -338,13 +394,15 @@ class AssemblyController:
                                "intensity": self.intensity})
         bp = dataclasses.replace(bp, centroid=tuple(float(v) for v in part_centroid(cfg)),
                                  outline=tuple(tuple(float(v) for v in q) for q in part_outline(cfg)),
-                                 release=self.params.release)
+                                 release=self.params.release,
+                                 release_within=self.params.release_within * w.position_tolerance or None,
+                                 stop_margin=self.params.stop_margin, press_fallback=self.params.press_fallback)
         a = self.params.aim_factor
         ctrl = BaselineController(Goal(w.part, w.x, w.y, w.theta, a * w.position_tolerance, a * w.angle_tolerance,
                                        turn_zone=self.params.turn_zone_factor * w.position_tolerance),
                                   bp, bound=self.bound, router=self.router, blocked=self._blocked,
                                   clearance=self._clearance)
-        if self._last is not None and not (self.params.release and self._pushing):
+        if self._last is not None and not self._release_next:
             ctrl.follow_on(self._last)
         self.router.path = None
         self._track = []
@@ -377,9 +435,10 @@ class AssemblyController:
             return np.full(len(points), np.inf)
         return clearance(points, self._others(state, w.part))
 
-    def _blocked(self, state: ArenaState, u: np.ndarray, corridor: np.ndarray, radius: float) -> bool:
+    def _blocked(self, state: ArenaState, u: np.ndarray, corridor: np.ndarray, radius: float,
+                 press: bool = True) -> bool:
         """``BaselineController.blocked`` for the final turn: the swarm's way in
-        passes another part, or the push would press the part into one."""
+        passes another part, or (``press``) the push would press the part into one."""
         w = self.waypoint
         if w is None:
             return False
@@ -388,6 +447,8 @@ class AssemblyController:
             return False
         if float(clearance(corridor, others).min()) < radius:
             return True
+        if not press:
+            return False
         ps = state.part(w.part)
         rim = sample_outline(outline_on_table(self.plan.part(w.part), ps.pose), 0.01)
         return float(clearance(rim + np.asarray(u, float) * self.params.shove, others).min()) <= 0.001
@@ -400,11 +461,13 @@ class AssemblyController:
     def _finish(self, state: ArenaState) -> None:
         w, _ = self.queue[self.k]
         self.records[-1].reached = float(state.stamp)
+        self._deferred.clear()
         # Only a part's last waypoint places it.
         if self.plan.final_waypoints()[w.part] == w:
             self.placed[w.part] = w
         self.k += 1
-        self._pushing = self._pushing_now()
+        # The part has arrived: the light leaves its push at once.
+        self._release_next = self._pushing_now() and (self.params.release or self.params.release_within > 0)
         self._pusher = None
         # The part just brought in may still be sliding: it is checked at the
         # next waypoint or once everything has settled.
@@ -439,6 +502,8 @@ class AssemblyController:
                 self._through_at = None
             if self._pusher is not None:
                 self._check_blocked(state)
+            if self._pusher is not None and self._check_refused(state):
+                return self.decide(state)
             if self._pusher is None:
                 self._start(state)
                 if self.reached(state, self.waypoint, self.params.aim_factor):
@@ -453,11 +518,9 @@ class AssemblyController:
         count it): a light there stops robots pressing on a part soonest."""
         if not state.n_robots:
             return self._hold_xy(state)
-        xy = state.robot_xy
-        if state.light is not None:
-            near = np.linalg.norm(xy - [state.light.x, state.light.y], axis=1) <= self.light_radius
-            if near.sum() >= max(3, 0.4 * len(xy)):
-                xy = xy[near]
+        light = None if state.light is None else (state.light.x, state.light.y)
+        bp = self.base_params
+        xy = followers(state.robot_xy, light, bp.follow_radius or self.light_radius, bp.follow_min)
         return tuple(np.median(xy, axis=0))
 
     def _hold_xy(self, state: ArenaState):
@@ -477,14 +540,20 @@ class AssemblyController:
 
 def clearance(points: np.ndarray, polygons: list[np.ndarray]) -> np.ndarray:
     """Distance (m) from each point (N, 2) to the nearest of convex
-    ``polygons``; 0 for a point inside one."""
+    ``polygons`` (P, M, 2: every piece with the same number of corners, as
+    the rectangles of ``arena.shapes`` are); 0 for a point inside one.
+
+    ``arena.geometry.nearest_on_edges`` (with ``points_in_polygon``) gives
+    the same for one polygon at a time; this takes all pieces in one pass
+    (2.5-5x faster for the 3-12 pieces and 8-56 points of a decision), as it
+    runs several times per decision."""
     points = np.asarray(points, float).reshape(-1, 2)
     if not polygons:
         return np.full(len(points), np.inf)
     if len({len(p) for p in polygons}) > 1:
-        return np.min([clearance(points, [p]) for p in polygons], axis=0)
-    # All pieces at once (they are rectangles): nearest point on each edge,
-    # and inside a convex polygon when on the inner side of all its edges.
+        raise ValueError("clearance: every piece must have the same number of corners")
+    # Nearest point on each edge, and inside a convex polygon when on the
+    # inner side of all its edges.
     a = np.asarray(polygons, float)                                   # (P, M, 2)
     ab = np.roll(a, -1, axis=1) - a
     ap = points[None, :, None, :] - a[:, None]                         # (P, N, M, 2)

@@ -25,6 +25,34 @@ from arena.messages import ArenaState, LightCommand
 PHASES = ("gather", "approach", "push", "done")
 
 
+def packed_radius(robot_radius: float, n_robots: int) -> float:
+    """Radius (m) of a disc holding ``n_robots`` robots of ``robot_radius``
+    (m) packed at a density of 0.85."""
+    return robot_radius * math.sqrt(max(n_robots, 1) / 0.85)
+
+
+def followers(xy: np.ndarray, light, radius: float, min_fraction: float) -> np.ndarray:
+    """The robots (N, 2) within ``radius`` (m) of the ``light`` (x, y; None:
+    unknown), or all of them when fewer than 3 or ``min_fraction`` of them
+    are: robots that lost a faint light do not drag the swarm's position away."""
+    if light is None:
+        return xy
+    near = np.linalg.norm(xy - np.asarray(light, float)[:2], axis=1) <= radius
+    return xy[near] if near.sum() >= max(3, min_fraction * len(xy)) else xy
+
+
+def way_in(com, u, back: float, on: float, lateral: float = 0.0, n: int = 8) -> np.ndarray:
+    """A swarm's way in to push along unit ``u``: ``n`` points (table m) from
+    ``back`` (m) behind the centre of mass ``com`` to ``on`` (m) along ``u``
+    from it (negative: short of it), offset ``lateral`` (m) along ``u``
+    turned +90 degrees."""
+    u = np.asarray(u, float)
+    side = np.array([-u[1], u[0]]) * lateral
+    start = np.asarray(com, float) - u * back + side
+    end = np.asarray(com, float) + u * on + side
+    return start + np.linspace(0.0, 1.0, n)[:, None] * (end - start)
+
+
 @dataclass(frozen=True)
 class Goal:
     part: int
@@ -111,6 +139,12 @@ class BaselineParams:
     # or past the part, it draws the robots on and they push the part on by
     # a centimetre or two -- past its place, or into a placed neighbour.
     release: bool = False
+    # A push that stops with its part this close to its goal (m) releases
+    # the light even without ``release`` (None: never): there the robots'
+    # push on takes the part past its place and into its neighbours --
+    # direct robots, following a light that crawls back from over the part,
+    # push it on by 3-4 cm in the next 5 s.
+    release_within: float | None = None
     # Among other parts (``clearance`` given): an approach that stalls short
     # of its staging point counts as arrived only if the swarm's straight
     # way to the part keeps ``stall_clear`` of its packed radius from every
@@ -119,6 +153,17 @@ class BaselineParams:
     # that one). After ``stall_refusals`` refusals it pushes regardless.
     stall_clear: float = 0.25
     stall_refusals: int = 4
+    # A translating push's light is at most this far (m) beyond where the
+    # part's rear face will be once the part is at its goal (None:
+    # ``push_leash`` throughout): the robots pressing on that face run out
+    # of light there instead of carrying the part past its place into a
+    # neighbour (a robot's radius and a little more).
+    stop_margin: float | None = None
+    # A final turn whose every face is ``blocked`` pushes the best face whose
+    # only fault is pressing the part into another (``blocked`` with
+    # ``press=False`` clear) before falling back on the face the swarm is
+    # behind, whose way in may run through the other parts.
+    press_fallback: bool = False
 
 
 @dataclass
@@ -131,8 +176,9 @@ class BaselineController:
     # None: straight, with a detour round the goal part only.
     router: Callable | None = None
     # Whether a push along unit ``u`` by a swarm of ``radius`` (m) moving along
-    # ``corridor`` (K, 2) would strike or shove another part:
-    # blocked(state, u, corridor, radius) -> bool. None: nothing else is there.
+    # ``corridor`` (K, 2) would strike or (with ``press``) shove another part:
+    # blocked(state, u, corridor, radius, press=True) -> bool. None: nothing
+    # else is there.
     blocked: Callable | None = None
     # Distance (m) from each of ``points`` (N, 2) to the nearest other part:
     # clearance(state, points) -> (N,). None: nothing else is there.
@@ -148,6 +194,8 @@ class BaselineController:
     final_turn: bool = False
     _box: tuple | None = None
     _released: bool = False
+    # Distance (m) of the part from its goal at the last decision.
+    _goal_dist: float = math.inf
     _shape: tuple | None = None
     # Stalled approaches refused for want of a clear way in, this push.
     refused: int = 0
@@ -293,39 +341,44 @@ class BaselineController:
         normals = part.theta + np.arange(4) * (math.pi / 2)
         faces = np.stack([np.cos(normals), np.sin(normals)], 1)
         zone = max(self.goal.turn_zone or self.goal.position_tolerance, 1e-6)
-        best, best_score = None, -math.inf
+        # Per face: (score, lateral), among those clear of other parts, and
+        # among those whose only fault is pressing the part into one.
+        clear, pressing = [], []
         for u in faces:
             lateral = self._lateral(part, u, want)
             corridor, depth = self._corridor(state, part, com, u, lateral)
-            if self.blocked is not None and self.blocked(state, u, corridor, packed):
-                continue
             score = float(u @ to_part) + 3.0 * float(u @ e_pos) / zone + 2.0 * abs(lateral) / max(cap, 1e-9)
             if depth is not None:
                 # A face sunk in a crook (an L's inner corner) takes the swarm
                 # in between two bars, where it jams and pushes both.
                 score -= 3.0 * (depth - self.front(part, u)) / p.part_radius
-            if score > best_score:
-                best, best_score, best_lateral = u, score, lateral
-        if best is None:
-            best = faces[int(np.argmax(faces @ to_part))]
-            best_lateral = self._lateral(part, best, want)
-        return best, best_lateral, True
+            if self.blocked is None or not self.blocked(state, u, corridor, packed):
+                clear.append((score, u, lateral))
+            elif p.press_fallback and not self.blocked(state, u, corridor, packed, press=False):
+                pressing.append((score, u, lateral))
+        # A part set in a corner of other parts (a square in the block) has
+        # every face press into a neighbour: push one the swarm can reach
+        # clear of them rather than walk it through them to the face it is
+        # behind.
+        for options in (clear, pressing):
+            if options:
+                _, best, best_lateral = max(options, key=lambda o: o[0])
+                return best, best_lateral, True
+        best = faces[int(np.argmax(faces @ to_part))]
+        return best, self._lateral(part, best, want), True
 
     def _packed(self, state: ArenaState) -> float:
         """Radius (m) of the swarm packed into a disc."""
-        return self.params.robot_radius * math.sqrt(max(state.n_robots, 1) / 0.85)
+        return packed_radius(self.params.robot_radius, state.n_robots)
 
     def _corridor(self, state: ArenaState, part, com, u, lateral: float) -> tuple[np.ndarray, float | None]:
         """The swarm's way in (8 points, table m) for a push along unit ``u``
         at ``lateral``: from its standoff behind the part to where that push
         line meets the part; and that contact's depth (``contact_depth``)."""
         p = self.params
-        n = np.array([-u[1], u[0]])
         reach = p.part_radius + p.robot_radius + p.standoff + self._packed(state)
-        start = com - u * reach + n * lateral
         depth = self.contact_depth(part, u, lateral)
-        end = com + u * (-0.5 * p.part_radius if depth is None else depth) + n * lateral
-        return start + np.linspace(0.0, 1.0, 8)[:, None] * (end - start), depth
+        return way_in(com, u, reach, -0.5 * p.part_radius if depth is None else depth, lateral), depth
 
     def _clear_line(self, state: ArenaState, part, u, lateral: float) -> tuple[np.ndarray, float]:
         """A translating push among other parts: along ``u`` at ``lateral``
@@ -382,13 +435,19 @@ class BaselineController:
         return False
 
     def _enter(self, phase: str, centre=None):
-        if self.params.release and self.phase == "push" and phase != "push":
+        if self.phase == "push" and phase != "push" and self.releases():
             self._released = True
         self.phase = phase
         self._detour_side = 0.0
         self._gather_at = None if centre is None else np.array(centre, float)
         self._best = math.inf
         self._best_at = None
+
+    def releases(self) -> bool:
+        """Whether a push stopping now sends the light straight to its next
+        target (``release``, or the part within ``release_within`` of its goal)."""
+        p = self.params
+        return p.release or (p.release_within is not None and self._goal_dist <= p.release_within)
 
     def _stalled(self, distance: float, now: float) -> bool:
         if distance < self._best - 0.005 or self._best_at is None:
@@ -413,6 +472,7 @@ class BaselineController:
         part = state.part(self.goal.part)
         c_part = self.centre_of_mass(part)
         e_pos, e_rot = self.errors(state)
+        self._goal_dist = float(np.linalg.norm(e_pos))
         self._update_final_turn(e_pos, e_rot)
         if self.at_goal(state):
             self._enter("done")
@@ -425,7 +485,7 @@ class BaselineController:
 
         xy = self._followers(state, xy)
         centre = np.median(xy, axis=0)
-        packed = p.robot_radius * math.sqrt(len(xy) / 0.85)
+        packed = packed_radius(p.robot_radius, len(xy))
         spread = float(np.percentile(np.linalg.norm(xy - centre, axis=1), 80)) / packed
         u, lateral, rotating = self._push_direction(state, e_pos, e_rot, centre)
         n = np.array([-u[1], u[0]])
@@ -474,7 +534,23 @@ class BaselineController:
         beta = math.atan2(lateral, float(np.linalg.norm(c_part - centre)) + p.push_reach)
         c, s = math.cos(beta), math.sin(beta)
         f = np.array([c * base[0] - s * base[1], s * base[0] + c * base[1]])
-        return self._command(state, centre + f * p.push_leash)
+        return self._command(state, centre + f * self._leash(part, c_part, centre, f, e_pos, rotating))
+
+    def _leash(self, part, c_part, centre, f, e_pos, rotating: bool) -> float:
+        """How far (m) ahead of the swarm's centre along ``f`` the light sits
+        while pushing: ``push_leash``, or for a translating push with
+        ``stop_margin`` no further than ``stop_margin`` past where the face
+        the swarm pushes will be once the part has come the rest of the way."""
+        p = self.params
+        if p.stop_margin is None or rotating:
+            return p.push_leash
+        # From the swarm's centre to the face its line along f meets (an L's
+        # or a C's rearmost point may lie beside that line, short of the face
+        # the robots push), and on by what is left to go.
+        n = np.array([-f[1], f[0]])
+        depth = self.contact_depth(part, f, float((centre - c_part) @ n))
+        to_face = float((c_part - centre) @ f) + (self.front(part, f) if depth is None else depth)
+        return float(np.clip(to_face + max(float(e_pos @ f), 0.0) + p.stop_margin, 0.0, p.push_leash))
 
     def _clamp(self, point) -> np.ndarray:
         """``point`` moved into ``bound`` if outside it."""
@@ -491,14 +567,9 @@ class BaselineController:
     def _followers(self, state: ArenaState, xy: np.ndarray) -> np.ndarray:
         """The robots near the light, or all of them when too few are."""
         p = self.params
-        if state.light is not None:
-            light = np.array([state.light.x, state.light.y])
-        elif self._last is not None:
-            light = np.array(self._last[:2])
-        else:
-            return xy
-        near = np.linalg.norm(xy - light, axis=1) <= (p.follow_radius or p.light_radius)
-        return xy[near] if near.sum() >= max(3, p.follow_min * len(xy)) else xy
+        light = (state.light.x, state.light.y) if state.light is not None else (
+            self._last[:2] if self._last is not None else None)
+        return followers(xy, light, p.follow_radius or p.light_radius, p.follow_min)
 
     def _route(self, centre, goal, c_part, spread) -> np.ndarray:
         """Light position leading the swarm towards ``goal`` around the part."""

@@ -46,6 +46,10 @@ COAST_TIME = {"direct": 0.0, "phototaxis": 2.0}
 # robots stop as soon as the light moves back, and with the release the
 # first push of c-and-t took 373-494 s instead of 175-178 s (seeds 0-2).
 RELEASE = {"direct": False, "phototaxis": True}
+# Per robot model, the assembly controller's other ways of keeping a push from
+# carrying its part on into its neighbours (``AssemblyParams``: release_within,
+# stop_margin, defer_refused, press_fallback); none of them on yet.
+MODEL_PARAMS: dict[str, dict] = {"direct": {}, "phototaxis": {}}
 GREY = (150, 150, 150)
 
 
@@ -97,8 +101,9 @@ def assembly_controller(cfg: ArenaConfig, plan: AssemblyPlan, pusher: str = "han
                                      angle_tolerance=w.angle_tolerance, decision_period=1.0,
                                      radius=cfg.light.radius, intensity=cfg.light.intensity)
             return RoutedPolicyController(router, mover)
-    params = AssemblyParams(coast_time=COAST_TIME.get(cfg.robots.model, 0.0),
-                            release=RELEASE.get(cfg.robots.model, True))
+    model = cfg.robots.model
+    params = AssemblyParams(coast_time=COAST_TIME.get(model, 0.0), release=RELEASE.get(model, True),
+                            **MODEL_PARAMS.get(model, {}))
     return AssemblyController(plan, (cfg.table.width, cfg.table.height), robot_radius=cfg.robots.radius,
                               light_radius=cfg.light.radius, intensity=cfg.light.intensity,
                               bound=cfg.table.polygon, learned=learned, params=params)

@@ -5,7 +5,7 @@ import numpy as np
 
 from arena.config import load_config
 from arena.messages import ArenaState, LightObs, PartState
-from controller.assembly import AssemblyController
+from controller.assembly import AssemblyController, AssemblyParams
 from controller.plan import plan_from_dict
 from deploy.assemble import arena_for_plan, assembly_controller
 from deploy.commands.demo import DEFAULT_CONFIG
@@ -400,3 +400,120 @@ def test_a_stalled_approach_does_not_push_through_another_part():
     swarm = _swarm([-0.05, 0.25])
     t, refused = run(True)
     assert 15.0 <= t < 16.0 and refused == 0
+
+
+def test_a_push_stopping_near_its_goal_releases_the_light_without_release():
+    from controller.baseline import BaselineController, BaselineParams, Goal
+
+    def run(goal_x):
+        ctrl = BaselineController(Goal(0, goal_x, 0.0, 0.0, position_tolerance=0.01),
+                                  BaselineParams(part_radius=0.0707, release=False, release_within=0.03))
+        swarm = _swarm([-0.2, 0.0])
+        ctrl.phase = "push"
+        pushing = ctrl.decide(_state(0.0, [(0.0, 0.0, 0.0)], swarm, swarm.mean(0)))
+        beside = _swarm([0.0, -0.2])
+        cmd = ctrl.decide(_state(0.2, [(0.0, 0.0, 0.0)], beside, (pushing.x, pushing.y)))
+        assert ctrl.phase == "approach"
+        return math.hypot(cmd.x - pushing.x, cmd.y - pushing.y)
+
+    # 2 cm from its goal: the light leaves at once; 30 cm away it crawls back.
+    assert run(0.02) > 0.1
+    assert run(0.3) <= 0.008 * 0.2 + 1e-9
+
+
+def test_a_translating_push_keeps_its_light_short_of_carrying_the_part_past_its_goal():
+    from controller.baseline import BaselineController, BaselineParams, Goal
+
+    def light_x(goal_x, margin):
+        ctrl = BaselineController(Goal(0, goal_x, 0.0, 0.0), BaselineParams(part_radius=0.0707, stop_margin=margin))
+        ctrl.phase = "push"
+        swarm = _swarm([-0.2, 0.0])
+        return ctrl.decide(_state(0.0, [(0.0, 0.0, 0.0)], swarm, swarm.mean(0))).x, float(np.median(swarm[:, 0]))
+
+    # 3 cm to go: the light no further than 2 cm past where the part's rear
+    # face (now at -0.0707) will be, the robots pressing on it stop there.
+    x, centre = light_x(0.03, 0.02)
+    assert centre < x <= -0.0707 + 0.03 + 0.02 + 1e-9
+    # Far from the goal, or without the margin: the full leash (0.2 m).
+    assert light_x(0.5, 0.02)[0] - centre > 0.19
+    assert light_x(0.03, None)[0] - centre > 0.19
+
+
+def test_the_release_is_given_to_the_assembly_controller_not_its_baseline():
+    import pytest
+
+    from controller.baseline import BaselineParams
+
+    with pytest.raises(ValueError, match="AssemblyParams.release"):
+        AssemblyController(_plan(), (1.2, 0.9), baseline=BaselineParams(release=True))
+    AssemblyController(_plan(), (1.2, 0.9), baseline=BaselineParams(stall_seconds=10.0))
+
+
+def test_a_push_refused_its_way_in_waits_behind_another_part_instead_of_pushing_through():
+    plan = _plan()
+    ctrl = AssemblyController(plan, (1.2, 0.9), params=AssemblyParams(defer_refused=True))
+    swarm = _swarm([-0.4, -0.2])
+    poses = [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)]
+
+    def refuse(t):
+        ctrl._router_ctrl.phase = "approach"
+        ctrl._router_ctrl.refused = ctrl._router_ctrl.params.stall_refusals
+        ctrl.decide(_state(t, poses, swarm, swarm.mean(0)))
+        return [w.part for w, _ in ctrl.queue[ctrl.k:]]
+
+    ctrl.decide(_state(0.0, poses, swarm, swarm.mean(0)))
+    assert ctrl.waypoint.part == 0
+    # Part 0 waits behind part 1; part 1 refused too waits behind part 0;
+    # part 0, already passed over once, then pushes regardless.
+    assert refuse(1.0) == [1, 0]
+    assert refuse(2.0) == [0, 1]
+    assert refuse(3.0) == [0, 1] and ctrl._router_ctrl.refused == ctrl._router_ctrl.params.stall_refusals
+    # Already within its (full) tolerance, 15 mm of 20: it counts as arrived.
+    poses[0] = (-0.065, 0.0, 0.0)
+    assert refuse(4.0) == [1] and ctrl.records[-1].part == 1 and ctrl.records[-2].reached == 4.0
+
+
+def test_a_final_turn_in_a_corner_of_placed_parts_pushes_a_face_the_swarm_can_reach():
+    # Part 1 goes into the corner right of part 0 and above part 2, 10 degrees
+    # off its heading: every face's push presses it into a neighbour.
+    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": -0.05, "y": 0.0, "marker": 0},
+             {"id": 1, "shape": "square", "size": 0.1, "x": 0.06, "y": 0.0, "marker": 1},
+             {"id": 2, "shape": "square", "size": 0.1, "x": 0.06, "y": -0.11, "marker": 2}]
+    wps = [{"part": 0, "x": -0.05, "y": 0.0}, {"part": 2, "x": 0.06, "y": -0.11}, {"part": 1, "x": 0.06, "y": 0.0}]
+    plan = plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+    ctrl = AssemblyController(plan, (1.2, 0.9), params=AssemblyParams(press_fallback=True))
+    # The swarm is below and left of the block: the face it is behind is part 1's bottom, under part 2.
+    swarm = _swarm([-0.1, -0.25])
+    state = _state(0.0, [(-0.05, 0.0, 0.0), (0.06, 0.0, math.radians(10)), (0.06, -0.11, 0.0)], swarm, swarm.mean(0))
+    ctrl.decide(state)
+    assert ctrl.waypoint.part == 1 and ctrl._router_ctrl.final_turn
+    push = ctrl._router_ctrl
+    e_pos, e_rot = push.errors(state)
+    u, _, rotating = push._push_direction(state, e_pos, e_rot, swarm.mean(0))
+    # Pushed down from above or left from the right, where the swarm comes in clear of parts 0 and 2.
+    assert rotating and (u @ [0.0, -1.0] > 0.9 or u @ [-1.0, 0.0] > 0.9), u
+    # Without the fallback: the face the swarm is behind, its way in through part 2.
+    plain = AssemblyController(plan, (1.2, 0.9))
+    plain.decide(state)
+    u, _, _ = plain._router_ctrl._push_direction(state, e_pos, e_rot, swarm.mean(0))
+    assert u @ [0.0, 1.0] > 0.9, u
+
+
+def test_clearance_of_all_pieces_at_once_is_the_nearest_edge_of_each():
+    import pytest
+
+    from arena.geometry import nearest_on_edges, points_in_polygon
+    from controller.assembly import clearance
+
+    rng = np.random.default_rng(3)
+    square = np.array([[-0.05, -0.05], [0.05, -0.05], [0.05, 0.05], [-0.05, 0.05]])
+    pieces = [square * [1.0, 0.4] + rng.uniform(-0.3, 0.3, 2) for _ in range(4)]
+    points = rng.uniform(-0.4, 0.4, (200, 2))
+    each = []
+    for poly in pieces:
+        d = nearest_on_edges(points, poly)[1]
+        d[points_in_polygon(points, poly)] = 0.0
+        each.append(d)
+    assert np.allclose(clearance(points, pieces), np.min(each, axis=0))
+    with pytest.raises(ValueError, match="corners"):
+        clearance(points, [square, square[:3]])
