@@ -9,7 +9,9 @@ stale targets, and a slow loop never blocks the publisher). The node
 subscribes to e-stops, ticks the safety filter and watchdog at ``tick_hz`` and
 publishes ``LightStatus`` at ``status_hz`` and a heartbeat. The watchdog runs
 here, at the actuator end, so it holds when the commanding process dies or
-freezes. SIGTERM and normal exit go safe before anything else.
+freezes. SIGTERM and normal exit go safe before anything else; the teardown
+after that (zenoh, the output guard, leftover threads) runs on a deadline
+(``SHUTDOWN_BUDGET_S``), and what overruns it is logged and left behind.
 
 ``python -m deploy.light_node commander ...`` is a small command source used
 by the tests and the bench to stand in for the controller process.
@@ -31,12 +33,16 @@ from arena.errors import ConfigError, MessageError
 from arena.light_config import LightDriverConfig, ZenohConfig
 from arena.messages import EStop, Heartbeat, LightCommand, LightOutput
 from arena.topics import Topics
+from deploy.shutdown import BoundedShutdown
 from deploy.zenoh import open_session, zenoh_config  # noqa: F401  (the node's session helpers)
 
 log = logging.getLogger("kbarena.light_node")
 
 
 MAX_COMMAND_BYTES = 4096
+# From the light going safe to the process gone: zenoh teardown, the output
+# guard's exit and the interpreter's own. A step that overruns it is left behind.
+SHUTDOWN_BUDGET_S = 2.5
 MAX_SOURCES = 64
 
 
@@ -246,10 +252,27 @@ class LightNode:
 
 
 def run_light_node(cfg: LightDriverConfig, *, stop: threading.Event | None = None, session=None,
-                   backend: str | None = None, **driver_kw) -> int:
-    """Open the backend and the session, run until ``stop`` or SIGTERM/SIGINT."""
+                   backend: str | None = None, shutdown: BoundedShutdown | None = None, **driver_kw) -> int:
+    """Open the backend and the session, run until ``stop`` or SIGTERM/SIGINT.
+
+    The light goes safe first; the rest of the teardown (zenoh entities and
+    session, the output guard, the twin sink) then runs against ``shutdown``'s
+    deadline, and what overruns it is logged and left behind. A node process
+    ends with ``shutdown.exit(rc)`` so that it is gone within the budget.
+
+    Parameters
+    ----------
+    shutdown : BoundedShutdown, optional
+        The teardown deadline (default: ``SHUTDOWN_BUDGET_S`` from the light going safe).
+
+    Returns
+    -------
+    int
+        0 once stopped.
+    """
     from light_driver import open_light
 
+    shutdown = shutdown or BoundedShutdown(SHUTDOWN_BUDGET_S)
     name = backend or cfg.backend
     own_session = session is None
     twin_sink = None
@@ -274,29 +297,33 @@ def run_light_node(cfg: LightDriverConfig, *, stop: threading.Event | None = Non
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             old[sig] = signal.signal(sig, lambda *_: stop.set())
+    node = None
     try:
-        try:
-            session = session or open_session(cfg.zenoh, cfg.file, Topics(cfg.arena))
-        except BaseException:
-            light.shutdown()
-            raise
+        session = session or open_session(cfg.zenoh, cfg.file, Topics(cfg.arena))
         node = LightNode(cfg, light, session, guard=guard or twin_sink)
         print(f"kbarena light node: backend {light.driver.name}, commands on {node.topics.light_cmd}", file=sys.stderr,
               flush=True)
-        try:
-            node.run(stop)
-        finally:
-            node.close()
-            if own_session:
-                session.close()
+        node.run(stop)  # ends with the light safe
     finally:
-        light.shutdown()
-        if guard is not None:
-            guard.close()
-        if twin_sink is not None:
-            twin_sink.close()
+        light.shutdown()  # safe first (again, for a failure before the loop ran)
+        shutdown.begin()
         for sig, h in old.items():
             signal.signal(sig, h)
+
+        def close_zenoh():
+            if node is not None:
+                node.close()
+            if twin_sink is not None:
+                twin_sink.close()
+            if own_session and session is not None:
+                session.close()
+        # The guard and zenoh do not wait on each other: both run against the one deadline.
+        shutdown.start("zenoh session", close_zenoh)
+        if guard is not None:
+            shutdown.start("output guard", guard.close)
+        shutdown.wait()
+        log.info("light node stopped (light safe%s)", "; left behind: " + ", ".join(shutdown.abandoned)
+                 if shutdown.abandoned else "")
     return 0
 
 
@@ -387,8 +414,9 @@ def _node(argv) -> int:
     from arena.config import load_config
     from arena.errors import ArenaError
     from arena.light_config import light_driver_config
+    shutdown = BoundedShutdown(SHUTDOWN_BUDGET_S)
     try:
-        return run_light_node(light_driver_config(load_config(a.config)))
+        return shutdown.exit(run_light_node(light_driver_config(load_config(a.config)), shutdown=shutdown))
     except ArenaError as e:
         print(f"kbarena: {e}", file=sys.stderr)
         return 2

@@ -45,8 +45,9 @@ def run(args) -> int:
 
     from arena.config import load_config
     from arena.light_config import light_driver_config
-    from deploy.light_node import run_light_node
+    from deploy.light_node import SHUTDOWN_BUDGET_S, run_light_node
     from deploy.logs import setup_logging
+    from deploy.shutdown import BoundedShutdown
 
     setup_logging(args)
     cfg = light_driver_config(load_config(args.config))
@@ -56,4 +57,6 @@ def run(args) -> int:
                                          listen=tuple(args.listen) if args.listen is not None else cfg.zenoh.listen))
     if args.port is not None:
         cfg = replace(cfg, dmx=replace(cfg.dmx, port=args.port))
-    return run_light_node(cfg, backend=args.backend)
+    # This process is the node: once the light is safe it is gone within the budget.
+    shutdown = BoundedShutdown(SHUTDOWN_BUDGET_S)
+    return shutdown.exit(run_light_node(cfg, backend=args.backend, shutdown=shutdown))

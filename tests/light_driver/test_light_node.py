@@ -148,6 +148,10 @@ def test_node_process_goes_safe_on_sigterm(tmp_path):
     proc = None
     try:
         assert b"light node" in node.stderr.readline()
+        # drain the rest, so a chatty shutdown can never block the node on a full pipe
+        log = []
+        drain = threading.Thread(target=lambda: log.extend(node.stderr), daemon=True)
+        drain.start()
         proc = _commander(endpoint, "lighttest")
         assert emu.wait_for(lambda s: s.lit, 10.0)
         proc.kill()
@@ -155,6 +159,10 @@ def test_node_process_goes_safe_on_sigterm(tmp_path):
         # the 5 s watchdog has not fired: only the SIGTERM path can make it dark this soon
         assert emu.wait_for(lambda s: not s.lit, 3.0)
         assert node.wait(timeout=10) == 0
+        drain.join(timeout=10)
+        text = b"".join(log).decode(errors="replace")
+        assert "light node stopped (light safe" in text, text
+        assert "Traceback" not in text, text
     finally:
         for p in (proc, node):
             if p is not None and p.poll() is None:
