@@ -47,6 +47,11 @@ FACE_BEHIND = 0.5
 # the position error when its push has at least this cosine with the error
 # (1: only the face that closes it best).
 FACE_CLOSING_COS = 0.3
+# With the heading within this fraction of the goal's angle tolerance and the
+# position out of reach, a turning policy whose field walks one way round the
+# part may push either end of a face (turn a little either way) to close the
+# position error; 0: off (the end always follows the sign of the heading error).
+HEADING_DONE = 1.0
 # Hysteresis of the choice of policy by w_des.
 W_HYSTERESIS = 0.0
 # Within this many position tolerances of the goal, a heading still out of
@@ -114,6 +119,8 @@ class MovementPolicies:
         # Which face a turning policy pushes (quarter turns of the frame), kept
         # while the position error is too small to choose by.
         self._face: int | None = None
+        # The (end, face) pushed while only the position is off (index into 8 frames).
+        self._end_face: int | None = None
         # The goal's tolerances (m, rad), when known (PolicyController sets them).
         self.position_tolerance: float | None = None
         self.angle_tolerance: float | None = None
@@ -125,6 +132,7 @@ class MovementPolicies:
     def reset(self) -> None:
         """Forget the face, policy and frame in use (a new push)."""
         self._face = None
+        self._end_face = None
         self._idx = None
         self._frame = None
 
@@ -139,22 +147,38 @@ class MovementPolicies:
         hand-coded pusher does), and once the error leaves that radius the face
         whose push closes it.
         """
-        mirror = bool(e_rot < 0)
-        frames = [PushFrame(part_theta + k * math.pi / 2, mirror) for k in range(4)]
         spot = _swarm_spot(policy, len(swarm_rel))
         centre = np.mean(swarm_rel, axis=0)
         a_swarm = math.atan2(centre[1], centre[0])
-        delta = np.array([float(wrap_angle(math.atan2(*f.to_world(spot)[::-1]) - a_swarm)) for f in frames])
-        gap = np.abs(delta)
-        if _routes_ccw(policy):
-            # The swarm only goes round the part the way the part turns (policy
-            # frame counter-clockwise, clockwise when mirrored): a spot behind
-            # it is nearly a full circle away, unless it is only just behind.
-            ahead = -delta if mirror else delta
-            gap = np.where(ahead >= -FACE_BEHIND, np.abs(ahead), 2 * math.pi + ahead)
         tol = self.position_tolerance
         reselect = FACE_RESELECT if tol is None else FACE_RESELECT_FRACTION * tol
         e_norm = float(np.linalg.norm(e_pos))
+        ang_tol = self.angle_tolerance
+        if (HEADING_DONE > 0 and ang_tol is not None and e_norm > reselect and _routes_ccw(policy)
+                and abs(float(e_rot)) <= HEADING_DONE * ang_tol):
+            # The heading is done and only the position is off: either end of a
+            # face will do (a push near one end turns the part a little one way,
+            # near the other end the other way), so of the eight (face, end)
+            # pushes that close the error, the one the swarm reaches first.
+            # For a one-way walker, choosing the end by the sign of a near-zero
+            # heading error flipped the way round the part with every push and
+            # sent the swarm on walks of 100-200 s.  (The direct turner, which
+            # walks either way, lost with it: 16 of 20 seeds against 19.)
+            frames = [PushFrame(part_theta + k * math.pi / 2, m) for m in (False, True) for k in range(4)]
+            gap = self._walk_gaps(policy, frames, spot, a_swarm)
+            along = np.array([float(np.dot(f.to_world(np.array([0.0, 1.0])), e_pos)) for f in frames])
+            ok = along >= min(FACE_CLOSING_COS * e_norm, float(along.max()))
+            pick = int(np.argmin(np.where(ok, gap, np.inf)))
+            keep = self._end_face
+            if keep is not None and ok[keep] and gap[keep] <= gap[pick] + FACE_NEAREST:
+                pick = keep
+            self._end_face = pick
+            self._face = pick % 4
+            return frames[pick]
+        self._end_face = None
+        mirror = bool(e_rot < 0)
+        frames = [PushFrame(part_theta + k * math.pi / 2, mirror) for k in range(4)]
+        gap = self._walk_gaps(policy, frames, spot, a_swarm)
         if e_norm > reselect:
             along = np.array([float(np.dot(f.to_world(np.array([0.0, 1.0])), e_pos)) for f in frames])
             if _routes_ccw(policy) and FACE_CLOSING_COS < 1.0:
@@ -169,6 +193,18 @@ class MovementPolicies:
             if self._face is None or gap[best] < gap[self._face] - FACE_NEAREST:
                 self._face = best
         return frames[self._face]
+
+    @staticmethod
+    def _walk_gaps(policy: GPPolicy, frames, spot, a_swarm: float) -> np.ndarray:
+        """How far (rad, seen from the part) the swarm walks to each frame's gathering spot."""
+        delta = np.array([float(wrap_angle(math.atan2(*f.to_world(spot)[::-1]) - a_swarm)) for f in frames])
+        if not _routes_ccw(policy):
+            return np.abs(delta)
+        # The swarm only goes round the part the way the part turns (policy
+        # frame counter-clockwise, clockwise when mirrored): a spot behind it is
+        # nearly a full circle away, unless it is only just behind.
+        ahead = np.array([-d if f.mirror else d for d, f in zip(delta, frames)])
+        return np.where(ahead >= -FACE_BEHIND, np.abs(ahead), 2 * math.pi + ahead)
 
     def select(self, e_pos, e_rot) -> tuple[int, float]:
         """The policy whose ``w`` is nearest to w_des; the one in use is kept

@@ -180,3 +180,29 @@ def test_the_demo_set_hands_the_heading_near_the_goal_to_the_turner():
     assert mp.ws[mp._idx] == 1.0
     mp.act((0, 0, 0), (3.5 * tol, 0.0, math.radians(20.0)), robots.mean(0), robots)
     assert mp.ws[mp._idx] == 0.0
+
+
+def test_with_the_heading_done_the_turner_closes_the_position_from_the_end_the_swarm_is_at(monkeypatch):
+    prior = PushPrior(w=1.0, turn_fraction=0.35, route_ccw=1.0)
+    at = PushFrame(0.0, True).to_world(prior.swarm_spot(15))   # the swarm at face 0's other end
+    robots = _blob(at * 1.1)
+    push = PushFrame(0.0, True).to_world(np.array([0.0, 1.0]))
+    err = 0.05 * push                                          # the position error along that push
+    theta_goal = math.radians(3.0)                             # heading within its 10 deg tolerance
+    frames = {}
+    for done in (1.0, 0.0):
+        monkeypatch.setattr(mv, "HEADING_DONE", done)
+        mp = MovementPolicies([GPPolicy.prior(metadata=TURN, prior_mean=prior)])
+        mp.position_tolerance, mp.angle_tolerance = 0.03, math.radians(10.0)
+        frames[done] = mp.act((0.0, 0.0, 0.0), (err[0], err[1], theta_goal), robots.mean(0), robots).frame
+    # With the heading done, the push from where the swarm stands (turning the
+    # part 3 deg the "wrong" way is within tolerance) ...
+    assert frames[1.0].mirror and frames[1.0].angle == 0.0
+    assert np.dot(frames[1.0].to_world(np.array([0.0, 1.0])), err) > 0.99 * np.linalg.norm(err)
+    # ... where the sign of the heading error alone picks the other end, a walk round the part.
+    assert not frames[0.0].mirror
+    # Out of the heading tolerance the end follows the heading error again.
+    monkeypatch.setattr(mv, "HEADING_DONE", 1.0)
+    mp = MovementPolicies([GPPolicy.prior(metadata=TURN, prior_mean=prior)])
+    mp.position_tolerance, mp.angle_tolerance = 0.03, math.radians(10.0)
+    assert not mp.act((0.0, 0.0, 0.0), (err[0], err[1], math.radians(30.0)), robots.mean(0), robots).frame.mirror

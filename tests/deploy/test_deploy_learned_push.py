@@ -57,3 +57,15 @@ def test_training_config_reproduces_the_shipped_policy_on_a_short_run(tmp_path):
         shipped = push_episode("policy", (str(POLICIES / "square_w0.npz"),), "direct", seed, task)
         assert tiny["dx_m"] > 0.1 and shipped["dx_m"] > 0.1, (tiny, shipped)
         assert abs(tiny["dx_m"] - shipped["dx_m"]) < 0.1, (tiny, shipped)
+
+
+@pytest.mark.slow
+def test_shipped_phototaxis_w1_policy_closes_the_position_once_the_heading_is_done():
+    """Seed 7 turns far enough by 300 s with the part 0.035 m off its place; the
+    last push comes from whichever end of a face the swarm reaches first (with
+    the end chosen by the sign of the heading error it walked round the part
+    for 100-200 s at a time and was still 0.041 m off at 600 s)."""
+    task = PushTask(distance=0.0, tolerance=0.03, time_limit=360.0, theta_deg=90.0, angle_tolerance_deg=10.0)
+    row = push_episode("policy", (str(POLICIES / "square_w1_phototaxis.npz"),), "phototaxis", 7, task)
+    assert row["success"] and row["time_s"] <= 330.0, row
+    assert row["dtheta_deg"] > 80.0 and np.hypot(row["dx_m"], row["dy_m"]) < 0.03, row
