@@ -95,7 +95,13 @@ class BackgroundModel:
         est = g / gain_det if np.ndim(gain_det) else g / float(gain_det)
         b = self.board[rows]
         ratio = est / b
-        ok = (np.abs(ratio - 1.0) < 0.12) & (g < 245)
+        near = np.abs(ratio - 1.0) < 0.12
+        if self.guess is not None:
+            # A painted-in guess can be far off (a pattern, a speck, a glare
+            # peak under a robot at start-up): it is replaced at its first
+            # clean sight even then, or a bright speck stays a "lamp" for good.
+            near |= self.guess[rows] & (np.abs(ratio - 1.0) < 0.5)
+        ok = near & (g < 245)
         if exclude is not None:
             ok &= ~exclude.astype(bool)
         rate = self.rate

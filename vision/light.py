@@ -170,7 +170,12 @@ class LightDetector:
             # Drop cells that disagree strongly (a shadow or robot the mask missed).
             res = t - A @ c
             rms = float(np.sqrt((res * res) @ wgt / wgt.sum()))
-            keep = np.abs(res) < max(3.0 * rms, 0.05)
+            # A few gross outliers (a bright patch the board model lacks, far
+            # out where the spot is faint and ln e is steep) inflate the rms
+            # until nothing is dropped: the cut also stands on the median
+            # weighted residual (4.5 medians: about 3 sigma).
+            z = np.abs(res) * np.sqrt(wgt / wgt.mean())
+            keep = (np.abs(res) < 0.05) | ((np.abs(res) < 3.0 * rms) & (z < 4.5 * float(np.median(z))))
             if keep.all():
                 break
             A, t, wgt = A[keep], t[keep], wgt[keep]

@@ -365,3 +365,33 @@ def test_painted_in_board_is_replaced_at_first_clean_sight_and_the_rest_blends_s
     # Replaced once: from then on those pixels blend like the others.
     bg.update(np.full((8, 8), 110.0, np.float32), 1.0, None)
     assert np.allclose(bg.board[2:4, 2:4], 105.25)
+
+
+def test_a_painted_in_guess_far_off_the_board_is_replaced_and_a_bare_pixel_far_off_is_not():
+    from vision.background import BackgroundModel
+    bg = BackgroundModel((8, 8), 1, rate=0.05)
+    guess = np.zeros((8, 8), np.uint8)
+    guess[2:4, 2:4] = 1
+    bg.set(np.full((8, 8), 100.0), "learned", guess)
+    # A bright speck of a pattern under a robot at start-up: 28 % over the
+    # guess. Elsewhere the same step is a shadow or a robot the mask missed.
+    bg.update(np.full((8, 8), 128.0, np.float32), 1.0, None)
+    assert np.allclose(bg.board[2:4, 2:4], 128.0)
+    assert np.allclose(bg.board[guess == 0], 100.0)
+
+
+def test_a_few_bright_cells_far_out_on_the_flank_do_not_move_the_spot():
+    h, w = 60, 80
+    ys, xs = np.mgrid[0:h, 0:w]
+    xy = np.dstack([(xs - w / 2) * 0.01, (ys - h / 2) * 0.01]).astype(np.float32)
+    d = np.hypot(xy[..., 0] - 0.02, xy[..., 1] + 0.01)
+    gain = (1.0 + 0.5 * profile("gaussian", d, 0.12)).astype(np.float32)
+    valid = d > 0.06                       # the core clipped, as under a bright lamp
+    # Bright patches the board model lacks, a spot's radius and more away.
+    for u, v in ((6, 30), (72, 50), (70, 6)):
+        gain[v:v + 3, u:u + 3] = 1.25
+    det = LightDetector("gaussian", 0.12, w * 0.01, h * 0.01)
+    det.detect(gain, xy, valid)            # the first sight: the whole board
+    obs = det.detect(gain, xy, valid)
+    assert obs is not None
+    assert math.hypot(obs.x - 0.02, obs.y + 0.01) < 0.003, obs
