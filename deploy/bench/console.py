@@ -25,7 +25,9 @@ a real headless Chromium (Debian's chromium + chromedriver) watching it:
   processes, per frame drawn (on a lab PC the browser may be elsewhere).
 
 Every case runs ``--rounds`` times, interleaved, so a change in the machine's
-load falls on all of them alike.
+load falls on all of them alike. ``--browser-nice N`` runs the browser's
+threads N nicer than the bench, as batch tasks: a viewer on the loop's own
+machine started at low priority (the console's process always is).
 """
 from __future__ import annotations
 
@@ -43,6 +45,9 @@ def add_arguments(parser):
     parser.add_argument("--console-fps", type=float, default=None,
                         help="most frames a second sent to the page (default: [console] fps's default)")
     parser.add_argument("--seed", type=int, default=0, help="twin and renderer seed")
+    parser.add_argument("--browser-nice", type=int, default=0,
+                        help="niceness added to the headless browser's threads (a viewer on the loop's own "
+                             "machine started with `nice`); 0 = as started")
 
 
 def _say(msg):
@@ -185,6 +190,43 @@ def _browser_cpu_s(driver) -> float | None:
     return sum(c for pid, c in cpu.items() if under(pid))
 
 
+def _renice_browser(driver, step: int) -> None:
+    """Every thread of the browser's processes ``step`` nicer than this process,
+    as batch tasks (Linux: both are per thread, so each is set; call again
+    after a page load, which may start a renderer)."""
+    import os
+
+    root = getattr(getattr(getattr(driver, "service", None), "process", None), "pid", None)
+    if root is None or step <= 0:
+        return
+    want = min(19, os.getpriority(os.PRIO_PROCESS, 0) + step)
+    parent = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    parent[int(d)] = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    for pid in parent:
+        p = pid
+        while p > 1 and p != root:
+            p = parent.get(p, 0)
+        if p != root:
+            continue
+        try:
+            tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        except OSError:
+            continue
+        for tid in tids:
+            try:
+                if os.getpriority(os.PRIO_PROCESS, tid) < want:
+                    os.setpriority(os.PRIO_PROCESS, tid, want)
+                os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
+            except OSError:
+                pass
+
+
 def _minus(a: dict, b: dict) -> dict:
     return {k: a[k] - b.get(k, 0.0) for k in a}
 
@@ -225,6 +267,7 @@ def run(args) -> dict:
                 if session is not None and driver is not None:
                     driver.get(url)
                     time.sleep(1.0)
+                    _renice_browser(driver, args.browser_nice)
                     driver.execute_script("window.kbarena.delaysMs = []; window.kbarena.frames = 0;")
                 c0 = _console_cpu_s(session) if session else {}
                 b0 = _browser_cpu_s(driver) if session is not None and driver is not None else None
@@ -266,6 +309,6 @@ def run(args) -> dict:
             # The page's side on this machine: decoding and drawing each frame.
             "browser_cpu_ms_per_frame": round(1000 * browser[way] / d["drawn"], 2) if d["drawn"] else None})
     out.update({"fps": args.fps, "console_fps": console_fps, "robots": args.robots, "resolution": "1920x1080", "rounds": int(args.rounds),
-                "viewer": "headless chromium" if driver is not None else None,
+                "viewer": "headless chromium" if driver is not None else None, "browser_nice": args.browser_nice,
                 "goals": {"p99_growth_ms": 2, "page_ms": 150}, "machine": "shared: 2 cores, other jobs running"})
     return out

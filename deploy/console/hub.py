@@ -93,6 +93,9 @@ class ConsoleHub:
     #: Whether the server may wait for ``publish`` to wake it (a hub fed off
     #: the loop's thread); the loop's own hub is polled instead.
     wakes = False
+    #: The width (px) the console's server will send the next frame at; set by
+    #: the server before it asks for one (the console process's hub passes it on).
+    image_width: int | None = None
 
     def __init__(self, estop_handler: Callable[[bool, str], Any] | None = None, events: int = 200):
         self._lock = threading.Lock()

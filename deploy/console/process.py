@@ -17,6 +17,11 @@ memory by ``cv2.resize``, which lets go of the lock (a 1080p frame down a pipe
 cost 5 ms of CPU here and 14 ms there). Nothing is encoded or projected in
 the loop's process; without a viewer nothing at all is sent.
 
+The child runs ``PROCESS_NICE`` nicer than the loop and as a batch task, so
+on a busy machine its work waits for the loop's, never the other way round.
+The page says how wide it shows the image and the relay scales to that
+(whole halves of ``image_width``).
+
 Controls come back the same way and reach the loop's own
 :class:`~deploy.console.hub.ConsoleHub`: the e-stop calls the running
 ``SafeLight``'s ``estop`` from the relay thread, whatever the loop is doing.
@@ -29,6 +34,7 @@ import collections
 import dataclasses
 import itertools
 import logging
+import os
 import pickle
 import socket
 import subprocess
@@ -51,6 +57,12 @@ log = logging.getLogger("kbarena.console")
 
 #: Longest wait for the page's control to be answered by the loop's process, s.
 CONTROL_TIMEOUT_S = 2.0
+
+#: Niceness the console's process adds to its own (its threads inherit it,
+#: and run as batch tasks): on a busy machine the loop's process comes first,
+#: the page's frame after. It shares no interpreter lock with the loop, so
+#: nothing the loop needs waits behind it.
+PROCESS_NICE = 10
 
 
 class ServerProcess:
@@ -159,6 +171,7 @@ class ServerProcess:
     def _relay(self) -> None:
         want = False
         last = None
+        width = self.conf.image_width
         try:
             while not self._closing.is_set():
                 # Asleep in the pipe until the child asks; then looking for a
@@ -171,12 +184,13 @@ class ServerProcess:
                     msg = self._conn.recv()
                     if msg[0] == "want":
                         want = True
+                        width = msg[1] if len(msg) > 1 and msg[1] else self.conf.image_width
                     elif msg[0] == "control":
                         self._control(*msg[1:])
                 if want:
                     version, snap = self.hub.latest()
                     if snap is not None and version != last:
-                        self._ship(version, snap)
+                        self._ship(version, snap, width)
                         last, want = version, False
         except (EOFError, OSError) as e:
             if not self._closing.is_set():
@@ -192,7 +206,7 @@ class ServerProcess:
             text, ok = f"{action} failed: {e}", False
         self._send(("answer", cid, ok, text))
 
-    def _ship(self, version: int, snap: Snapshot) -> None:
+    def _ship(self, version: int, snap: Snapshot, width: int) -> None:
         image = None
         # Pixels in hand (the loop's decoded frame) are scaled here, which costs
         # less than the child decoding the camera's JPEG again; a frame that
@@ -200,7 +214,7 @@ class ServerProcess:
         if snap.frame is not None and (isinstance(snap.frame, np.ndarray) or snap.jpeg is None):
             try:
                 frame = snap.frame() if callable(snap.frame) else snap.frame
-                image = None if frame is None else self._scaled(np.asarray(frame))
+                image = None if frame is None else self._scaled(np.asarray(frame), width)
             except Exception as e:  # a bad frame is skipped, the console goes on
                 log.error("console: cannot draw frame %s: %s", snap.seq, e)
         scale = snap.frame_scale if image is None else snap.frame_scale * image[2]
@@ -210,10 +224,11 @@ class ServerProcess:
                     None if image is None else image[:2], events))
         self.sent += 1
 
-    def _scaled(self, frame: np.ndarray):
-        """``frame`` at the width shown, in shared memory: (segment name, shape, scale)."""
+    def _scaled(self, frame: np.ndarray, width: int):
+        """``frame`` at ``width`` px across (or as it is, if narrower), in shared
+        memory: (segment name, shape, scale)."""
         h, w = frame.shape[:2]
-        scale = min(1.0, self.conf.image_width / w)
+        scale = min(1.0, width / w)
         size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
         shape = (size[1], size[0], *frame.shape[2:])
         nbytes = int(np.prod(shape)) * frame.dtype.itemsize
@@ -274,7 +289,7 @@ class _ChildHub(ConsoleHub):
             self._returned = self._version
             out = self._version, self._snap
         if ask:
-            self._send(("want",))
+            self._send(("want", self.image_width))
         return out
 
     def control(self, action: str, who: str, **args) -> str:
@@ -322,11 +337,33 @@ class _ChildHub(ConsoleHub):
                 return
 
 
+def _lower_process_priority(step: int) -> None:
+    """Make every thread of this process ``step`` nicer, and batch tasks: the
+    scheduler lets them run when the loop's threads are done with their slice
+    instead of preempting them each time a viewer's ack wakes them. Threads
+    started later inherit both (Linux: niceness and policy are per thread)."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]  # numpy's pool started at import
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + step))
+        except (AttributeError, OSError):  # not allowed or not POSIX: full priority then
+            pass
+        try:
+            os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
+        except (AttributeError, OSError):
+            pass
+
+
 def _child_main(fd: int) -> None:
     import signal
 
     from .server import ConsoleServer
 
+    # First, before any thread starts: threads inherit their creator's niceness.
+    _lower_process_priority(PROCESS_NICE)
     conn = Connection(fd)
     cfg, camera, conf, level = conn.recv()
 

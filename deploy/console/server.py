@@ -3,7 +3,8 @@
 Frames go to a viewer only when it has drawn the previous one (it answers each
 frame with an ``ack``), and always the newest: a slow phone on Wi-Fi sees fewer
 frames, never older ones, and never holds the loop up. Each frame is encoded
-once, however many viewers there are.
+once, however many viewers there are, no wider than the widest waiting page
+shows it (each ack says how wide; see :func:`shown_width`).
 
 Access: loopback only unless configured. Listening on any other address needs a
 token (``[console] token`` or ``token_file``) or TLS with client certificates;
@@ -145,6 +146,28 @@ class _Viewer:
         self.who = who
         self.ready = asyncio.Event()
         self.ready.set()
+        self.width: int | None = None  # device pixels the page shows the image across, once it says
+
+
+def shown_width(image_width: int, wanted: int | None) -> int:
+    """The width an image is sent at: ``image_width`` halved while the half is
+    still at least as wide as the page shows it (``wanted``), so a small
+    window or a phone gets a smaller image, scaled by whole powers of two
+    (OpenCV's and libjpeg's fast paths), never more than ``image_width``.
+
+    Parameters
+    ----------
+    image_width : int
+        ``[console] image_width``, px.
+    wanted : int or None
+        The widest any waiting viewer shows it, device px (None: not said).
+    """
+    w = int(image_width)
+    if wanted is None:
+        return w
+    while w % 2 == 0 and w // 2 >= max(int(wanted), 80):
+        w //= 2
+    return w
 
 
 def check_access(cfg: ArenaConfig, conf: ConsoleConfig) -> None:
@@ -180,7 +203,7 @@ class ConsoleServer:
         self._wake: asyncio.Event | None = None
         self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="console-encode",
                                                            initializer=lower_priority)
-        self._cache: tuple[int, Snapshot, bytes | None, float, dict] | None = None
+        self._cache: tuple[tuple[int, int], Snapshot, bytes | None, float, dict] | None = None
         self._encode_lock: asyncio.Lock | None = None
         self.viewers: set[_Viewer] = set()
         self.refused = 0
@@ -352,6 +375,9 @@ class ConsoleServer:
             return
         kind = m.get("type")
         if kind == "ack":
+            width = m.get("width")
+            if isinstance(width, (int, float)) and not isinstance(width, bool) and math.isfinite(width) and width > 0:
+                viewer.width = int(min(width, 16384))
             viewer.ready.set()
             self._wake.set()
             return
@@ -407,6 +433,10 @@ class ConsoleServer:
             now = time.monotonic()
             if now < next_t:
                 await asyncio.sleep(next_t - now)
+            ready = [v for v in self.viewers if v.ready.is_set()]
+            widths = [v.width for v in ready]
+            width = shown_width(self.conf.image_width, None if None in widths or not widths else max(widths))
+            self.hub.image_width = width  # the console process's hub asks the loop's for a frame this wide
             version, snap = self.hub.latest()
             if snap is None:
                 continue
@@ -415,7 +445,7 @@ class ConsoleServer:
                 continue
             next_t = time.monotonic() + period
             try:
-                jpeg, view = await self._encoded(version, snap)
+                jpeg, view = await self._encoded(version, snap, width)
             except Exception as e:  # a bad frame is skipped, the console goes on
                 log.error("console: cannot show frame %s: %s", snap.seq, e)
                 continue
@@ -435,33 +465,33 @@ class ConsoleServer:
                 if v not in self.viewers:
                     del last_sent[v]
 
-    async def _encoded(self, version: int, snap):
+    async def _encoded(self, version: int, snap, width: int):
         async with self._encode_lock:
             c = self._cache
-            if c is not None and c[0] == version and c[1] is snap:
+            if c is not None and c[0] == (version, width) and c[1] is snap:
                 return c[2], c[4]
-            if c is not None and c[0] == version:
+            if c is not None and c[0] == (version, width):
                 # The same frame, completed with its own state since: the image is done already.
                 jpeg, scale = c[2], c[3]
             else:
                 loop = asyncio.get_running_loop()
-                jpeg, scale = await loop.run_in_executor(self._pool, self._image, snap)
+                jpeg, scale = await loop.run_in_executor(self._pool, self._image, snap, width)
             # The image thread spends its time in OpenCV, which lets go of the
             # interpreter lock; the view is small Python work, done here.
             view = snapshot_view(snap, self.cfg, self.cam, scale)
             view["scale"] = scale
             view["has_image"] = jpeg is not None
-            self._cache = (version, snap, jpeg, scale, view)
+            self._cache = ((version, width), snap, jpeg, scale, view)
             return jpeg, view
 
-    def _image(self, snap):
+    def _image(self, snap, width: int | None = None):
         """The JPEG a viewer gets and its scale (image px per camera px); on the image thread.
 
         The decoded frame is scaled and encoded when the snapshot has it (a
         resize costs less than decoding the camera's JPEG again, even at a
         reduced size); the camera's JPEG is used when it is all there is (the
         console node), sent as it came when it is small enough."""
-        width, quality = self.conf.image_width, self.conf.jpeg_quality
+        width, quality = width or self.conf.image_width, self.conf.jpeg_quality
         if snap.jpeg is not None and not isinstance(snap.frame, np.ndarray):
             full = self.cam.width
             if full <= width:

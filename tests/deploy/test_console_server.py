@@ -484,3 +484,60 @@ def test_a_frame_is_offered_when_read_and_completed_with_its_state(cfg, any_serv
     assert got["capture_wall"] == pytest.approx(frames[1].stamp) and got["image"]["width"] == 960
     obs.on_tick(tick(1))
     assert hub.latest() == (version, hub.latest()[1]) and hub.latest()[1].state_wall is None
+
+
+def test_the_image_width_halves_down_to_what_the_page_shows():
+    from deploy.console.server import shown_width
+
+    assert [shown_width(960, w) for w in (None, 2000, 1001, 960, 700, 481, 480, 400, 130, 1)] == \
+        [960, 960, 960, 960, 960, 960, 480, 480, 240, 120]
+    assert shown_width(1000, 300) == 500 and shown_width(999, 10) == 999  # whole halves only
+
+
+def test_a_page_that_shows_the_image_small_gets_a_smaller_image(any_server):
+    """The ack says how wide the page shows the image: the next frame comes at
+    the half of ``image_width`` that still covers it, the overlay in its pixels."""
+    import cv2
+
+    hub, srv = any_server
+
+    async def run():
+        async with aiohttp.ClientSession() as s, s.ws_connect(srv.url + "ws") as ws:
+            assert json.loads((await ws.receive(timeout=10)).data)["type"] == "hello"
+            hub.publish(_snap(1))
+            first = json.loads((await ws.receive(timeout=10)).data), (await ws.receive(timeout=10)).data
+            await ws.send_str(json.dumps({"type": "ack", "width": 400}))
+            hub.publish(_snap(2))
+            second = json.loads((await ws.receive(timeout=10)).data), (await ws.receive(timeout=10)).data
+            return first, second
+
+    (f1, j1), (f2, j2) = asyncio.run(run())
+    img1 = cv2.imdecode(np.frombuffer(j1, np.uint8), cv2.IMREAD_COLOR)
+    img2 = cv2.imdecode(np.frombuffer(j2, np.uint8), cv2.IMREAD_COLOR)
+    assert f1["image"] == {"width": 960, "height": 540} and img1.shape == (540, 960, 3)
+    assert f2["seq"] == 2 and f2["image"] == {"width": 480, "height": 270} and img2.shape == (270, 480, 3)
+    assert abs(f2["scale"] - f1["scale"] / 2) < 1e-9
+    # the robot at the table's centre, near the centre of each image
+    assert abs(f1["robots"][0][0] - 480) < 20 and abs(f2["robots"][0][0] - 240) < 10
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "sched_getscheduler"), reason="Linux scheduling calls")
+def test_the_console_process_runs_niced_as_a_batch_task(cfg):
+    """It shares no interpreter lock with the loop, so it may wait: nicer than
+    the loop's process, and never preempting it on a viewer's ack."""
+    import os
+
+    from deploy.console.process import PROCESS_NICE, ServerProcess
+
+    srv = ServerProcess(ConsoleHub(), cfg, camera_model(cfg), ConsoleConfig(port=0))
+    srv.start()
+    try:
+        pid = srv._proc.pid
+        threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        mine = os.getpriority(os.PRIO_PROCESS, 0)
+        assert len(threads) > 1  # the server's thread among them
+        for tid in threads:
+            assert os.getpriority(os.PRIO_PROCESS, tid) >= min(19, mine + PROCESS_NICE)
+            assert os.sched_getscheduler(tid) == os.SCHED_BATCH
+    finally:
+        srv.stop()

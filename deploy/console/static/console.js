@@ -84,7 +84,13 @@ function onPong(m) {
   }
 }
 
-function ack() { if (ws && ws.readyState === WebSocket.OPEN) ws.send('{"type":"ack"}'); }
+// Each ack says how wide the page shows the image (device pixels): the server
+// sends no more pixels than that, so a phone or a small window costs less to feed.
+function ack() {
+  if (!ws || ws.readyState !== WebSocket.OPEN) return;
+  const w = Math.round(canvas.clientWidth * (window.devicePixelRatio || 1));
+  ws.send(w > 0 ? JSON.stringify({ type: "ack", width: w }) : '{"type":"ack"}');
+}
 
 async function onImage(blob) {
   const view = pending; pending = null;
