@@ -27,7 +27,8 @@ a real headless Chromium (Debian's chromium + chromedriver) watching it:
 Every case runs ``--rounds`` times, interleaved, so a change in the machine's
 load falls on all of them alike. ``--browser-nice N`` runs the browser's
 threads N nicer than the bench, as batch tasks: a viewer on the loop's own
-machine started at low priority (the console's process always is).
+machine started at low priority); ``--console-nice N`` does the same for the
+console's child process (``[console] nice``).
 """
 from __future__ import annotations
 
@@ -45,6 +46,8 @@ def add_arguments(parser):
     parser.add_argument("--console-fps", type=float, default=None,
                         help="most frames a second sent to the page (default: [console] fps's default)")
     parser.add_argument("--seed", type=int, default=0, help="twin and renderer seed")
+    parser.add_argument("--console-nice", type=int, default=None,
+                        help="[console] nice for the child process (default: the config's default, 0)")
     parser.add_argument("--browser-nice", type=int, default=0,
                         help="niceness added to the headless browser's threads (a viewer on the loop's own "
                              "machine started with `nice`); 0 = as started")
@@ -247,6 +250,7 @@ def run(args) -> dict:
     if driver is None:
         _say("no chromium/chromedriver: measuring the loop with the console but no viewer")
     console_fps = args.console_fps or ConsoleConfig.fps
+    console_nice = ConsoleConfig.nice if args.console_nice is None else int(args.console_nice)
     lat = {"off": [], "thread": [], "process": []}
     cpu = {k: [] for k in lat}
     pub = {"thread": [], "process": []}
@@ -260,9 +264,8 @@ def run(args) -> dict:
                 # One console at a time, so each case's threads are its own.
                 session = None
                 if way != "off":
-                    session = ConsoleSession(cfg, camera, None, ConsoleConfig(port=0, fps=console_fps,
-                                                                              process=way == "process"),
-                                             speed=float("inf"))
+                    conf = ConsoleConfig(port=0, fps=console_fps, process=way == "process", nice=console_nice)
+                    session = ConsoleSession(cfg, camera, None, conf, speed=float("inf"))
                     url = session.start()
                 if session is not None and driver is not None:
                     driver.get(url)
@@ -310,5 +313,6 @@ def run(args) -> dict:
             "browser_cpu_ms_per_frame": round(1000 * browser[way] / d["drawn"], 2) if d["drawn"] else None})
     out.update({"fps": args.fps, "console_fps": console_fps, "robots": args.robots, "resolution": "1920x1080", "rounds": int(args.rounds),
                 "viewer": "headless chromium" if driver is not None else None, "browser_nice": args.browser_nice,
+                "console_nice": console_nice,
                 "goals": {"p99_growth_ms": 2, "page_ms": 150}, "machine": "shared: 2 cores, other jobs running"})
     return out

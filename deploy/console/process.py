@@ -17,10 +17,10 @@ memory by ``cv2.resize``, which lets go of the lock (a 1080p frame down a pipe
 cost 5 ms of CPU here and 14 ms there). Nothing is encoded or projected in
 the loop's process; without a viewer nothing at all is sent.
 
-The child runs ``PROCESS_NICE`` nicer than the loop and as a batch task, so
-on a busy machine its work waits for the loop's, never the other way round.
-The page says how wide it shows the image and the relay scales to that
-(whole halves of ``image_width``).
+With ``[console] nice`` above 0 the child runs that much nicer than the
+loop and as a batch task, so on a busy machine its work waits for the
+loop's. The page says how wide it shows the image and the relay scales to
+that (whole halves of ``image_width``).
 
 Controls come back the same way and reach the loop's own
 :class:`~deploy.console.hub.ConsoleHub`: the e-stop calls the running
@@ -58,11 +58,6 @@ log = logging.getLogger("kbarena.console")
 #: Longest wait for the page's control to be answered by the loop's process, s.
 CONTROL_TIMEOUT_S = 2.0
 
-#: Niceness the console's process adds to its own (its threads inherit it,
-#: and run as batch tasks): on a busy machine the loop's process comes first,
-#: the page's frame after. It shares no interpreter lock with the loop, so
-#: nothing the loop needs waits behind it.
-PROCESS_NICE = 10
 
 
 class ServerProcess:
@@ -362,10 +357,10 @@ def _child_main(fd: int) -> None:
 
     from .server import ConsoleServer
 
-    # First, before any thread starts: threads inherit their creator's niceness.
-    _lower_process_priority(PROCESS_NICE)
     conn = Connection(fd)
     cfg, camera, conf, level = conn.recv()
+    if conf.nice > 0:  # before the server's threads start: they inherit it
+        _lower_process_priority(conf.nice)
 
     # Ctrl-C is the loop's to handle: it stops the console through the pipe.
     signal.signal(signal.SIGINT, signal.SIG_IGN)

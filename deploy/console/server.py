@@ -63,6 +63,8 @@ class ConsoleConfig:
     process : serve from a child process (:mod:`deploy.console.process`, the default), so the console's
         own Python work never holds the loop's interpreter lock; false serves from a thread of the loop's
         process (no child to start)
+    nice : niceness the child process adds to its own, as a batch task (Linux), when above 0: on a busy
+        machine the loop's CPU comes first and the page's frame later (0, the default, leaves it alone)
     """
     host: str = "127.0.0.1"
     port: int = 8470
@@ -74,6 +76,7 @@ class ConsoleConfig:
     tls_key: str | None = None
     tls_client_ca: str | None = None
     process: bool = True
+    nice: int = 0
 
     @classmethod
     def from_config(cls, cfg: ArenaConfig, **overrides) -> "ConsoleConfig":
@@ -98,7 +101,7 @@ class ConsoleConfig:
                 image_width=s.int("image_width", cls.image_width, min=160, max=4096),
                 jpeg_quality=s.int("jpeg_quality", cls.jpeg_quality, min=1, max=100),
                 tls_cert=path("tls_cert"), tls_key=path("tls_key"), tls_client_ca=path("tls_client_ca"),
-                process=s.bool("process", cls.process))
+                process=s.bool("process", cls.process), nice=s.int("nice", cls.nice, min=0, max=19))
         s.finish()
         kw = {k: v for k, v in overrides.items() if v is not None}
         return cls(**{**c.__dict__, **kw})
@@ -433,10 +436,10 @@ class ConsoleServer:
             now = time.monotonic()
             if now < next_t:
                 await asyncio.sleep(next_t - now)
-            ready = [v for v in self.viewers if v.ready.is_set()]
-            widths = [v.width for v in ready]
-            width = shown_width(self.conf.image_width, None if None in widths or not widths else max(widths))
-            self.hub.image_width = width  # the console process's hub asks the loop's for a frame this wide
+            widths = [v.width for v in self.viewers if v.ready.is_set()]
+            if widths:  # the console process's hub asks the loop's for a frame this wide
+                self.hub.image_width = shown_width(self.conf.image_width, None if None in widths else max(widths))
+            width = self.hub.image_width or self.conf.image_width
             version, snap = self.hub.latest()
             if snap is None:
                 continue

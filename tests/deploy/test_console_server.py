@@ -522,22 +522,28 @@ def test_a_page_that_shows_the_image_small_gets_a_smaller_image(any_server):
 
 
 @pytest.mark.skipif(not hasattr(__import__("os"), "sched_getscheduler"), reason="Linux scheduling calls")
-def test_the_console_process_runs_niced_as_a_batch_task(cfg):
-    """It shares no interpreter lock with the loop, so it may wait: nicer than
-    the loop's process, and never preempting it on a viewer's ack."""
+def test_a_niced_console_process_runs_every_thread_niced_as_a_batch_task(cfg):
+    """``[console] nice``: it shares no interpreter lock with the loop, so it may
+    wait: nicer than the loop's process, and never preempting it on a viewer's
+    ack; by default it runs as the loop does."""
     import os
 
-    from deploy.console.process import PROCESS_NICE, ServerProcess
+    from deploy.console.process import ServerProcess
 
-    srv = ServerProcess(ConsoleHub(), cfg, camera_model(cfg), ConsoleConfig(port=0))
-    srv.start()
-    try:
-        pid = srv._proc.pid
-        threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
-        mine = os.getpriority(os.PRIO_PROCESS, 0)
-        assert len(threads) > 1  # the server's thread among them
-        for tid in threads:
-            assert os.getpriority(os.PRIO_PROCESS, tid) >= min(19, mine + PROCESS_NICE)
-            assert os.sched_getscheduler(tid) == os.SCHED_BATCH
-    finally:
-        srv.stop()
+    cfg_nice = config_from_dict({**tomllib.loads(CFG), "console": {"nice": 7}})
+    assert ConsoleConfig.from_config(cfg_nice).nice == 7
+    with pytest.raises(ConfigError, match="console.nice"):
+        ConsoleConfig.from_config(config_from_dict({**tomllib.loads(CFG), "console": {"nice": 40}}))
+    mine = os.getpriority(os.PRIO_PROCESS, 0)
+    for nice in (7, 0):
+        srv = ServerProcess(ConsoleHub(), cfg, camera_model(cfg), ConsoleConfig(port=0, nice=nice))
+        srv.start()
+        try:
+            pid = srv._proc.pid
+            threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+            assert len(threads) > 1  # the server's thread among them
+            for tid in threads:
+                assert os.getpriority(os.PRIO_PROCESS, tid) == min(19, mine + nice)
+                assert os.sched_getscheduler(tid) == (os.SCHED_BATCH if nice else os.sched_getscheduler(0))
+        finally:
+            srv.stop()
