@@ -28,10 +28,11 @@ def test_shipped_w0_policy_pushes_the_square_03m_on_seed_0(name, model):
 
 
 def test_shipped_w1_policy_turns_the_square_on_seed_0():
-    task = PushTask(distance=0.0, tolerance=0.03, time_limit=480.0, theta_deg=90.0, angle_tolerance_deg=10.0)
+    task = PushTask(distance=0.0, tolerance=0.03, time_limit=300.0, theta_deg=90.0, angle_tolerance_deg=10.0)
     row = push_episode("policy", (str(POLICIES / "square_w1.npz"),), "direct", 0, task)
-    # A counter-clockwise quarter turn in place.
-    assert row["success"] and row["time_s"] <= 460.0, row
+    # A counter-clockwise quarter turn in place (187 s; the turner that walked
+    # round the part either way took 346 s).
+    assert row["success"] and row["time_s"] <= 260.0, row
     assert row["dtheta_deg"] > 80.0 and np.hypot(row["dx_m"], row["dy_m"]) < 0.03, row
 
 
