@@ -58,9 +58,12 @@ class AssemblyParams:
     release: bool = True
     # Without ``release``, a push that stops with its part within this many
     # position tolerances of its waypoint still releases the light
-    # (``BaselineParams.release_within``), and so does the hand-over to the
-    # next waypoint once a part has arrived (0: neither).
+    # (``BaselineParams.release_within``; 0: never), and with
+    # ``release_on_arrival`` so does the hand-over to the next waypoint once
+    # a part has arrived: left to crawl back from over the part, the light
+    # draws direct robots on and they push the part 3-4 cm past its place.
     release_within: float = 0.0
+    release_on_arrival: bool = False
     # A translating push's light stays within this many metres past where its
     # part's rear face will be once in place (``BaselineParams.stop_margin``;
     # None: the full ``push_leash``).
@@ -467,7 +470,7 @@ class AssemblyController:
             self.placed[w.part] = w
         self.k += 1
         # The part has arrived: the light leaves its push at once.
-        self._release_next = self._pushing_now() and (self.params.release or self.params.release_within > 0)
+        self._release_next = self._pushing_now() and (self.params.release or self.params.release_on_arrival)
         self._pusher = None
         # The part just brought in may still be sliding: it is checked at the
         # next waypoint or once everything has settled.

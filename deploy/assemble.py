@@ -48,8 +48,14 @@ COAST_TIME = {"direct": 0.0, "phototaxis": 2.0}
 RELEASE = {"direct": False, "phototaxis": True}
 # Per robot model, the assembly controller's other ways of keeping a push from
 # carrying its part on into its neighbours (``AssemblyParams``: release_within,
-# stop_margin, defer_refused, press_fallback); none of them on yet.
-MODEL_PARAMS: dict[str, dict] = {"direct": {}, "phototaxis": {}}
+# release_on_arrival, stop_margin, defer_refused, press_fallback). With direct
+# robots the light leaves a part that has arrived at once: left to crawl back,
+# it drew them on and they shoved the square 3-4 cm past its place
+# (four-squares seed 0 failed at the time limit; with it, 1128 s; seed 1 of
+# c-and-t 527 s instead of 713 s). The others are not on: with direct robots
+# the release near the goal slowed c-and-t again (seed 1: 1108 s) and lost
+# l-and-l seed 1.
+MODEL_PARAMS: dict[str, dict] = {"direct": {"release_on_arrival": True}, "phototaxis": {}}
 GREY = (150, 150, 150)
 
 

@@ -517,3 +517,18 @@ def test_clearance_of_all_pieces_at_once_is_the_nearest_edge_of_each():
     assert np.allclose(clearance(points, pieces), np.min(each, axis=0))
     with pytest.raises(ValueError, match="corners"):
         clearance(points, [square, square[:3]])
+
+
+def test_with_release_on_arrival_the_light_leaves_a_part_that_has_arrived_at_once():
+    def step(on):
+        ctrl = AssemblyController(_plan(), (1.2, 0.9), params=AssemblyParams(release=False, release_on_arrival=on))
+        swarm = _swarm([-0.4, 0.0])
+        first = ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+        ctrl._router_ctrl.phase = "push"
+        # Part 0 has arrived: part 1's push starts, from where the light was or not.
+        nxt = ctrl.decide(_state(0.2, [(-0.05, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, (first.x, first.y)))
+        assert ctrl.waypoint.part == 1
+        return math.hypot(nxt.x - first.x, nxt.y - first.y)
+
+    assert step(False) <= 0.008 * 0.2 + 1e-9
+    assert step(True) > 0.01
