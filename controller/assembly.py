@@ -469,7 +469,8 @@ class AssemblyController:
         if self.plan.final_waypoints()[w.part] == w:
             self.placed[w.part] = w
         self.k += 1
-        # The part has arrived: the light leaves its push at once.
+        # The part has arrived: with ``release`` or ``release_on_arrival`` the
+        # light leaves its push at once rather than crawl back over the part.
         self._release_next = self._pushing_now() and (self.params.release or self.params.release_on_arrival)
         self._pusher = None
         # The part just brought in may still be sliding: it is checked at the

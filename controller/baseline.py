@@ -341,7 +341,7 @@ class BaselineController:
         normals = part.theta + np.arange(4) * (math.pi / 2)
         faces = np.stack([np.cos(normals), np.sin(normals)], 1)
         zone = max(self.goal.turn_zone or self.goal.position_tolerance, 1e-6)
-        # Per face: (score, lateral), among those clear of other parts, and
+        # Per face (score, u, lateral): among those clear of other parts, and
         # among those whose only fault is pressing the part into one.
         clear, pressing = [], []
         for u in faces:
