@@ -94,19 +94,16 @@ class BackgroundModel:
         g = grey_det.astype(np.float32)
         est = g / gain_det if np.ndim(gain_det) else g / float(gain_det)
         b = self.board[rows]
-        ratio = est / b
-        near = np.abs(ratio - 1.0) < 0.12
-        if self.guess is not None:
-            # A painted-in guess can be far off (a pattern, a speck, a glare
-            # peak under a robot at start-up): it is replaced at its first
-            # clean sight even then, or a bright speck stays a "lamp" for good.
-            near |= self.guess[rows] & (np.abs(ratio - 1.0) < 0.5)
-        ok = near & (g < 245)
+        off = np.abs(est / b - 1.0)
+        gs = None if self.guess is None else self.guess[rows]
+        # A painted-in guess can be far off (a pattern, a speck, a glare peak
+        # under a robot at start-up): it is replaced at its first clean sight
+        # even then, or a bright speck stays a "lamp" for good.
+        ok = (off < (0.12 if gs is None else np.where(gs, 0.5, 0.12))) & (g < 245)
         if exclude is not None:
             ok &= ~exclude.astype(bool)
         rate = self.rate
-        if self.guess is not None:
-            gs = self.guess[rows]
+        if gs is not None:
             rate = np.where(gs[ok], 1.0, self.rate).astype(np.float32)
             gs[ok] = False
         b[ok] += rate * (est[ok] - b[ok])

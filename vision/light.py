@@ -174,8 +174,9 @@ class LightDetector:
             # out where the spot is faint and ln e is steep) inflate the rms
             # until nothing is dropped: the cut also stands on the median
             # weighted residual (4.5 medians: about 3 sigma).
-            z = np.abs(res) * np.sqrt(wgt / wgt.mean())
-            keep = (np.abs(res) < 0.05) | ((np.abs(res) < 3.0 * rms) & (z < 4.5 * float(np.median(z))))
+            a = np.abs(res)
+            z = a * np.sqrt(wgt / wgt.mean())
+            keep = (a < 0.05) | ((a < 3.0 * rms) & (z < 4.5 * float(np.median(z))))
             if keep.all():
                 break
             A, t, wgt = A[keep], t[keep], wgt[keep]

@@ -239,9 +239,10 @@ def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, to
             # close on average, which moves it where some rays are out).
             # A robot with no neighbour painted, from a start closer than
             # ``reread_from`` radii, is read once: that is under 0.03 px,
-            # not worth half the fit's cost. Next to a painted neighbour a
-            # small move is no sign of a good start: the painted disc holds
-            # the first fit near it.
+            # not worth half the fit's cost. Next to a painted neighbour the
+            # paint starts no nearer than the start's own radius, so a ray
+            # towards a neighbour the start leans on shows its edge too far
+            # out: read once, the packed cluster is 0.70 mm rms, not 0.60.
             _sample_rays(ref, board, f, q, i, x0 + dx, y0 + dy, r, r2, ca, sa, t0, step, P)
             _edge_steps(P, t0, step, cap, e, hgt)
             dx2, dy2, rr, ok, n_in = _robust_fit(e, hgt, ca, sa, r, tolerances2, min_rays, valid, use)
