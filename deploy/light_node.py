@@ -11,7 +11,7 @@ publishes ``LightStatus`` at ``status_hz`` and a heartbeat. The watchdog runs
 here, at the actuator end, so it holds when the commanding process dies or
 freezes. SIGTERM and normal exit go safe before anything else; the teardown
 after that (zenoh, the output guard, leftover threads) runs on a deadline
-(``SHUTDOWN_BUDGET_S``), and what overruns it is logged and left behind.
+(``deploy.shutdown.SHUTDOWN_BUDGET_S``), and what overruns it is logged and left behind.
 
 ``python -m deploy.light_node commander ...`` is a small command source used
 by the tests and the bench to stand in for the controller process.
@@ -40,9 +40,6 @@ log = logging.getLogger("kbarena.light_node")
 
 
 MAX_COMMAND_BYTES = 4096
-# From the light going safe to the process gone: zenoh teardown, the output
-# guard's exit and the interpreter's own. A step that overruns it is left behind.
-SHUTDOWN_BUDGET_S = 2.5
 MAX_SOURCES = 64
 
 
@@ -263,7 +260,7 @@ def run_light_node(cfg: LightDriverConfig, *, stop: threading.Event | None = Non
     Parameters
     ----------
     shutdown : BoundedShutdown, optional
-        The teardown deadline (default: ``SHUTDOWN_BUDGET_S`` from the light going safe).
+        The teardown deadline (default: ``deploy.shutdown.SHUTDOWN_BUDGET_S`` from the light going safe).
 
     Returns
     -------
@@ -272,7 +269,7 @@ def run_light_node(cfg: LightDriverConfig, *, stop: threading.Event | None = Non
     """
     from light_driver import open_light
 
-    shutdown = shutdown or BoundedShutdown(SHUTDOWN_BUDGET_S)
+    shutdown = shutdown or BoundedShutdown()
     name = backend or cfg.backend
     own_session = session is None
     twin_sink = None
@@ -412,14 +409,9 @@ def _node(argv) -> int:
     p.add_argument("--config", required=True, help="arena config (TOML) with a [light_driver] section")
     a = p.parse_args(argv)
     from arena.config import load_config
-    from arena.errors import ArenaError
     from arena.light_config import light_driver_config
-    shutdown = BoundedShutdown(SHUTDOWN_BUDGET_S)
-    try:
-        return shutdown.exit(run_light_node(light_driver_config(load_config(a.config)), shutdown=shutdown))
-    except ArenaError as e:
-        print(f"kbarena: {e}", file=sys.stderr)
-        return 2
+    shutdown = BoundedShutdown()
+    return shutdown.main(lambda: run_light_node(light_driver_config(load_config(a.config)), shutdown=shutdown))
 
 
 if __name__ == "__main__":

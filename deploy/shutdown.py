@@ -21,6 +21,8 @@ import time
 
 log = logging.getLogger("kbarena.shutdown")
 
+# From the stop that matters (the light safe) to the process gone.
+SHUTDOWN_BUDGET_S = 2.5
 # What the interpreter itself may take after every step and thread is done
 # (atexit handlers, module teardown) before the fallback ends the process.
 EXIT_GRACE_S = 2.0
@@ -38,7 +40,7 @@ class BoundedShutdown:
         Monotonic seconds.
     """
 
-    def __init__(self, budget_s: float = 2.5, clock=time.monotonic):
+    def __init__(self, budget_s: float = SHUTDOWN_BUDGET_S, clock=time.monotonic):
         self.budget_s = float(budget_s)
         self.clock = clock
         self.deadline: float | None = None
@@ -110,6 +112,33 @@ class BoundedShutdown:
                         ", ".join(left))
             self.abandoned.extend(f"thread {n}" for n in left)
         return left
+
+    def main(self, fn) -> int:
+        """Run a node process's ``fn`` and end the process within the budget
+        whichever way it ends: a node that fails still holds zenoh's
+        callback threads, which the interpreter would wait for.
+
+        Parameters
+        ----------
+        fn : callable
+            The node's body, returning its exit status.
+
+        Returns
+        -------
+        int
+            ``fn``'s status; 2 after an ``ArenaError`` (printed as the CLI
+            prints it), 1 after any other error (logged); see :meth:`exit`.
+        """
+        from arena.errors import ArenaError
+        try:
+            rc = int(fn() or 0)
+        except ArenaError as e:
+            print(f"kbarena: {e}", file=sys.stderr, flush=True)
+            rc = 2
+        except Exception:
+            log.exception("node failed")
+            rc = 1
+        return self.exit(rc)
 
     def exit(self, rc: int) -> int:
         """End a node process within the budget.

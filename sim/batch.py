@@ -39,7 +39,9 @@ from .world import _SANG, _SPOS, _STEP_READ, _STEP_STRIDE, _SVEL, SCALE, Twin
 
 _F = pb.BodyFields
 _STRIDE = _STEP_STRIDE
-NOISE = ("batch", "arena")
+# Where the phototaxis sensor noise comes from (``TwinBatch(noise=...)``, the
+# vector env's ``noise_streams``).
+NOISE_STREAMS = ("batch", "episode")
 
 
 class TwinBatch:
@@ -54,7 +56,7 @@ class TwinBatch:
     seed : int
         Arena ``j`` starts as ``Twin(cfg, seed=seed + j)``; the batch model's
         own noise (the phototaxis sensor) is seeded from it too.
-    noise : {"batch", "arena"}
+    noise : {"batch", "episode"}
         Where the phototaxis sensor noise comes from: one generator for the
         whole batch (seeded from ``seed``), or each arena's own twin's, so
         that an arena draws what a single twin of its seed would and goes
@@ -67,8 +69,8 @@ class TwinBatch:
     def __init__(self, cfg: ArenaConfig, k: int, seed: int = 0, noise: str = "batch"):
         if k < 1:
             raise ValueError(f"need at least one arena, got {k}")
-        if noise not in NOISE:
-            raise ValueError(f"noise must be one of {', '.join(NOISE)}; got {noise!r}")
+        if noise not in NOISE_STREAMS:
+            raise ValueError(f"noise must be one of {', '.join(NOISE_STREAMS)}; got {noise!r}")
         self.cfg = cfg
         self.k = int(k)
         self.dt = cfg.sim.dt
@@ -81,7 +83,7 @@ class TwinBatch:
             raise ValueError(f"the {cfg.robots.model!r} robot model cannot be batched "
                              "(it needs per-robot state rows and a per-robot light and clock); "
                              "use the single env")
-        if noise == "arena" and hasattr(self.model, "streams"):
+        if noise == "episode" and hasattr(self.model, "streams"):
             self.model.streams = [None] * self.k          # filled by swap()
         self.light = BatchLight(cfg.light, cfg.table.polygon, self.k, self.n)
         self._xy = np.zeros((self.k * self.n, 2))

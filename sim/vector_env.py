@@ -29,13 +29,11 @@ from gymnasium.vector.utils import batch_space
 from arena.config import ArenaConfig
 from arena.geometry import wrap_angle
 
-from .batch import TwinBatch
+from .batch import NOISE_STREAMS, TwinBatch
 from .env import INITS, KilobotPushEnv
 from .reward import push_rewards
 
 _RESET_KEYS = ("init", "light_radius")
-# the env's names for sim.batch.TwinBatch's noise sources
-NOISE_STREAMS = {"batch": "batch", "episode": "arena"}
 
 
 class KilobotPushVectorEnv(VectorEnv):
@@ -59,9 +57,8 @@ class KilobotPushVectorEnv(VectorEnv):
         self.single_action_space = self._starter.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.noise_streams = noise_streams
         self.batch = TwinBatch(self.cfg, self.num_envs, seed=self.cfg.sim.seed if seed is None else int(seed),
-                               noise=NOISE_STREAMS[noise_streams])
+                               noise=noise_streams)
         self._t = np.zeros(self.num_envs, dtype=np.int64)
         self._ended = np.zeros(self.num_envs, dtype=bool)
         self._rng = np.random.default_rng(seed)

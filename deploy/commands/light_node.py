@@ -45,7 +45,7 @@ def run(args) -> int:
 
     from arena.config import load_config
     from arena.light_config import light_driver_config
-    from deploy.light_node import SHUTDOWN_BUDGET_S, run_light_node
+    from deploy.light_node import run_light_node
     from deploy.logs import setup_logging
     from deploy.shutdown import BoundedShutdown
 
@@ -58,5 +58,5 @@ def run(args) -> int:
     if args.port is not None:
         cfg = replace(cfg, dmx=replace(cfg.dmx, port=args.port))
     # This process is the node: once the light is safe it is gone within the budget.
-    shutdown = BoundedShutdown(SHUTDOWN_BUDGET_S)
-    return shutdown.exit(run_light_node(cfg, backend=args.backend, shutdown=shutdown))
+    shutdown = BoundedShutdown()
+    return shutdown.main(lambda: run_light_node(cfg, backend=args.backend, shutdown=shutdown))

@@ -87,22 +87,28 @@ def _setup(args):
 
 
 def _serve(name, zc, file, body) -> int:
-    from deploy.light_node import SHUTDOWN_BUDGET_S, open_session
     from deploy.shutdown import BoundedShutdown
+    from deploy.zenoh import open_session
 
-    stop = threading.Event()
-    old = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
-    session = open_session(zc, file)
-    # once the node's own teardown is done, the session's close and the exit run on a deadline
-    shutdown = BoundedShutdown(SHUTDOWN_BUDGET_S)
-    try:
-        print(f"kbarena {name} node: up", file=sys.stderr, flush=True)
-        body(session, stop)
-    finally:
-        shutdown.run("zenoh session", session.close)
-        for sig, h in old.items():
-            signal.signal(sig, h)
-    return shutdown.exit(0)
+    # Once the node's own teardown is done, the session's close and the exit
+    # run on a deadline, and so do they when the node fails.
+    shutdown = BoundedShutdown()
+
+    def serve():
+        stop = threading.Event()
+        old = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            session = open_session(zc, file)
+            try:
+                print(f"kbarena {name} node: up", file=sys.stderr, flush=True)
+                body(session, stop)
+            finally:
+                shutdown.run("zenoh session", session.close)
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+        return 0
+    return shutdown.main(serve)
 
 
 def run_camera(args) -> int:

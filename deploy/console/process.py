@@ -179,7 +179,7 @@ class ServerProcess:
                     msg = self._conn.recv()
                     if msg[0] == "want":
                         want = True
-                        width = msg[1] if len(msg) > 1 and msg[1] else self.conf.image_width
+                        width = msg[1] or self.conf.image_width
                     elif msg[0] == "control":
                         self._control(*msg[1:])
                 if want:

@@ -65,3 +65,25 @@ def test_a_process_with_nothing_left_exits_normally():
     """)
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "atexit ran" and "left behind" not in r.stderr
+
+
+def test_a_node_that_fails_still_exits_within_the_budget_with_its_error():
+    # A node whose body raises still holds zenoh's callback threads: its exit is bounded too.
+    code = textwrap.dedent("""
+        import sys, threading
+        from arena.errors import ArenaError
+        from deploy.shutdown import BoundedShutdown
+        threading.Thread(target=threading.Event().wait, name="wedged-callback", daemon=False).start()
+        def body():
+            if sys.argv[1] == "arena":
+                raise ArenaError("camera.path: no such video 'gone.avi'")
+            raise RuntimeError("declare failed")
+        sd = BoundedShutdown(0.2)
+        sd.begin()
+        sys.exit(sd.main(body))
+    """)
+    for kind, rc, said in (("arena", 2, "kbarena: camera.path: no such video 'gone.avi'"),
+                           ("other", 1, "RuntimeError: declare failed")):
+        r = subprocess.run([sys.executable, "-c", code, kind], cwd=REPO, capture_output=True, text=True, timeout=60)
+        assert r.returncode == rc, r.stderr
+        assert said in r.stderr and "left behind: wedged-callback" in r.stderr

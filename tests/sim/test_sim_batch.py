@@ -127,7 +127,7 @@ def test_phototaxis_episodes_with_their_own_noise_are_the_single_env():
 @pytest.mark.parametrize("w", [0.0, 0.25, 0.5, 1.0])
 def test_batched_rewards_are_the_single_env_rewards_bit_for_bit(w):
     from sim.reward import push_reward
-    from sim.vector_env import push_rewards
+    from sim.reward import push_rewards
     rng = np.random.default_rng(int(w * 8))
     scale = 10.0 ** rng.integers(-7, 0, (4000, 1))
     delta = rng.normal(0.0, 1.0, (4000, 3)) * scale
