@@ -23,7 +23,7 @@ from typing import Callable
 
 import numpy as np
 
-from arena.geometry import wrap_angle
+from arena.geometry import at_goal, se2_apply, wrap_angle
 from arena.messages import ArenaState, LightCommand
 from arena.shapes import outline_on_table, part_centroid, part_outline, part_radius
 
@@ -227,8 +227,8 @@ class AssemblyController:
             ps = state.part(w.part)
         except KeyError:
             return False
-        return bool(math.hypot(w.x - ps.x - ahead[0], w.y - ps.y - ahead[1]) <= factor * w.position_tolerance
-                    and abs(float(wrap_angle(w.theta - ps.theta))) <= factor * w.angle_tolerance)
+        return at_goal((ps.x + ahead[0], ps.y + ahead[1], ps.theta), (w.x, w.y, w.theta),
+                       factor * w.position_tolerance, factor * w.angle_tolerance)
 
     def _coast(self, state: ArenaState) -> tuple[float, float]:
         """Where (m, table frame) the current waypoint's part would slide on
@@ -288,10 +288,10 @@ class AssemblyController:
         """The swarm's way in (12 points, table m) for ``_way_in_clearance``."""
         cfg = self.plan.part(w.part)
         ps = state.part(w.part)
-        c, s = math.cos(ps.theta), math.sin(ps.theta)
-        cx, cy = part_centroid(cfg)
-        com = np.array([ps.x + c * cx - s * cy, ps.y + s * cx + c * cy])
-        d = np.array([w.x, w.y]) - com
+        com = se2_apply(ps.pose, part_centroid(cfg))
+        # The way the part is pushed: its pose from here to the waypoint (an
+        # L's centre of mass is not its pose's origin).
+        d = np.array([w.x - ps.x, w.y - ps.y])
         u = d / max(float(np.linalg.norm(d)), 1e-9)
         rim = outline_on_table(cfg, ps.pose) - com
         front = float((rim @ u).min())

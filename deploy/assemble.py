@@ -35,27 +35,25 @@ from .overlay import YELLOW
 from .video import OverlayVideo
 
 PLAN_DIR = Path(__file__).resolve().parent / "plans"
-# How long (s) a part slides on at its speed once its push stops, per robot
-# model (``AssemblyParams.coast_time``): measured on the twin, a square pushed
-# by phototaxis robots at 3-8 mm/s goes on by 7-15 mm in the next 5 s (with the
-# light sent to the swarm's median, the quickest stop tried); by direct robots
-# 2-6 mm.
-COAST_TIME = {"direct": 0.0, "phototaxis": 2.0}
-# Whether the light leaves a stopped push at once (``AssemblyParams.release``):
-# phototaxis robots left with the light over the part push it on; direct
-# robots stop as soon as the light moves back, and with the release the
-# first push of c-and-t took 373-494 s instead of 175-178 s (seeds 0-2).
-RELEASE = {"direct": False, "phototaxis": True}
-# Per robot model, the assembly controller's other ways of keeping a push from
-# carrying its part on into its neighbours (``AssemblyParams``: release_within,
-# release_on_arrival, stop_margin, defer_refused, press_fallback). With direct
-# robots the light leaves a part that has arrived at once: left to crawl back,
-# it drew them on and they shoved the square 3-4 cm past its place
-# (four-squares seed 0 failed at the time limit; with it, 1128 s; seed 1 of
-# c-and-t 527 s instead of 713 s). The others are not on: with direct robots
-# the release near the goal slowed c-and-t again (seed 1: 1108 s) and lost
-# l-and-l seed 1.
-MODEL_PARAMS: dict[str, dict] = {"direct": {"release_on_arrival": True}, "phototaxis": {}}
+# The assembly controller's settings per robot model (``AssemblyParams``):
+# - ``coast_time``: how long (s) a part slides on at its speed once its push
+#   stops. Measured on the twin, a square pushed by phototaxis robots at
+#   3-8 mm/s goes on by 7-15 mm in the next 5 s (with the light sent to the
+#   swarm's median, the quickest stop tried); by direct robots 2-6 mm.
+# - ``release`` (whether the light leaves a stopped push at once): phototaxis
+#   robots left with the light over the part push it on; direct robots stop
+#   as soon as the light moves back, and with the release the first push of
+#   c-and-t took 373-494 s instead of 175-178 s (seeds 0-2).
+# - ``release_on_arrival``: with direct robots the light leaves a part that
+#   has arrived at once. Left to crawl back, it drew them on and they shoved
+#   the square 3-4 cm past its place (four-squares seed 0 failed at the time
+#   limit; with it, 1128 s; seed 1 of c-and-t 527 s instead of 713 s).
+# The other ways of keeping a push from carrying its part on into its
+# neighbours (release_within, stop_margin, defer_refused, press_fallback) are
+# not on: with direct robots the release near the goal slowed c-and-t again
+# (seed 1: 1108 s) and lost l-and-l seed 1.
+MODEL_PARAMS: dict[str, dict] = {"direct": {"release": False, "release_on_arrival": True},
+                                 "phototaxis": {"coast_time": 2.0}}
 GREY = (150, 150, 150)
 
 
@@ -108,8 +106,7 @@ def assembly_controller(cfg: ArenaConfig, plan: AssemblyPlan, pusher: str = "han
                                      radius=cfg.light.radius, intensity=cfg.light.intensity)
             return RoutedPolicyController(router, mover)
     model = cfg.robots.model
-    params = AssemblyParams(coast_time=COAST_TIME.get(model, 0.0), release=RELEASE.get(model, True),
-                            **MODEL_PARAMS.get(model, {}))
+    params = AssemblyParams(**MODEL_PARAMS.get(model, {}))
     return AssemblyController(plan, (cfg.table.width, cfg.table.height), robot_radius=cfg.robots.radius,
                               light_radius=cfg.light.radius, intensity=cfg.light.intensity,
                               bound=cfg.table.polygon, learned=learned, params=params)
