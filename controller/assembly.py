@@ -49,6 +49,11 @@ class AssemblyParams:
     # still off in heading is only turned (``Goal.turn_zone``), and it is
     # done once its heading is within the aimed tolerance anywhere there.
     turn_zone_factor: float = 0.85
+    # A final turn with no face clear of the other parts counts as arrived
+    # once its part is within this fraction of the waypoint's own tolerances
+    # (``Goal.cornered_tolerance``; None: never): in a corner of the block a
+    # turn only shoves the neighbours, or walks the swarm through them.
+    cornered_factor: float | None = 0.85
     # A final-turn push is refused if it would move the part this far (m)
     # into touching another part, or its swarm would pass closer to one
     # than its own packed radius.
@@ -132,8 +137,16 @@ class AStarRouter:
             rp = RoutingParams(cell=p.routing.cell, q=p.routing.q, gain=p.routing.gain,
                                clearance=p.routing.clearance + 0.5 * max(spread, 0.0), d_min=p.routing.d_min)
             grid = Grid(self.table[0], self.table[1], self.obstacles(state), rp)
-            self.path = grid.astar(centre, goal) or [np.asarray(centre, float), np.asarray(goal, float)]
-            self.path[-1] = np.asarray(goal, float)
+            path = grid.astar(centre, goal)
+            if path is None:
+                path = [np.asarray(centre, float), np.asarray(goal, float)]
+            elif not grid.blocked[grid.index(goal)]:
+                path[-1] = np.asarray(goal, float)
+            # else the goal lies inside another part or its band (the staging
+            # point behind a part pressed against a neighbour): the path ends
+            # at the nearest free cell, and the light never leads the swarm
+            # on into that part.
+            self.path = path
             self._planned_at = float(state.stamp)
             self._key = key
         return carrot(self.path, centre, p.lead)
@@ -401,8 +414,11 @@ class AssemblyController:
                                  release_within=self.params.release_within * w.position_tolerance or None,
                                  stop_margin=self.params.stop_margin, press_fallback=self.params.press_fallback)
         a = self.params.aim_factor
+        f = self.params.cornered_factor
         ctrl = BaselineController(Goal(w.part, w.x, w.y, w.theta, a * w.position_tolerance, a * w.angle_tolerance,
-                                       turn_zone=self.params.turn_zone_factor * w.position_tolerance),
+                                       turn_zone=self.params.turn_zone_factor * w.position_tolerance,
+                                       cornered_tolerance=None if f is None else (f * w.position_tolerance,
+                                                                                  f * w.angle_tolerance)),
                                   bp, bound=self.bound, router=self.router, blocked=self._blocked,
                                   clearance=self._clearance)
         if self._last is not None and not self._release_next:

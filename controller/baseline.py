@@ -67,6 +67,13 @@ class Goal:
     # heading is within tolerance anywhere in this zone. Near other parts a
     # translating push would shove them; a turning one at the free end need not.
     turn_zone: float | None = None
+    # A final turn with no face whose push is clear of the other parts (a
+    # square set in a corner of the block, every push pressing it into a
+    # neighbour or its way in running through one) counts as arrived once
+    # the part is within these tolerances (m, rad; None: never): there the
+    # turn can only shove the neighbours, and a part inside its waypoint's
+    # own tolerance needs no more.
+    cornered_tolerance: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -199,6 +206,8 @@ class BaselineController:
     _shape: tuple | None = None
     # Stalled approaches refused for want of a clear way in, this push.
     refused: int = 0
+    # The last final-turn push found no face clear of the other parts.
+    cornered: bool = False
 
     def reset(self):
         self._enter("gather")
@@ -217,6 +226,9 @@ class BaselineController:
         g = self.goal
         pose = state.part(g.part).pose
         if pose_at_goal(pose, (g.x, g.y, g.theta), g.position_tolerance, g.angle_tolerance):
+            return True
+        if self.final_turn and self.cornered and g.cornered_tolerance is not None \
+                and pose_at_goal(pose, (g.x, g.y, g.theta), *g.cornered_tolerance):
             return True
         return bool(self.final_turn and g.turn_zone is not None
                     and pose_at_goal(pose, (g.x, g.y, g.theta), g.turn_zone, g.angle_tolerance))
@@ -292,6 +304,7 @@ class BaselineController:
             self.final_turn = True
         elif dist > 1.25 * g.turn_zone:
             self.final_turn = False
+            self.cornered = False
 
     def _push_direction(self, state: ArenaState, e_pos: np.ndarray, e_rot: float, swarm=None):
         """Direction to push and the signed lateral offset of the light.
@@ -356,6 +369,7 @@ class BaselineController:
                 clear.append((score, u, lateral))
             elif p.press_fallback and not self.blocked(state, u, corridor, packed, press=False):
                 pressing.append((score, u, lateral))
+        self.cornered = not clear
         # A part set in a corner of other parts (a square in the block) has
         # every face press into a neighbour: push one the swarm can reach
         # clear of them rather than walk it through them to the face it is

@@ -532,3 +532,70 @@ def test_with_release_on_arrival_the_light_leaves_a_part_that_has_arrived_at_onc
 
     assert step(False) <= 0.008 * 0.2 + 1e-9
     assert step(True) > 0.01
+
+
+def test_a_cornered_final_turn_counts_as_arrived_inside_the_waypoints_own_tolerance():
+    # The corner plan: part 1 right of part 0 and above part 2, every face's
+    # push pressing it into a neighbour or its way in running through one.
+    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": -0.05, "y": 0.0, "marker": 0},
+             {"id": 1, "shape": "square", "size": 0.1, "x": 0.06, "y": 0.0, "marker": 1},
+             {"id": 2, "shape": "square", "size": 0.1, "x": 0.06, "y": -0.11, "marker": 2}]
+    wps = [{"part": 0, "x": -0.05, "y": 0.0}, {"part": 2, "x": 0.06, "y": -0.11}, {"part": 1, "x": 0.06, "y": 0.0}]
+    for w in wps:
+        w.update(position_tolerance=0.015, angle_tolerance_deg=10.0)
+    plan = plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+    swarm = _swarm([-0.1, -0.25])
+
+    def at(deg):
+        return _state(0.0, [(-0.05, 0.0, 0.0), (0.06, 0.0, math.radians(deg)), (0.06, -0.11, 0.0)],
+                      swarm, swarm.mean(0))
+
+    def turn(ctrl, deg):
+        ctrl.decide(at(deg))
+        assert ctrl.waypoint.part == 1 and ctrl._router_ctrl.final_turn
+        ctrl.decide(at(deg))
+        return ctrl
+
+    # 8 degrees off: outside the aimed 6, inside 0.85 of the waypoint's 10.
+    ctrl = turn(AssemblyController(plan, (1.2, 0.9)), 8.0)
+    assert ctrl.phase == "settling" and ctrl._router_ctrl is not None and ctrl._router_ctrl.cornered
+    # 9 degrees off, beyond 0.85 of 10: it goes on turning.
+    ctrl = turn(AssemblyController(plan, (1.2, 0.9)), 9.0)
+    assert ctrl.waypoint is not None and ctrl.waypoint.part == 1
+    # Without the rule, 8 degrees goes on turning too.
+    ctrl = turn(AssemblyController(plan, (1.2, 0.9), params=AssemblyParams(cornered_factor=None)), 8.0)
+    assert ctrl.waypoint is not None and ctrl.waypoint.part == 1
+    # A final turn with a clear face is not cornered: it turns to the aimed 6 degrees.
+    pair = _placed_pair_plan()
+    plan2 = dataclasses.replace(pair, waypoints=tuple(dataclasses.replace(w, angle_tolerance=math.radians(10.0))
+                                                     for w in pair.waypoints))
+    ctrl = AssemblyController(plan2, (1.2, 0.9))
+    state = _state(0.0, [(-0.065, 0.0, 0.0), (0.055, 0.0, math.radians(8))], swarm, swarm.mean(0))
+    ctrl.decide(state)
+    ctrl.decide(state)
+    assert ctrl.waypoint is not None and ctrl.waypoint.part == 1 and not ctrl._router_ctrl.cornered
+
+
+def test_the_light_never_leads_the_swarm_into_a_part_its_staging_point_lies_in():
+    from controller.assembly import AStarRouter, clearance
+    from controller.plan import pieces_at
+
+    plan = _plan()
+    router = AStarRouter(plan, (1.2, 0.9), AssemblyParams())
+    # A staging point inside part 1 (at x = 0.2): the path ends short of it,
+    # outside the part's blocked band, and the light stays out of the part.
+    state = _state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)])
+    centre = np.array([0.45, 0.3])
+    piece = pieces_at(plan.part(1), (0.2, 0.0, 0.0))
+    band = AssemblyParams().routing.clearance
+    router(state, centre, (0.2, 0.0), 0.0)
+    end = np.asarray(router.path[-1])
+    assert clearance(end[None], piece)[0] >= band - 1e-9
+    # Led along the path from where it is, the light never enters the part.
+    pos = centre.copy()
+    for _ in range(100):
+        pos = router(state, pos, (0.2, 0.0), 0.0)
+        assert clearance(np.asarray(pos)[None], piece)[0] > 0.0
+    # A free goal is still the path's very end.
+    router(state, centre, (0.35, 0.2), 0.0)
+    assert np.allclose(router.path[-1], (0.35, 0.2))
