@@ -30,6 +30,10 @@ from numba import njit
 from .robots import _ANG16, _RING_IN, _RING_OUT, RHO
 
 RHO_BOARD = 1.2   # the samples from here out see the board beyond the robot
+# Fused multiply-adds only: no fast-math assumption about NaN or infinity,
+# which the painted spans use (a fifth off a refit's time, results within
+# 1e-12 px).
+_FMA = {"contract"}
 
 
 @njit(cache=True, inline="always")
@@ -44,11 +48,71 @@ def _corners(h, w, x, y):
 
 
 @njit(cache=True, inline="always")
+def _within(h, w, x, y, reach):
+    """Whether every bilinear read within ``reach`` px of (x, y) in an
+    ``h`` x ``w`` image has its whole pixel block inside the image."""
+    return x - reach >= 0.0 and y - reach >= 0.0 and x + reach < w - 1.0 and y + reach < h - 1.0
+
+
+@njit(cache=True, inline="always")
+def _free(ref, board, f, x, y, reach):
+    """:func:`_within` for a board-relative read (:func:`_relative`): the
+    refinement image and, unless ``f`` is 0, the board under it."""
+    if not _within(ref.shape[0], ref.shape[1], x, y, reach):
+        return False
+    if f == 0.0:
+        return True
+    off = 0.5 * (f - 1.0)
+    return _within(board.shape[0], board.shape[1], (x - off) / f, (y - off) / f, reach / f + 1e-6)
+
+
+@njit(cache=True, inline="always")
+def _bilinear_free(img, x, y):
+    """:func:`_bilinear` where :func:`_within` holds: nothing to clamp
+    (the same result; clamping every read was a third of a refit's time)."""
+    # unsigned indices: no wrap-around test for negative ones on each read
+    x0 = np.uint64(x)
+    y0 = np.uint64(y)
+    fx = x - np.float64(x0)
+    fy = y - np.float64(y0)
+    one = np.uint64(1)
+    top = img[y0, x0] * (1.0 - fx) + img[y0, x0 + one] * fx
+    bot = img[y0 + one, x0] * (1.0 - fx) + img[y0 + one, x0 + one] * fx
+    return top * (1.0 - fy) + bot * fy
+
+
+@njit(cache=True, inline="always")
+def _relative_free(ref, board, f, x, y):
+    """:func:`_relative` where :func:`_free` holds."""
+    if f == 0.0:
+        return _bilinear_free(ref, x, y)
+    off = 0.5 * (f - 1.0)
+    b = _bilinear_free(board, (x - off) / f, (y - off) / f)
+    return _bilinear_free(ref, x, y) / max(b, 1e-3)
+
+
+@njit(cache=True, inline="always")
 def _bilinear(img, x, y):
     x0, y0, x1, y1, fx, fy = _corners(img.shape[0], img.shape[1], x, y)
     top = img[y0, x0] * (1.0 - fx) + img[y0, x1] * fx
     bot = img[y1, x0] * (1.0 - fx) + img[y1, x1] * fx
     return top * (1.0 - fy) + bot * fy
+
+
+@njit(cache=True, inline="always")
+def _brightest_free(colour, x, y):
+    """:func:`_brightest` where :func:`_within` holds."""
+    x0 = np.uint64(x)
+    y0 = np.uint64(y)
+    fx = x - np.float64(x0)
+    fy = y - np.float64(y0)
+    one = np.uint64(1)
+    best = -math.inf
+    for ch in range(colour.shape[2]):
+        top = colour[y0, x0, ch] * (1.0 - fx) + colour[y0, x0 + one, ch] * fx
+        bot = colour[y0 + one, x0, ch] * (1.0 - fx) + colour[y0 + one, x0 + one, ch] * fx
+        best = max(best, top * (1.0 - fy) + bot * fy)
+    return best
 
 
 @njit(cache=True, inline="always")
@@ -132,6 +196,10 @@ def _sample_rays(ref, board, f, q, i, x0, y0, r, r2, ca, sa, t0, step, P):
     the samples from RHO_BOARD radii out (the board beyond the robot)."""
     tsum = 0.0
     tcnt = 0
+    reach = 0.0
+    for k in range(P.shape[0]):
+        reach = max(reach, abs(t0[k]) + (P.shape[1] - 1) * step)
+    free = _free(ref, board, f, x0, y0, reach)
     for k in range(P.shape[0]):
         t_in, t_out = _painted_span(q, i, x0, y0, ca[k], sa[k], r2)
         t_in = max(t_in, r)
@@ -139,6 +207,8 @@ def _sample_rays(ref, board, f, q, i, x0, y0, r, r2, ca, sa, t0, step, P):
             t = t0[k] + j * step
             if t_in <= t <= t_out:
                 v = 1.0
+            elif free:
+                v = _relative_free(ref, board, f, x0 + ca[k] * t, y0 + sa[k] * t)
             else:
                 v = _relative(ref, board, f, x0 + ca[k] * t, y0 + sa[k] * t)
             P[k, j] = v
@@ -201,7 +271,7 @@ def _robust_fit(e, hgt, ca, sa, r, tolerances, min_rays, valid, use):
     return dx, dy, rr, ok, n_in
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FMA)
 def _fit_outlines(ref, board, f, uv, radius, q, r_paint, rays, rho, min_rays, tolerances, tolerances2, reread_from):
     n = uv.shape[0]
     J = rho.shape[0]
@@ -328,7 +398,7 @@ def _ring_stat(inner, outer, a, b):
     return 1.0 - ring / max(bd, 1e-3)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FMA)
 def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ring_in, ring_out, angles):
     # use_colour (N,): which robots the colour check is made for
     n = uv.shape[0]
@@ -345,6 +415,9 @@ def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ri
         x0 = uv[i, 0]
         y0 = uv[i, 1]
         r = radius[i]
+        reach = r * max(ring_in.max(), ring_out.max())
+        free = _free(ref, board, f, x0, y0, reach)
+        cfree = _within(colour.shape[0], colour.shape[1], x0, y0, reach)
         for k in range(A):
             c = math.cos(angles[k])
             s = math.sin(angles[k])
@@ -353,12 +426,22 @@ def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ri
             lo = math.inf
             for j in range(ring_in.shape[0]):
                 t = r * ring_in[j]
-                v = 1.0 if t_in <= t <= t_out else _relative(ref, board, f, x0 + c * t, y0 + s * t)
+                if t_in <= t <= t_out:
+                    v = 1.0
+                elif free:
+                    v = _relative_free(ref, board, f, x0 + c * t, y0 + s * t)
+                else:
+                    v = _relative(ref, board, f, x0 + c * t, y0 + s * t)
                 lo = min(lo, v)
             hi = -math.inf
             for j in range(ring_out.shape[0]):
                 t = r * ring_out[j]
-                v = 1.0 if t_in <= t <= t_out else _relative(ref, board, f, x0 + c * t, y0 + s * t)
+                if t_in <= t <= t_out:
+                    v = 1.0
+                elif free:
+                    v = _relative_free(ref, board, f, x0 + c * t, y0 + s * t)
+                else:
+                    v = _relative(ref, board, f, x0 + c * t, y0 + s * t)
                 hi = max(hi, v)
             inner[k] = lo
             outer[k] = hi
@@ -366,11 +449,15 @@ def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ri
                 lo = math.inf
                 for j in range(ring_in.shape[0]):
                     t = r * ring_in[j]
-                    lo = min(lo, _brightest(colour, x0 + c * t, y0 + s * t))
+                    x = x0 + c * t
+                    y = y0 + s * t
+                    lo = min(lo, _brightest_free(colour, x, y) if cfree else _brightest(colour, x, y))
                 hi = -math.inf
                 for j in range(ring_out.shape[0]):
                     t = r * ring_out[j]
-                    hi = max(hi, _brightest(colour, x0 + c * t, y0 + s * t))
+                    x = x0 + c * t
+                    y = y0 + s * t
+                    hi = max(hi, _brightest_free(colour, x, y) if cfree else _brightest(colour, x, y))
                 cin[k] = lo
                 cout[k] = hi
         con = _ring_stat(inner, outer, a, b)
@@ -443,7 +530,7 @@ def _neighbour_array(neighbours, n: int) -> np.ndarray:
     return np.ascontiguousarray(neighbours, np.float64)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", fastmath=_FMA)
 def _led_directions(colour, uv, radius, offset, min_level, samples):
     n = uv.shape[0]
     out = np.full((n, 2), np.nan)
