@@ -410,6 +410,8 @@ def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ri
     cout = np.empty(A)
     a = np.empty(A)
     b = np.empty(A)
+    ca = np.cos(angles)
+    sa = np.sin(angles)
     r2 = r_paint * r_paint
     for i in range(n):
         x0 = uv[i, 0]
@@ -419,8 +421,8 @@ def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ri
         free = _free(ref, board, f, x0, y0, reach)
         cfree = _within(colour.shape[0], colour.shape[1], x0, y0, reach)
         for k in range(A):
-            c = math.cos(angles[k])
-            s = math.sin(angles[k])
+            c = ca[k]
+            s = sa[k]
             t_in, t_out = _painted_span(q, i, x0, y0, c, s, r2)
             t_in = max(t_in, r)
             lo = math.inf
