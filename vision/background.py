@@ -27,6 +27,12 @@ import cv2
 import numpy as np
 
 
+# The room light's trend under a robot: the light-grid board blurred by a
+# gaussian of 3 cells (OpenCV's kernel for float images: 2 * round(4 sigma) + 1 taps).
+_SMOOTH_SIGMA = 3.0
+_SMOOTH_RADIUS = int(round(4 * _SMOOTH_SIGMA))
+
+
 def halve(img: np.ndarray, times: int = 1) -> np.ndarray:
     """Downscale by 2**times; each halving averages 2 x 2 blocks exactly
     (INTER_LINEAR at exactly one half samples the block centre)."""
@@ -66,9 +72,30 @@ class BackgroundModel:
         self._derive()
         self.source = source
 
-    def _derive(self):
-        self.light_board = halve(self.board, self.light_halvings)
-        self.smooth_board = cv2.GaussianBlur(self.light_board, (0, 0), 3.0)
+    def _derive(self, rows: slice | None = None):
+        """The light-grid copies of the board, whole or (``rows``: the
+        detection rows that changed) only where those rows reach."""
+        s = 2 ** self.light_halvings
+        # Halvings of an odd height resample rather than average blocks:
+        # then every cell moves a little and the whole copy is redone.
+        if rows is None or self.light_board is None or self.det_shape[0] % s:
+            self.light_board = halve(self.board, self.light_halvings)
+            self.smooth_board = cv2.GaussianBlur(self.light_board, (0, 0), _SMOOTH_SIGMA)
+            return
+        # Each light cell is the mean of its own block of detection pixels,
+        # each smoothed cell reads the light cells within the blur's reach:
+        # only those are redone, on slices wide enough that every kept row
+        # sees what it sees in the whole image (or the same image border).
+        lh = self.light_board.shape[0]
+        r0, r1, _ = rows.indices(self.det_shape[0])
+        a, b = r0 // s, min(-(-r1 // s), lh)
+        if a >= b:
+            return
+        self.light_board[a:b] = halve(self.board[a * s:b * s], self.light_halvings)
+        reach = _SMOOTH_RADIUS
+        o0, o1 = max(a - reach, 0), min(b + reach, lh)
+        i0, i1 = max(o0 - reach, 0), min(o1 + reach, lh)
+        self.smooth_board[o0:o1] = cv2.GaussianBlur(self.light_board[i0:i1], (0, 0), _SMOOTH_SIGMA)[o0 - i0:o1 - i0]
 
     @staticmethod
     def from_images(greys: list[np.ndarray], object_mask: np.ndarray | None) -> np.ndarray:
@@ -101,11 +128,13 @@ class BackgroundModel:
         # even then, or a bright speck stays a "lamp" for good.
         ok = (off < (0.12 if gs is None else np.where(gs, 0.5, 0.12))) & (g < 245)
         if exclude is not None:
-            ok &= ~exclude.astype(bool)
-        rate = self.rate
+            ok &= exclude == 0
+        # The blend over the whole band with a rate of 0 off the bare board:
+        # dense arithmetic, no gathers and scatters.
+        rate = np.float32(self.rate)
         if gs is not None:
-            rate = np.where(gs[ok], 1.0, self.rate).astype(np.float32)
-            gs[ok] = False
-        b[ok] += rate * (est[ok] - b[ok])
-        self._derive()
+            rate = np.where(gs, np.float32(1.0), rate)
+            gs &= ~ok
+        b += np.where(ok, rate, np.float32(0.0)) * (est - b)
+        self._derive(rows)
         self.updates += 1

@@ -77,7 +77,7 @@ class TrackConfig:
 @dataclass(frozen=True)
 class PartDetectConfig:
     z: float = 0.01                      # height of the part tops carrying the markers
-    full_search_every: int = 30          # frames between whole-image ArUco searches
+    full_search_every: int = 30          # frames between whole-image ArUco searches while a marker is missing
     contour: bool = True
 
 

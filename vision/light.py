@@ -17,6 +17,7 @@ board-model errors elsewhere cannot pull it.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,18 +57,6 @@ def _circle_fit(p: np.ndarray, w: np.ndarray):
     return cx, cy, float(np.sqrt(max(r2, 0.0)))
 
 
-def _weighted_lstsq(A: np.ndarray, t: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """argmin_c sum w (A c - t)^2 through the normal equations (a few
-    columns over thousands of cells: far cheaper than an SVD); lstsq
-    where they are singular."""
-    Aw = A.T * w
-    try:
-        return np.linalg.solve(Aw @ A, Aw @ t)
-    except np.linalg.LinAlgError:
-        sw = np.sqrt(w)[:, None]
-        return np.linalg.lstsq(A * sw, t * sw[:, 0], rcond=None)[0]
-
-
 class LightDetector:
     def __init__(self, kind: str, nominal_radius: float, table_w: float, table_h: float,
                  min_excess: float = 0.05):
@@ -88,14 +77,17 @@ class LightDetector:
         d = np.hypot(xy[..., 0] - f.x, xy[..., 1] - f.y)
         return (1.0 + f.gain * profile(self.kind, d, f.radius)).astype(np.float32)
 
-    def _inside(self, xy: np.ndarray) -> np.ndarray:
-        """Cells of the grid ``xy`` on the table, a centimetre in from the walls
-        (kept for the grid last asked about: it is the same every frame)."""
+    def _grid(self, xy: np.ndarray):
+        """For the grid ``xy`` (h, w, 2): its cells on the table, a centimetre
+        in from the walls, and its points as one float64 (h * w, 2) array to
+        gather from (kept for the grid last asked about: it is the same every
+        frame)."""
         if getattr(self, "_inside_xy", None) is not xy:
             w, h = self.table
             self._inside_mask = (np.abs(xy[..., 0]) < w / 2 - 0.01) & (np.abs(xy[..., 1]) < h / 2 - 0.01)
+            self._flat_xy = np.ascontiguousarray(xy, np.float64).reshape(-1, 2)
             self._inside_xy = xy
-        return self._inside_mask
+        return self._inside_mask, self._flat_xy
 
     def detect(self, gain: np.ndarray, xy: np.ndarray, valid: np.ndarray, extra=None) -> LightObs | None:
         """``gain``: frame / board (h, w); ``xy``: table xy of those cells
@@ -104,9 +96,10 @@ class LightDetector:
         (the lamp's gain on robot tops, where robots hide the board)."""
         # Only cells above the excess can count: they are picked out first,
         # on the grid, so the cost follows the spot and not the grid.
-        ok = valid & self._inside(xy) & (gain > np.float32(1.0 + self.min_excess))
-        e = gain[ok].astype(np.float64) - 1.0
-        p = xy[ok].reshape(-1, 2).astype(np.float64)
+        inside, flat_xy = self._grid(xy)
+        ok = np.flatnonzero(valid & inside & (gain > np.float32(1.0 + self.min_excess)))
+        e = np.ravel(gain)[ok].astype(np.float64) - 1.0
+        p = flat_xy[ok]
         wx = np.ones(len(e))
         if extra is not None and len(extra[0]):
             p = np.concatenate([p, np.asarray(extra[0], float).reshape(-1, 2)])
@@ -148,46 +141,20 @@ class LightDetector:
 
     def _gaussian(self, e, p, radius: float | None = None, wx=None) -> LightFit | None:
         """Weighted least squares of ln e = c0 + c1 x + c2 y + c3 (x^2 + y^2);
-        with ``radius`` given, c3 = -2 / radius^2 is held."""
-        o = e @ p / e.sum()   # centred coordinates, for conditioning
-        q = p - o
-        r2 = q[:, 0] ** 2 + q[:, 1] ** 2
-        y = np.log(e)
-        c3 = None if radius is None else -2.0 / radius ** 2
-        A = np.empty((len(q), 3 if c3 is not None else 4))
-        A[:, 0] = 1.0
-        A[:, 1:3] = q
-        if c3 is None:
-            A[:, 3] = r2
-        t = y if c3 is None else y - c3 * r2
-        # var(ln e) ~ sigma^2 / e^2: weight by e^2.
-        wgt = e * e * (1.0 if wx is None else wx)
-        for _ in range(3):
-            c = _weighted_lstsq(A, t, wgt)
-            cc3 = c[3] if c3 is None else c3
-            if cc3 >= 0:
-                return None
-            # Drop cells that disagree strongly (a shadow or robot the mask missed).
-            res = t - A @ c
-            rms = float(np.sqrt((res * res) @ wgt / wgt.sum()))
-            # A few gross outliers (a bright patch the board model lacks, far
-            # out where the spot is faint and ln e is steep) inflate the rms
-            # until nothing is dropped: the cut also stands on the median
-            # weighted residual (4.5 medians: about 3 sigma).
-            a = np.abs(res)
-            z = a * np.sqrt(wgt / wgt.mean())
-            keep = (a < 0.05) | ((a < 3.0 * rms) & (z < 4.5 * float(np.median(z))))
-            if keep.all():
-                break
-            A, t, wgt = A[keep], t[keep], wgt[keep]
-            # Three samples per parameter: a held radius leaves three (a
-            # spot over a packed cluster shows only on a dozen robot tops).
-            if len(t) < 3 * A.shape[1]:
-                return None
+        with ``radius`` given, c3 = -2 / radius^2 is held. Up to three
+        refits, each without the cells that disagree strongly with the last
+        (a shadow or robot the mask missed): see :func:`vision.spotfit.gaussian_fit`."""
+        from .spotfit import gaussian_fit
+        wx = np.ones(len(e)) if wx is None else np.ascontiguousarray(wx, float)
+        status, c, o, n, rms = gaussian_fit(np.ascontiguousarray(p, float), np.ascontiguousarray(e, float), wx,
+                                            math.nan if radius is None else -2.0 / radius ** 2, 3)
+        if status:
+            return None
+        cc3 = c[3]
         cx, cy = -c[1] / (2 * cc3), -c[2] / (2 * cc3)
         rad = float(np.sqrt(-2.0 / cc3))
         gain = float(np.exp(c[0] - cc3 * (cx * cx + cy * cy)))
-        return LightFit(float(cx + o[0]), float(cy + o[1]), rad, gain, len(t), rms)
+        return LightFit(float(cx + o[0]), float(cy + o[1]), rad, gain, int(n), float(rms))
 
     def _level(self, e, p) -> LightFit | None:
         peak = float(np.percentile(e, 97))

@@ -14,6 +14,7 @@ from arena.models import CameraModel
 class PixelMap:
     def __init__(self, camera: CameraModel, scale: int = 1):
         self.camera = camera
+        self._centre = None   # camera centre in the table frame, metres (on first use)
         self.scale = int(scale)
         self.width, self.height = int(camera.width), int(camera.height)
 
@@ -38,6 +39,17 @@ class PixelMap:
         if len(xy) == 0:
             return np.zeros((0, 2))
         return self.camera.project(np.c_[xy, np.full(len(xy), z)])
+
+    def along_ray(self, xy, z_from: float, z_to: float) -> np.ndarray:
+        """Where the pixel rays through table points ``xy`` (N, 2) on the
+        plane at height ``z_from`` meet the plane at ``z_to``, metres: every
+        ray passes through the camera centre, so no pixel is undistorted
+        again."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        if self._centre is None:
+            self._centre = np.asarray(self.camera.center, float)
+        c = self._centre
+        return c[:2] + (xy - c[:2]) * ((z_to - c[2]) / (z_from - c[2]))
 
     def px_per_m(self, xy=(0.0, 0.0), z: float = 0.0) -> float:
         return 1.0 / self.camera.metres_per_pixel(xy, z)

@@ -1,8 +1,8 @@
 """Object parts: pose from the ArUco marker printed centred on each part.
 
 After the first frame the marker search runs only in a window around each
-part's last pose (a whole-image search every few dozen frames, or when a part
-went missing, catches anything that moved unseen). Corners are mapped to the
+part's last pose (a whole-image search every few frames while a part is
+missing catches anything that moved unseen). Corners are mapped to the
 table on the marker's plane, so the pose is metric and parallax-free; the
 marker's centre is the part's centre and its x edge the part's x axis.
 """
@@ -40,6 +40,12 @@ def _detector(threshold_window: int | None = None):
     return cv2.aruco.ArucoDetector(d, p)
 
 
+def _mean_side(c: np.ndarray) -> float:
+    """Mean side length of the quadrilateral ``c`` (4, 2)."""
+    q = c.tolist()
+    return sum(math.hypot(q[i][0] - q[i - 1][0], q[i][1] - q[i - 1][1]) for i in range(4)) / 4.0
+
+
 def threshold_window(side_px: float) -> int:
     """Adaptive threshold window (odd, 3 to 23 px) for a marker of
     ``side_px``: one and a half of its cells (a 4x4 marker with its border
@@ -51,10 +57,10 @@ class PartTracker:
     """Part poses from their markers.
 
     Every frame: a marker search in a small full-resolution window around
-    each part's last marker. Every ``full_search_every`` frames, and every
-    few frames while a part is missing, a whole-image search on a downscaled
-    grey copy finds what moved unseen; its hits are refined in full-resolution
-    windows at once. A part whose marker is hidden (a robot on it, glare)
+    each part's last marker. While a marker is missing from its window, a
+    whole-image search on a downscaled grey copy (every fifth frame, and
+    every ``full_search_every`` frames) finds what moved unseen; its hits
+    are refined in full-resolution windows at once. A part whose marker is hidden (a robot on it, glare)
     keeps its last pose and is listed in ``hidden``.
     """
 
@@ -82,10 +88,13 @@ class PartTracker:
 
     def _window(self, c: np.ndarray, shape, margin: float = 14.0):
         h, w = shape
-        centre = c.mean(axis=0)
-        rad = float(np.max(np.linalg.norm(c - centre, axis=1))) * 1.5 + margin
-        x0, y0 = int(max(0, centre[0] - rad)), int(max(0, centre[1] - rad))
-        x1, y1 = int(min(w, centre[0] + rad + 1)), int(min(h, centre[1] + rad + 1))
+        # Four corners: plain floats cost less than numpy's per-call overhead.
+        q = c.tolist()
+        cx = (q[0][0] + q[1][0] + q[2][0] + q[3][0]) / 4.0
+        cy = (q[0][1] + q[1][1] + q[2][1] + q[3][1]) / 4.0
+        rad = max(math.hypot(x - cx, y - cy) for x, y in q) * 1.5 + margin
+        x0, y0 = int(max(0, cx - rad)), int(max(0, cy - rad))
+        x1, y1 = int(min(w, cx + rad + 1)), int(min(h, cy + rad + 1))
         return (x0, y0, x1, y1) if x1 - x0 > 12 and y1 - y0 > 12 else None
 
     def _search(self, grey: np.ndarray, x0=0, y0=0, scale=1, detector=None):
@@ -108,12 +117,19 @@ class PartTracker:
             if roi.ndim == 3:
                 roi = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
             # The marker's size is known here: one threshold scale instead of
-            # three (2.5x faster; the same corners).
-            side = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
+            # three (2.5x faster; the same corners), and only outlines of
+            # about its perimeter are candidates, not every robot and LED in
+            # the window (a contour's point count: from 2.8 sides for a
+            # marker turned 45 degrees to 4 for an upright one).
+            side = _mean_side(c)
             tw = threshold_window(side)
             det = self._window_detectors.get(tw)
             if det is None:
                 det = self._window_detectors[tw] = _detector(tw)
+            size = max(roi.shape[:2])
+            p = det.getDetectorParameters()
+            p.minMarkerPerimeterRate = 2.0 * side / size
+            det.setDetectorParameters(p)
             hit = self._search(roi, x0, y0, detector=det)
             if mid in hit:
                 found[mid] = hit[mid]
@@ -129,7 +145,9 @@ class PartTracker:
             return ()
         found = self._refine(image, {m: self.corners[m] for m in self.by_marker if m in self.corners})
         missing = [m for m in self.by_marker if m not in found]
-        if k % self.full_every == 0 or (missing and k % 5 == 0):
+        # While every marker shows in its window a whole-image search could
+        # only find them again.
+        if missing and (k % self.full_every == 0 or k % 5 == 0):
             if small_grey is not None and small_scale > 1:
                 coarse = self._search(small_grey, scale=small_scale)
                 coarse = {m: c for m, c in coarse.items() if m not in found}
@@ -142,14 +160,15 @@ class PartTracker:
             part = self.by_marker[mid]
             self.corners[mid] = c
             t = self.pixmap.to_table(c, self.z)
-            self.side[part.id] = float(np.mean(np.linalg.norm(t - np.roll(t, 1, axis=0), axis=1)))
+            self.side[part.id] = _mean_side(t)
             # ArUco corner order: top-left, top-right, bottom-right, bottom-left.
-            xdir = (t[1] - t[0]) + (t[2] - t[3])
-            theta = math.atan2(xdir[1], xdir[0])
+            q = t.tolist()
+            theta = math.atan2((q[1][1] - q[0][1]) + (q[2][1] - q[3][1]), (q[1][0] - q[0][0]) + (q[2][0] - q[3][0]))
             cs, sn = math.cos(theta), math.sin(theta)
-            o = self.offsets[part.id]
-            centre = t.mean(axis=0) - np.array([cs * o[0] - sn * o[1], sn * o[0] + cs * o[1]])
-            st = PartState(part.id, part.shape, float(centre[0]), float(centre[1]), theta)
+            ox, oy = self.offsets[part.id].tolist()
+            mx = (q[0][0] + q[1][0] + q[2][0] + q[3][0]) / 4.0
+            my = (q[0][1] + q[1][1] + q[2][1] + q[3][1]) / 4.0
+            st = PartState(part.id, part.shape, mx - (cs * ox - sn * oy), my - (sn * ox + cs * oy), theta)
             self.last[part.id] = st
             states.append(st)
         seen = {s.id for s in states}

@@ -16,7 +16,6 @@ over bare-board pixels.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -64,11 +63,6 @@ def _size_after(w: int, h: int, k: int) -> tuple[int, int]:
     return w, h
 
 
-def _disc_kernel(r: float) -> np.ndarray:
-    k = 2 * int(math.ceil(r)) + 1
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-
-
 class Pipeline:
     def __init__(self, cfg: ArenaConfig, camera: CameraModel | None = None, vcfg: VisionConfig | None = None):
         self.cfg = cfg
@@ -105,6 +99,7 @@ class Pipeline:
         self._det_xy = None
         self._ref_cells = None          # (xy, coin-cell brightness over the board) of robots in the reference frames
         self._cell_ref = np.zeros(0)    # by track id: coin-cell brightness over the board, lamp off (NaN: unknown)
+        self._outlines_px = None        # (parts, {grow: camera-pixel outlines}) of the last parts masked
         self.tracker = Tracker(self.vcfg.track)
         self.parts = PartTracker(cfg.parts, self.full_map, self.vcfg.parts.z, self.vcfg.parts.full_search_every)
         self.outlines = OutlineTracker(cfg.parts, self.full_map, self.vcfg.parts.z) if self.vcfg.parts.contour else None
@@ -207,19 +202,41 @@ class Pipeline:
             return None
         pixmap, (w, h) = (self.det_map, self.det_size) if level == "det" else (self.light_map, self.light_size)
         mask = np.zeros((h, w), np.uint8)
-        cfg_parts = {p.id: p for p in self.cfg.parts}
-        for st in parts:
-            p = cfg_parts.get(st.id)
-            if p is None:
-                continue
-            outline = outline_on_table(p, (st.x, st.y, st.theta))
-            c = outline.mean(axis=0)
-            d = outline - c
-            n = np.linalg.norm(d, axis=1, keepdims=True)
-            outline = c + d * np.maximum(n + grow, 0) / np.maximum(n, 1e-9)
-            px = pixmap.camera_to_work(self.full_map.to_pixels(outline, self.vcfg.parts.z))
+        for px in self._part_outlines_px(parts, grow):
+            px = pixmap.camera_to_work(px)
             cv2.fillPoly(mask, [np.round(px * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
         return mask
+
+    # The grown outlines every frame masks: robots are searched off the parts,
+    # the light off them and their shadows.
+    _FRAME_GROWS = (-0.002, 0.008)
+
+    def _part_outlines_px(self, parts, grow: float) -> list:
+        """Camera-pixel outlines of ``parts`` grown by ``grow`` metres. The
+        outlines of one frame's parts are projected for all the frame's
+        masks at once and kept with those parts."""
+        kept = self._outlines_px
+        if kept is None or kept[0] is not parts or grow not in kept[1]:
+            grows = sorted({grow, *self._FRAME_GROWS})
+            cfg_parts = {p.id: p for p in self.cfg.parts}
+            pieces = []
+            for st in parts:
+                p = cfg_parts.get(st.id)
+                if p is None:
+                    continue
+                outline = outline_on_table(p, (st.x, st.y, st.theta))
+                c = outline.mean(axis=0)
+                d = outline - c
+                n = np.linalg.norm(d, axis=1, keepdims=True)
+                pieces += [c + d * np.maximum(n + g, 0) / np.maximum(n, 1e-9) for g in grows]
+            by_grow = {g: [] for g in grows}
+            if pieces:
+                px = self.full_map.to_pixels(np.concatenate(pieces), self.vcfg.parts.z)
+                ends = np.cumsum([len(q) for q in pieces])[:-1]
+                for i, q in enumerate(np.split(px, ends)):
+                    by_grow[grows[i % len(grows)]].append(q)
+            kept = self._outlines_px = (parts, by_grow)
+        return kept[1][grow]
 
     def _robot_mask(self, uv_ref: np.ndarray, size, scale_from_ref: float, radius: float) -> np.ndarray:
         """uint8 mask of discs (robot and its shadow) around robot centres."""
@@ -228,8 +245,8 @@ class Pipeline:
         if len(uv_ref):
             p = np.round((uv_ref + 0.5) / scale_from_ref - 0.5).astype(np.int64)
             ok = (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
-            m[p[ok, 1], p[ok, 0]] = 1
-            m = cv2.dilate(m, _disc_kernel(radius))
+            from .stamp import stamp_discs   # compiled: numba loads with the first robot
+            stamp_discs(m, p[ok], radius)
         return m
 
     # ------------------------------------------------------------------ background
@@ -429,14 +446,15 @@ class Pipeline:
         lamp sits by the camera, so that is where its profile is read."""
         if not len(xy) or not len(out.ids):
             return np.zeros((0, 2)), np.zeros(0)
-        from scipy.spatial import cKDTree
-        d, j = cKDTree(xy).query(out.xy, distance_upper_bound=0.003)
-        hit = np.isfinite(d) & out.detected
-        ids, txy, c, sxy = out.ids[hit], out.xy[hit], cell[j[hit]].astype(float), xy0[j[hit]]
+        from .nearest import nearest_within   # compiled: numba loads on the first frame with a lamp
+        j = nearest_within(xy, out.xy, 0.003)
+        hit = np.flatnonzero((j >= 0) & out.detected)
+        j = j[hit]
+        ids, txy, c, sxy = out.ids[hit], out.xy[hit], cell[j].astype(float), xy0[j]
         # Room light and vignetting change a coin cell's brightness as much as
         # the lamp does: brightness is kept relative to the board beneath it.
         raw = c
-        c = c / self._board_at(self.last_detections.uv[j[hit]])
+        c = c / self._board_at(self.last_detections.uv[j])
         # Track ids count up from 0: the lamp-off brightness lives in an array indexed by id.
         if len(ids) and ids.max() >= len(self._cell_ref):
             grow = np.full(int(ids.max()) + 1 - len(self._cell_ref) + 256, np.nan)
@@ -444,8 +462,8 @@ class Pipeline:
         ref = self._cell_ref
         new = np.isnan(ref[ids])
         if new.any() and self._ref_cells is not None and len(self._ref_cells[0]):
-            rd, rj = cKDTree(self._ref_cells[0]).query(txy[new], distance_upper_bound=0.004)
-            ok = np.isfinite(rd)
+            rj = nearest_within(self._ref_cells[0], txy[new], 0.004)
+            ok = rj >= 0
             ref[ids[new][ok]] = self._ref_cells[1][rj[ok]]
         g_now = np.ones(len(txy))
         if self.light.last is not None:
@@ -454,7 +472,7 @@ class Pipeline:
         dark = (g_now < 1.03) & (raw < 245)
         cur = ref[ids[dark]]
         est = c[dark] / g_now[dark]
-        ref[ids[dark]] = np.where(np.isnan(cur), est, cur + 0.1 * (est - np.nan_to_num(cur)))
+        ref[ids[dark]] = np.where(np.isnan(cur), est, cur + 0.1 * (est - cur))
         cref = ref[ids]
         use = np.isfinite(cref) & (raw < 245) & (cref > 0.02)
         return sxy[use], c[use] / cref[use]
@@ -474,7 +492,7 @@ class Pipeline:
         valid = (hi < 235) & (objects == 0)
         extra = None
         if out is not None:
-            xy0 = self.ref_map.to_table(self.ref_map.work_to_camera(self.last_detections.uv), 0.0)
+            xy0 = self.ref_map.along_ray(xy, self.vcfg.robots.z, 0.0)
             rxy, rg = self._robot_gains(out, xy, cell, xy0)
             # A robot is one sample against a cell's 64 pixels of bare board.
             extra = (rxy, rg, np.full(len(rg), 0.15))
