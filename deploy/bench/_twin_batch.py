@@ -61,15 +61,15 @@ def _batched(k: int, seeds, acts, robots: int) -> tuple[float, float, np.ndarray
     return wall, cpu, np.array(finals), list(envs.values())
 
 
-def solver_share(k: int, seeds, acts, robots: int) -> dict:
+def solver_share(sizes, seeds, acts, robots: int) -> dict:
     """The same episodes once more with the pymunk solver calls timed inside
     the compiled step loop (thread CPU, sim.direct_steps.DirectSteps.solver_clock):
-    single env and batch of ``k``. ``step_us`` is what one arena's physics
-    step costs in all (the env's whole step over its physics steps),
-    ``solver_us_per_step`` the part inside the solver call, ``solver_share``
-    their ratio. The solver is not shared between arenas, so the single
-    env's ``step_us`` over the batch's ``solver_us_per_step`` bounds what
-    batching can gain."""
+    single env and batch of each K in ``sizes``. ``step_us`` is what one
+    arena's physics step costs in all (the env's whole step over its
+    physics steps), ``solver_us_per_step`` the part inside the solver call,
+    ``solver_share`` their ratio. The solver is not shared between arenas,
+    so the single env's ``step_us`` over a batch's ``solver_us_per_step``
+    bounds what batching can gain (``speedup_bound``)."""
     out = {}
     env = make_twin_env(robots=robots, shape="square", model="direct")
     solver = total = 0
@@ -84,21 +84,101 @@ def solver_share(k: int, seeds, acts, robots: int) -> dict:
         solver += clock.solver_ns
         clock.solver_clock = False
     out["single"] = _share(total, solver, len(seeds) * len(acts[0]) * 10)
-    venv = make_twin_vector_env(num_envs=k, robots=robots, shape="square", model="direct")
-    clock = venv.batch._direct
-    solver = total = 0
-    for c in range(0, len(seeds) - k + 1, k):
-        venv.reset(seed=[int(x) for x in seeds[c:c + k]])
-        chunk = np.ascontiguousarray(acts[c:c + k].transpose(1, 0, 2))
-        clock.solver_clock = True
-        c0 = time.thread_time_ns()
-        for a in chunk:
-            venv.step(a)
-        total += time.thread_time_ns() - c0
-        solver += clock.solver_ns
-        clock.solver_clock = False
-    out[str(k)] = _share(total, solver, (len(seeds) // k) * k * len(acts[0]) * 10)
+    for k in sorted(set(int(k) for k in sizes)):
+        venv = make_twin_vector_env(num_envs=k, robots=robots, shape="square", model="direct")
+        clock = venv.batch._direct
+        solver = total = 0
+        for c in range(0, len(seeds) - k + 1, k):
+            venv.reset(seed=[int(x) for x in seeds[c:c + k]])
+            chunk = np.ascontiguousarray(acts[c:c + k].transpose(1, 0, 2))
+            clock.solver_clock = True
+            c0 = time.thread_time_ns()
+            for a in chunk:
+                venv.step(a)
+            total += time.thread_time_ns() - c0
+            solver += clock.solver_ns
+            clock.solver_clock = False
+        r = out[str(k)] = _share(total, solver, (len(seeds) // k) * k * len(acts[0]) * 10)
+        r["speedup_bound"] = round(out["single"]["step_us"] / max(r["solver_us_per_step"], 1e-9), 2)
     return out
+
+
+#: what solver_parts takes out of the arenas, one variant at a time
+SOLVER_PARTS = ("as_built", "one_iteration", "no_drive_joints", "no_contacts", "bodies_only", "spatial_hash")
+
+
+def solver_parts(k: int = 8, actions: int = 20, steps: int = 20, robots: int = ROBOTS, seed: int = 0,
+                 rounds: int = 3) -> dict:
+    """Where the solver's time goes: CPU microseconds of one ``cpSpaceStep``
+    of one arena (called from Python, the call's own ~0.5 us included) in
+    the push env's states, with parts of the scene taken out.
+
+    ``k`` episodes (seeds ``seed ..``) run ``actions`` random actions; each
+    variant starts from every arena's snapshot, takes its part out, steps 3
+    untimed and ``steps`` timed physics steps per arena, arena after arena;
+    each figure is the median of ``rounds`` rounds (the variants
+    interleaved). ``as_built``: the twin's space; ``one_iteration``: one
+    solver pass instead of ``sim.iterations``; ``no_drive_joints``: the
+    robots' pivot joints to their control bodies removed; ``no_contacts``:
+    every shape removed (bodies and joints only); ``bodies_only``: shapes
+    and joints removed; ``spatial_hash``: pymunk's spatial hash (cell one
+    robot diameter) instead of its bounding-box tree. ``arbiters``: mean
+    colliding shape pairs per arena in ``as_built``."""
+    import pymunk
+    from pymunk._chipmunk import lib
+
+    venv = make_twin_vector_env(num_envs=k, robots=robots, shape="square", model="direct")
+    venv.reset(seed=list(range(seed, seed + k)))
+    rng = np.random.default_rng(seed)
+    for _ in range(actions):
+        venv.step(_actions(rng, (k, 2)))
+    twins = [venv.batch.twin(j) for j in range(k)]
+    snaps = [tw.snapshot() for tw in twins]
+    cell = 2.0 * venv.cfg.robots.radius * 1000.0
+
+    def take_out(name: str, space) -> None:
+        if name == "one_iteration":
+            space.iterations = 1
+        if name in ("no_contacts", "bodies_only"):
+            space.remove(*space.shapes)
+        if name == "no_drive_joints":
+            space.remove(*[c for c in space.constraints if c.a.body_type == pymunk.Body.KINEMATIC])
+        if name == "bodies_only":
+            space.remove(*space.constraints)
+        if name == "spatial_hash":
+            space.use_spatial_hash(cell, 4 * len(space.shapes))
+
+    times = {name: [] for name in SOLVER_PARTS}
+    arbiters = 0.0
+    for _ in range(rounds):
+        for name in SOLVER_PARTS:
+            spaces = []
+            for tw, snap in zip(twins, snaps):
+                tw.restore(snap)
+                take_out(name, tw._space)
+                for _ in range(3):
+                    lib.cpSpaceStep(tw._space._space, tw.dt)
+                spaces.append(tw._space)
+            if name == "as_built":
+                arbiters = float(np.mean([_arbiters(s) for s in spaces]))
+            dt = twins[0].dt
+            c0 = time.thread_time_ns()
+            for s in spaces:
+                ptr = s._space
+                for _ in range(steps):
+                    lib.cpSpaceStep(ptr, dt)
+            times[name].append((time.thread_time_ns() - c0) / (steps * k) / 1e3)
+    out = {name: round(float(np.median(v)), 1) for name, v in times.items()}
+    out["arbiters"] = round(arbiters, 1)
+    return out
+
+
+def _arbiters(space) -> int:
+    """Colliding shape pairs in ``space`` (each counted once)."""
+    pairs = set()
+    for b in space.bodies:
+        b.each_arbiter(lambda arb: pairs.add(frozenset(map(id, arb.shapes))))
+    return len(pairs)
 
 
 def _share(total_ns: int, solver_ns: int, physics_steps: int) -> dict:
@@ -135,7 +215,7 @@ def env_throughput(sizes, steps: int, robots: int = ROBOTS, seed: int = 0, round
     per_s = {str(r): round(total / best[r][0], 1) for r in runs}
     cpu_per_s = {str(r): round(total / max(best[r][1], 1e-9), 1) for r in runs}
     return {"steps_per_s": per_s, "cpu_steps_per_s": cpu_per_s, "same_episodes": same,
-            "solver": solver_share(n_eps, seeds, acts, robots),
+            "solver": solver_share(sizes, seeds, acts, robots),
             "episodes": n_eps, "steps_per_episode": steps, "rounds": rounds}
 
 

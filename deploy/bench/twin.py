@@ -24,7 +24,10 @@ single env and of the batched env with ``--batch-sizes`` sub-environments
 checks that they came out bit for bit the same), ``batched_speedup`` their
 ratio (``cpu_*`` the same over CPU time), ``solver`` what a physics step
 of one arena costs in all and inside the pymunk solver (which batching
-cannot share), single and batched; ``fixed_cost``: one physics step of an empty arena (no
+cannot share), single and batched, and the speed-up that bounds
+(``speedup_bound``); ``solver_parts``: one solver call of one arena with
+parts of the scene taken out (what iterations, joints and contacts cost);
+``fixed_cost``: one physics step of an empty arena (no
 robots, no parts), what a step costs whatever the swarm. ``--env-only``
 measures just these. ``rtf*`` are
 simulated over wall-clock seconds; the machine may be shared, so ``cpu_rtf``
@@ -175,7 +178,7 @@ def _batch_sizes(args) -> list[int]:
 
 def _env_throughput(args) -> dict:
     """steps_per_s of the push env, single and batched, and the fixed step cost."""
-    from deploy.bench._twin_batch import ROBOTS, empty_step_us, env_throughput
+    from deploy.bench._twin_batch import ROBOTS, empty_step_us, env_throughput, solver_parts
 
     sizes = _batch_sizes(args)
     out: dict = {"fixed_cost": empty_step_us()}
@@ -197,6 +200,12 @@ def _env_throughput(args) -> dict:
     out["cpu_batched_speedup"] = {k: round(cps[k] / cps["single"], 2) for k in map(str, sizes)}
     out["same_episodes"] = r["same_episodes"]
     out["solver"] = r["solver"]
+    for k in map(str, sizes):
+        sv = r["solver"][k]
+        print(f"twin bench: batch of {k}: {sv['step_us']} us per arena step, {sv['solver_us_per_step']} in the solver "
+              f"(single env {r['solver']['single']['step_us']}: bound {sv['speedup_bound']}x)", file=sys.stderr)
+    print("twin bench: the solver's parts (one cpSpaceStep with parts of the scene taken out)", file=sys.stderr)
+    out["solver_parts"] = solver_parts()
     out["steps_per_s_note"] = (
         f"push env steps (one 1 s action = 10 physics steps each, summed over sub-environments) per second, "
         f"{ROBOTS} robots, direct model, square part, default arena, random actions; single and batched run "
@@ -204,9 +213,14 @@ def _env_throughput(args) -> dict:
         f"agree bit for bit), resets not timed, best of {r['rounds']} rounds; solver: CPU microseconds per "
         "physics step of one arena, all of it (step_us: the env's whole step over its physics steps) and inside "
         "the pymunk solver call (solver_us_per_step, thread CPU read around each call inside the compiled step "
-        "loop), timed in one more run of the same episodes, single env and the largest batch: the solver is not "
+        "loop), timed in one more run of the same episodes, single env and each batch: the solver is not "
         "shared between arenas, so the single env's step_us over the batch's solver_us_per_step bounds the "
-        "batched speed-up; fixed_cost: one physics step of an arena with no robots and no parts (fixed_step_*: "
+        "batched speed-up (speedup_bound); solver_parts: CPU us of one cpSpaceStep of one arena in the push "
+        "env's states (8 episodes after 20 actions, a Python loop, the call's ~0.5 us included) as built and "
+        "with parts of the scene taken out (one_iteration: 1 solver pass instead of 10; no_drive_joints: the "
+        "robots' pivot joints removed; no_contacts: every shape removed; bodies_only: shapes and joints "
+        "removed; spatial_hash: the spatial hash instead of the bounding-box tree), arbiters: colliding shape "
+        "pairs per arena; fixed_cost: one physics step of an arena with no robots and no parts (fixed_step_*: "
         "the twin's step; fixed_solver_*: cpSpaceStep alone called from a Python loop, the call's own cost "
         "included)")
     return out

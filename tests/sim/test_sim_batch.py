@@ -98,9 +98,17 @@ def test_throughput_bench_runs_the_same_episodes_both_ways():
     assert r["same_episodes"] is True and r["episodes"] == 3
     assert set(r["steps_per_s"]) == {"single", "1", "3"} and min(r["cpu_steps_per_s"].values()) > 0
     sv = r["solver"]
-    assert set(sv) == {"single", "3"} and 0 < sv["3"]["solver_share"] < 1 and sv["single"]["solver_us_per_step"] > 0
+    assert set(sv) == {"single", "1", "3"} and 0 < sv["3"]["solver_share"] < 1 and sv["single"]["solver_us_per_step"] > 0
+    assert sv["3"]["speedup_bound"] == round(sv["single"]["step_us"] / sv["3"]["solver_us_per_step"], 2)
     fixed = empty_step_us(steps=50)
     assert fixed["fixed_solver_cpu_us"] >= 0 and fixed["fixed_step_us"] > 0
+
+
+def test_solver_parts_takes_the_scene_apart():
+    from deploy.bench._twin_batch import SOLVER_PARTS, solver_parts
+    r = solver_parts(k=2, actions=2, steps=2, robots=6, rounds=1)
+    assert set(r) == set(SOLVER_PARTS) | {"arbiters"} and min(r[p] for p in SOLVER_PARTS) > 0
+    assert r["arbiters"] >= 1                               # the start puts robots against the part
 
 
 def test_phototaxis_episodes_with_their_own_noise_are_the_single_env():
