@@ -118,6 +118,8 @@ def _run(steps, ip, fp, handles, robots, ctrls, light, target, radius, heading, 
     target_motion, radius_only = ip[_TARGET] != 0, ip[_RADIUS_ONLY] != 0
     timed, solve, clock, ts = ip[_TIMED] != 0, handles[_STEP_AT], handles[_CLOCK_AT], handles[_TIMESPEC_AT]
     dt, inv, scale_up, ms, reach = fp[_DT], fp[_INV], fp[_SCALE], fp[_MS], fp[_REACH]
+    # arena by arena, each through all its steps: the arenas are independent,
+    # and one space's bodies, arbiters and tree stay in cache for its steps
     for j in range(k):
         for _ in range(steps):
             # the light (sim.light.TwinLight.update / BatchLight.update)
