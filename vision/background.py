@@ -71,6 +71,11 @@ class BackgroundModel:
         self.guess = None if guess is None else np.asarray(guess, bool).copy()
         self._derive()
         self.source = source
+        # The compiled blend loads now (milliseconds from its cache), not on
+        # the running loop's first update.
+        from .blend import blend_band
+        one = np.ones((1, 1), np.float32)
+        blend_band(one.copy(), one, one, np.zeros((1, 1), np.uint8), np.zeros((1, 1), bool), True, np.float32(0.0))
 
     def _derive(self, rows: slice | None = None):
         """The light-grid copies of the board, whole or (``rows``: the
@@ -118,23 +123,16 @@ class BackgroundModel:
         ``grey_det``: the detection-scale grey of those rows; ``gain_det``:
         the fitted lamp gain at each of its pixels (or a scalar); ``exclude``:
         uint8/bool, non-zero near robots and parts."""
-        g = grey_det.astype(np.float32)
-        est = g / gain_det if np.ndim(gain_det) else g / float(gain_det)
+        from .blend import blend_band   # compiled: numba loads with the first update
+        g = np.ascontiguousarray(grey_det, np.float32)
+        gain = np.ascontiguousarray(np.broadcast_to(np.float32(gain_det), g.shape) if np.ndim(gain_det) == 0
+                                    else gain_det, np.float32)
         b = self.board[rows]
-        off = np.abs(est / b - 1.0)
+        ex = np.zeros(g.shape, np.uint8) if exclude is None else np.ascontiguousarray(np.asarray(exclude) != 0).view(np.uint8)
         gs = None if self.guess is None else self.guess[rows]
         # A painted-in guess can be far off (a pattern, a speck, a glare peak
         # under a robot at start-up): it is replaced at its first clean sight
         # even then, or a bright speck stays a "lamp" for good.
-        ok = (off < (0.12 if gs is None else np.where(gs, 0.5, 0.12))) & (g < 245)
-        if exclude is not None:
-            ok &= exclude == 0
-        # The blend over the whole band with a rate of 0 off the bare board:
-        # dense arithmetic, no gathers and scatters.
-        rate = np.float32(self.rate)
-        if gs is not None:
-            rate = np.where(gs, np.float32(1.0), rate)
-            gs &= ~ok
-        b += np.where(ok, rate, np.float32(0.0)) * (est - b)
+        blend_band(b, g, gain, ex, np.zeros((1, 1), bool) if gs is None else gs, gs is not None, np.float32(self.rate))
         self._derive(rows)
         self.updates += 1

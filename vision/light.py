@@ -74,7 +74,27 @@ class LightDetector:
         f = self.last
         if f is None:
             return 1.0
-        d = np.hypot(xy[..., 0] - f.x, xy[..., 1] - f.y)
+        dx, dy = xy[..., 0] - f.x, xy[..., 1] - f.y
+        if dx.dtype == np.float32 and dx.ndim:
+            # float32 hypot goes through libm value by value; glibc's rounds
+            # the float64 root, which vector arithmetic gives as well.
+            dx, dy = dx.astype(np.float64), dy.astype(np.float64)
+            np.multiply(dx, dx, out=dx)
+            np.multiply(dy, dy, out=dy)
+            np.add(dx, dy, out=dx)
+            d = np.sqrt(dx, out=dx).astype(np.float32)
+        else:
+            d = np.hypot(dx, dy)
+        if self.kind == "gaussian" and d.ndim:
+            # profile() in place: the same arithmetic on one buffer (a board
+            # update asks for a band of the detection grid).
+            np.divide(d, max(f.radius, 1e-6), out=d)
+            np.square(d, out=d)
+            np.multiply(d, -2.0, out=d)
+            np.exp(d, out=d)
+            np.multiply(d, f.gain, out=d)
+            np.add(d, 1.0, out=d)
+            return d.astype(np.float32, copy=False)
         return (1.0 + f.gain * profile(self.kind, d, f.radius)).astype(np.float32)
 
     def _grid(self, xy: np.ndarray):

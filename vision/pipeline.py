@@ -16,6 +16,7 @@ over bare-board pixels.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -25,7 +26,7 @@ import numpy as np
 from arena.config import ArenaConfig
 from arena.messages import ArenaState, PartState
 from arena.models import CameraModel
-from arena.shapes import outline_on_table
+from arena.shapes import part_outline
 
 from .background import BackgroundModel, halve
 from .config import VisionConfig, camera_model, vision_config
@@ -97,9 +98,11 @@ class Pipeline:
         self._light_xy = self._light_xy[:lh, :lw].astype(np.float32)
         self._radius_grid = self._radius_lookup(rc.z)
         self._det_xy = None
+        self._up_maps = None            # light grid -> detection grid rows and columns (nearest)
         self._ref_cells = None          # (xy, coin-cell brightness over the board) of robots in the reference frames
         self._cell_ref = np.zeros(0)    # by track id: coin-cell brightness over the board, lamp off (NaN: unknown)
         self._outlines_px = None        # (parts, {grow: camera-pixel outlines}) of the last parts masked
+        self._grown = {}                # (part id, grows) -> grown outlines in the part frame
         self.tracker = Tracker(self.vcfg.track)
         self.parts = PartTracker(cfg.parts, self.full_map, self.vcfg.parts.z, self.vcfg.parts.full_search_every)
         self.outlines = OutlineTracker(cfg.parts, self.full_map, self.vcfg.parts.z) if self.vcfg.parts.contour else None
@@ -173,6 +176,18 @@ class Pipeline:
         m[vv[ins], uu[ins]] = 1
         return m
 
+    def _light_to_det_rows(self, mask: np.ndarray, rows: slice) -> np.ndarray:
+        """``rows`` of a light-grid mask brought up to the detection
+        resolution as cv2.resize(INTER_NEAREST) would (its row and column
+        maps, taken once from cv2 itself), without resizing the rest."""
+        if self._up_maps is None:
+            (w, h), (lw, lh) = self.det_size, self.light_size
+            up = lambda n, m: cv2.resize(np.arange(n, dtype=np.int32)[:, None], (1, m),
+                                         interpolation=cv2.INTER_NEAREST)[:, 0]
+            self._up_maps = (up(lh, h), up(lw, w))
+        ry, rx = self._up_maps
+        return np.ascontiguousarray(mask[ry[rows]][:, rx])
+
     def _det_grid_xy(self) -> np.ndarray:
         if self._det_xy is None:
             # Only the lamp's smooth gain is evaluated on it: the light grid,
@@ -217,26 +232,41 @@ class Pipeline:
         masks at once and kept with those parts."""
         kept = self._outlines_px
         if kept is None or kept[0] is not parts or grow not in kept[1]:
-            grows = sorted({grow, *self._FRAME_GROWS})
+            grows = tuple(sorted({grow, *self._FRAME_GROWS}))
             cfg_parts = {p.id: p for p in self.cfg.parts}
-            pieces = []
-            for st in parts:
-                p = cfg_parts.get(st.id)
-                if p is None:
-                    continue
-                outline = outline_on_table(p, (st.x, st.y, st.theta))
-                c = outline.mean(axis=0)
-                d = outline - c
-                n = np.linalg.norm(d, axis=1, keepdims=True)
-                pieces += [c + d * np.maximum(n + g, 0) / np.maximum(n, 1e-9) for g in grows]
+            shown = [(st, cfg_parts[st.id]) for st in parts if st.id in cfg_parts]
             by_grow = {g: [] for g in grows}
-            if pieces:
-                px = self.full_map.to_pixels(np.concatenate(pieces), self.vcfg.parts.z)
-                ends = np.cumsum([len(q) for q in pieces])[:-1]
-                for i, q in enumerate(np.split(px, ends)):
-                    by_grow[grows[i % len(grows)]].append(q)
+            if shown:
+                # Grown in the part's own frame (growing about the outline's
+                # centre commutes with the pose), then posed all at once.
+                local = [self._grown_outlines(p, grows) for _, p in shown]
+                table = []
+                for (st, _), o in zip(shown, local):
+                    cs, sn = math.cos(st.theta), math.sin(st.theta)
+                    table.append(o @ np.array([[cs, sn], [-sn, cs]]) + (st.x, st.y))
+                px = self.full_map.to_pixels(np.concatenate(table), self.vcfg.parts.z)
+                i = 0
+                for o in local:
+                    m = len(o) // len(grows)
+                    for g in grows:
+                        by_grow[g].append(px[i:i + m])
+                        i += m
             kept = self._outlines_px = (parts, by_grow)
         return kept[1][grow]
+
+    def _grown_outlines(self, part, grows) -> np.ndarray:
+        """The part's outline in its own frame grown by each of ``grows``
+        metres about its centre, stacked ((len(grows) * M, 2)); kept per part."""
+        key = (part.id, grows)
+        o = self._grown.get(key)
+        if o is None:
+            base = part_outline(part)
+            c = base.mean(axis=0)
+            d = base - c
+            n = np.linalg.norm(d, axis=1, keepdims=True)
+            o = self._grown[key] = np.concatenate([c + d * np.maximum(n + g, 0) / np.maximum(n, 1e-9)
+                                                   for g in grows])
+        return o
 
     def _robot_mask(self, uv_ref: np.ndarray, size, scale_from_ref: float, radius: float) -> np.ndarray:
         """uint8 mask of discs (robot and its shadow) around robot centres."""
@@ -423,7 +453,7 @@ class Pipeline:
             nb = 8
             band = (k // ue) % nb
             rows = slice(band * h // nb, (band + 1) * h // nb)
-            exclude = cv2.resize(objects, (w, h), interpolation=cv2.INTER_NEAREST)[rows]
+            exclude = self._light_to_det_rows(objects, rows)
             gain = self.light.gain_at(self._det_grid_xy()[rows]) if self.light is not None else 1.0
             bg.update(det[rows], gain, exclude, rows)
         t = self._tick("background", t)

@@ -51,7 +51,7 @@ def _solve(M, b, k):
 
 # Reassociation lets the sums over cells run in vector lanes (rounding of
 # the last bits only); no other fast-math flag: NaN marks a free curvature.
-@njit(cache=True, fastmath={"reassoc", "contract"})
+@njit(cache=True, fastmath={"reassoc", "contract"}, error_model="numpy")
 def gaussian_fit(p, e, wx, c3, iters):
     """Trimmed weighted least squares of ``ln e = c0 + c1 x + c2 y + c3 r2``
     in coordinates centred on the samples' e-weighted mean.
