@@ -208,6 +208,11 @@ class AssemblyController:
         self._settled_all = False
         self._blocked_at = -math.inf
         self._deferred: set[tuple[Waypoint, bool]] = set()
+        # The push home of a part in the way (``_check_blocked``), and the
+        # parts whose push home ended as it began (``_blocker`` skips them
+        # until the next waypoint is reached).
+        self._home_item: tuple[Waypoint, bool] | None = None
+        self._no_block: set[int] = set()
 
     @property
     def done(self) -> bool:
@@ -322,7 +327,7 @@ class AssemblyController:
         way = self._way_in(state, w)
         worst, worst_d = None, self.robot_radius
         for ps in state.parts:
-            if ps.id == w.part or ps.id not in self.placed:
+            if ps.id == w.part or ps.id not in self.placed or ps.id in self._no_block:
                 continue
             d = float(clearance(way, pieces_at(self.plan.part(ps.id), ps.pose)).min())
             if d < worst_d:
@@ -350,7 +355,8 @@ class AssemblyController:
             return False
         if pid is None:
             return False
-        self.queue.insert(self.k, (self.placed[pid], True))
+        self._home_item = (self.placed[pid], True)
+        self.queue.insert(self.k, self._home_item)
         self._pusher = None
         self._release_next = self._releasing()
         return True
@@ -478,8 +484,20 @@ class AssemblyController:
         return bool(c is not None and c.final_turn and c.at_goal(state))
 
     def _finish(self, state: ArenaState) -> None:
-        w, _ = self.queue[self.k]
+        item = self.queue[self.k]
+        w = item[0]
         self.records[-1].reached = float(state.stamp)
+        if item is self._home_item:
+            # A part in the way whose push home ends as it starts (near enough
+            # its place to count as arrived -- a cornered final turn -- though
+            # off its aimed tolerance) would be found in the way again at the
+            # next check, and the push it blocks restarted every
+            # ``block_check`` s without end.
+            if float(state.stamp) - self.records[-1].started < self.params.block_check:
+                self._no_block.add(w.part)
+            self._home_item = None
+        else:
+            self._no_block.clear()
         self._deferred.clear()
         # Only a part's last waypoint places it.
         if self.plan.final_waypoints()[w.part] == w:

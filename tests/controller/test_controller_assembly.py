@@ -599,3 +599,23 @@ def test_the_light_never_leads_the_swarm_into_a_part_its_staging_point_lies_in()
     # A free goal is still the path's very end.
     router(state, centre, (0.35, 0.2), 0.0)
     assert np.allclose(router.path[-1], (0.35, 0.2))
+
+
+def test_a_part_in_the_way_whose_push_home_ends_at_once_is_not_pushed_home_again_and_again():
+    # Part 0, placed, was shoved 15 mm left and 6 degrees round, part 1 pressed
+    # against it: part 0 is in part 1's way in and off its aimed place, so it
+    # is pushed home first; but its push home is a final turn with every face
+    # blocked (60 robots: no corridor clears part 1) inside 0.85 of its
+    # tolerances, which ends as it starts. Found in the way again 2 s later,
+    # it used to be pushed home every 2 s and part 1's push never went on.
+    plan = _placed_pair_plan()
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    swarm = _swarm([-0.35, 0.0], n=60)
+    ctrl.decide(_state(0.0, [(-0.065, 0.0, 0.0), (0.3, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.k == 1 and 0 in ctrl.placed
+    shoved = [(-0.08, 0.0, math.radians(6.0)), (0.023, 0.0, 0.0)]
+    for k in range(1, 60):
+        ctrl.decide(_state(0.2 * k, shoved, swarm, swarm.mean(0)))
+    homes = [r for r in ctrl.records if r.part == 0 and r.replaced]
+    assert len(homes) == 1 and homes[0].reached is not None
+    assert ctrl.waypoint.part == 1 and 0 in ctrl._no_block
