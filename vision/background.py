@@ -55,6 +55,8 @@ class BackgroundModel:
         # parts at start-up): a guess that misses the room light's curvature
         # (a glare peak, the rim of a shadow), replaced at first clean sight.
         self.guess: np.ndarray | None = None
+        self.light_guess: np.ndarray | None = None   # light grid: the painted-in share of each cell
+        self.version = 0                      # counts changes of the model (set, updates)
         self.updates = 0
 
     @property
@@ -80,12 +82,15 @@ class BackgroundModel:
     def _derive(self, rows: slice | None = None):
         """The light-grid copies of the board, whole or (``rows``: the
         detection rows that changed) only where those rows reach."""
+        self.version += 1
         s = 2 ** self.light_halvings
         # Halvings of an odd height resample rather than average blocks:
         # then every cell moves a little and the whole copy is redone.
         if rows is None or self.light_board is None or self.det_shape[0] % s:
             self.light_board = halve(self.board, self.light_halvings)
             self.smooth_board = cv2.GaussianBlur(self.light_board, (0, 0), _SMOOTH_SIGMA)
+            self.light_guess = None if self.guess is None else halve(self.guess.astype(np.float32),
+                                                                     self.light_halvings)
             return
         # Each light cell is the mean of its own block of detection pixels,
         # each smoothed cell reads the light cells within the blur's reach:
@@ -97,6 +102,8 @@ class BackgroundModel:
         if a >= b:
             return
         self.light_board[a:b] = halve(self.board[a * s:b * s], self.light_halvings)
+        if self.light_guess is not None:
+            self.light_guess[a:b] = halve(self.guess[a * s:b * s].astype(np.float32), self.light_halvings)
         reach = _SMOOTH_RADIUS
         o0, o1 = max(a - reach, 0), min(b + reach, lh)
         i0, i1 = max(o0 - reach, 0), min(o1 + reach, lh)

@@ -109,18 +109,20 @@ class LightDetector:
             self._inside_xy = xy
         return self._inside_mask, self._flat_xy
 
-    def detect(self, gain: np.ndarray, xy: np.ndarray, valid: np.ndarray, extra=None) -> LightObs | None:
+    def detect(self, gain: np.ndarray, xy: np.ndarray, valid: np.ndarray, extra=None,
+               weight: np.ndarray | None = None) -> LightObs | None:
         """``gain``: frame / board (h, w); ``xy``: table xy of those cells
         (h, w, 2); ``valid``: cells showing bare, unclipped board. ``extra``:
         optional (xy (M, 2), gain (M,), weight (M,)) samples taken elsewhere
-        (the lamp's gain on robot tops, where robots hide the board)."""
+        (the lamp's gain on robot tops, where robots hide the board);
+        ``weight``: optional (h, w) weights of the cells (1 when not given)."""
         # Only cells above the excess can count: they are picked out first,
         # on the grid, so the cost follows the spot and not the grid.
         inside, flat_xy = self._grid(xy)
         ok = np.flatnonzero(valid & inside & (gain > np.float32(1.0 + self.min_excess)))
         e = np.ravel(gain)[ok].astype(np.float64) - 1.0
         p = flat_xy[ok]
-        wx = np.ones(len(e))
+        wx = np.ones(len(e)) if weight is None else np.ravel(weight)[ok].astype(np.float64)
         if extra is not None and len(extra[0]):
             p = np.concatenate([p, np.asarray(extra[0], float).reshape(-1, 2)])
             e = np.concatenate([e, np.asarray(extra[1], float) - 1.0])
@@ -135,7 +137,7 @@ class LightDetector:
             if self.last is not None:
                 # Lost in the window: look over the whole board once.
                 self.last = None
-                return self.detect(gain, xy, valid, extra)
+                return self.detect(gain, xy, valid, extra, weight)
             return None
         e, p, wx = e[sel], p[sel], wx[sel]
         if self.kind == "gaussian":

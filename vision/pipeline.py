@@ -51,6 +51,12 @@ class PipelineStats:
     timings: dict = field(default_factory=dict)
 
 
+# A painted-in guess of the board is a few per cent off where it misses a
+# glare peak or a pattern's specks, some ten times a bare cell's noise: by
+# variance, a cell of it weighs a hundredth of a seen one in the lamp fit.
+_GUESS_WEIGHT = 0.01
+
+
 def _halvings(radius: float, target: float) -> int:
     k = 0
     while radius / 2 ** (k + 1) >= target:
@@ -103,6 +109,7 @@ class Pipeline:
         self._cell_ref = np.zeros(0)    # by track id: coin-cell brightness over the board, lamp off (NaN: unknown)
         self._outlines_px = None        # (parts, {grow: camera-pixel outlines}) of the last parts masked
         self._grown = {}                # (part id, grows) -> grown outlines in the part frame
+        self._guess_weight = (None, None)   # (board version, light-cell weights of painted-in board)
         self.tracker = Tracker(self.vcfg.track)
         self.parts = PartTracker(cfg.parts, self.full_map, self.vcfg.parts.z, self.vcfg.parts.full_search_every)
         self.outlines = OutlineTracker(cfg.parts, self.full_map, self.vcfg.parts.z) if self.vcfg.parts.contour else None
@@ -526,7 +533,14 @@ class Pipeline:
             rxy, rg = self._robot_gains(out, xy, cell, xy0)
             # A robot is one sample against a cell's 64 pixels of bare board.
             extra = (rxy, rg, np.full(len(rg), 0.15))
-        return self.light.detect(gain, self._light_xy, valid, extra)
+        # Board painted in under robots at start-up is a guess: until a band
+        # update has seen it bare, a cell of it counts for little in the fit
+        # (by the share of the cell painted in).
+        bg = self.background
+        if self._guess_weight[0] != bg.version:
+            lg = bg.light_guess
+            self._guess_weight = (bg.version, None if lg is None or not lg.any() else 1.0 - (1.0 - _GUESS_WEIGHT) * lg)
+        return self.light.detect(gain, self._light_xy, valid, extra, self._guess_weight[1])
 
     @property
     def hidden_parts(self) -> set[int]:

@@ -395,3 +395,27 @@ def test_a_few_bright_cells_far_out_on_the_flank_do_not_move_the_spot():
     obs = det.detect(gain, xy, valid)
     assert obs is not None
     assert math.hypot(obs.x - 0.02, obs.y + 0.01) < 0.003, obs
+
+
+def test_painted_in_board_missing_a_patterns_specks_does_not_pull_the_spot():
+    # Robots cover the spot's middle; where others stood at start-up the
+    # board was painted in and misses a projected pattern's bright specks:
+    # they read as lamp gain on the spot's flank unless those cells weigh little.
+    xs = np.linspace(-0.6, 0.6, 121)
+    gx, gy = np.meshgrid(xs, xs * 0.75)
+    xy = np.stack([gx, gy], -1)
+    d = np.hypot(gx, gy)
+    rng = np.random.default_rng(0)
+    guess = np.hypot(gx - 0.15, gy - 0.05) < 0.08
+    gain = (1 + 0.5 * profile("gaussian", d, 0.15) + rng.normal(0, 0.003, d.shape)
+            + np.where(guess & (rng.random(d.shape) < 0.5), 0.25, 0.0))
+    valid = d > 0.075
+    errs = {}
+    for name, weight in (("plain", None), ("weighted", np.where(guess, 0.01, 1.0))):
+        det = LightDetector("gaussian", 0.15, 1.2, 0.9)
+        for _ in range(3):
+            obs = det.detect(gain, xy, valid, None, weight)
+        errs[name] = math.hypot(obs.x, obs.y)
+        if name == "weighted":
+            assert abs(obs.radius - 0.15) < 0.003
+    assert errs["plain"] > 0.02 and errs["weighted"] < 0.001, errs

@@ -59,6 +59,7 @@ def test_a_band_update_redoes_the_light_grid_as_a_whole_one_would(shape, halving
         np.testing.assert_array_equal(band.board, whole.board)
         np.testing.assert_allclose(band.light_board, whole.light_board, rtol=0, atol=1e-4)
         np.testing.assert_allclose(band.smooth_board, whole.smooth_board, rtol=0, atol=1e-4)
+        np.testing.assert_array_equal(band.light_guess, whole.light_guess)
 
 
 def test_a_pixel_ray_carried_between_planes_meets_them_where_the_camera_model_does():
