@@ -3,7 +3,9 @@ overhead camera would see it, with the ground truth of the frame.
 
 Per frame: copy the precomputed background (board, room light, vignetting,
 clutter), draw the parts (shadow, sides, top face with its ArUco marker) by
-warping their textures through the camera's ray map, paste the robots' soft
+warping their textures through the camera's ray map -- a part that has not
+moved since the last frame is not warped again, and the background with the
+parts that stay put is kept for the next frames -- paste the robots' soft
 shadows, bodies (LED housings included) and coin cells as pre-rendered sprites
 for all robots at once, brighten what the light spot falls on, multiply in a
 projected pattern when there is one, add the LEDs' own glow, then sensor noise
@@ -80,6 +82,20 @@ def _upsample(a: np.ndarray, q: int, offset: tuple[int, int], size: tuple[int, i
     return np.ascontiguousarray(up[offset[1]:offset[1] + size[1], offset[0]:offset[0] + size[0]])
 
 
+def _overlap(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def _apply_part(img: np.ndarray, layer) -> None:
+    """Composite one part's planes (see :meth:`SyntheticCamera._part_planes`) into ``img`` in place."""
+    (x0, y0, x1, y1), shade3, keep3, lit = layer
+    roi = img[y0:y1, x0:x1]
+    if shade3 is not None:
+        cv2.multiply(roi, shade3, dst=roi, scale=1.0 / 255)
+    cv2.multiply(roi, keep3, dst=roi, scale=1.0 / 255)
+    cv2.add(roi, lit, dst=roi)
+
+
 class SyntheticCamera:
     """An overhead camera of the twin.
 
@@ -106,6 +122,10 @@ class SyntheticCamera:
         self._sides: dict[int, np.ndarray] = {}
         self._glows: dict[tuple, np.ndarray] = {}
         self._tex_ppm = 2.0 / model.metres_per_pixel(z=opts.part_height)
+        # Parts that stay put: their planes (by part index) and the background with them drawn.
+        self._part_layers: dict[int, tuple] = {}
+        self._base: tuple | None = None
+        self._base_wanted: tuple | None = None
         self._frame = 0
 
     @classmethod
@@ -123,10 +143,8 @@ class SyntheticCamera:
 
     def render(self, scene: Scene) -> tuple[np.ndarray, FrameTruth]:
         opts = self.options
-        img = self.background.image.copy()
         truth = self._truth(scene)
-        for i, part in enumerate(scene.parts):
-            self._draw_part(img, part, scene.part_poses[i], scene.part_velocity[i] if len(scene.part_velocity) else None)
+        img = self._draw_parts(scene) if len(scene.parts) else self.background.image.copy()
         n = len(scene.robot_ids)
         if n:
             sprites = self._robot_sprites(float(scene.robot_radius))
@@ -298,27 +316,85 @@ class SyntheticCamera:
 
     # -- parts ------------------------------------------------------------------------------------
 
+    def _texture_key(self, part: PartConfig) -> tuple:
+        opts = self.options
+        return (part.id, part.shape, part.width, part.height, part.thickness, part.marker, opts.marked_parts,
+                opts.marker_size)
+
     def _texture(self, part: PartConfig):
         opts = self.options
-        key = (part.id, part.shape, part.width, part.height, part.thickness, part.marker, opts.marked_parts,
-               opts.marker_size)
+        key = self._texture_key(part)
         t = self._textures.get(key)
         if t is None:
             t = self._textures[key] = part_texture(part, self._tex_ppm, opts.marked_parts, opts.marker_size,
                                                    blur_texels=opts.blur * 2.0)
         return t
 
-    def _draw_part(self, img, part: PartConfig, pose, vel):
+    def _draw_parts(self, scene: Scene) -> np.ndarray:
+        """The background with all parts drawn, in order, each as ``roi = roi * shade * keep + lit`` (uint8 planes).
+
+        A part that has not moved since the last frame reuses its planes, and
+        the parts that stay put are drawn once into a copy of the background
+        that later frames start from. The pixels come out the same as drawing
+        every part afresh in index order: a part is moved ahead of an earlier,
+        moving one only when their boxes do not overlap."""
+        n = len(scene.parts)
+        vels = scene.part_velocity if len(scene.part_velocity) else None
+        layers = []
+        for i, part in enumerate(scene.parts):
+            pose = np.asarray(scene.part_poses[i], float)
+            vel = None if vels is None else np.asarray(vels[i], float)
+            key = (self._texture_key(part), pose.tobytes(), None if vel is None else vel.tobytes())
+            hit = self._part_layers.get(i)
+            if hit is not None and hit[0] == key:
+                layers.append((key, hit[1], True))
+            else:
+                lay = self._part_planes(part, pose, vel)
+                self._part_layers[i] = (key, lay)
+                layers.append((key, lay, False))
+        for i in list(self._part_layers):
+            if i >= n:
+                del self._part_layers[i]
+        # The still parts that no earlier moving part overlaps go into the cached base.
+        still, moving_boxes = [], []
+        for i, (key, lay, same) in enumerate(layers):
+            if lay is None:
+                continue
+            if same and not any(_overlap(lay[0], b) for b in moving_boxes):
+                still.append(i)
+            elif not same:
+                moving_boxes.append(lay[0])
+        base_key = tuple((i, layers[i][0]) for i in still)
+        if still and self._base is not None and self._base[0] == base_key:
+            img = self._base[1].copy()
+            rest = [i for i in range(n) if i not in still]
+        else:
+            img = self.background.image.copy()
+            rest = list(range(n))
+            if still and self._base_wanted == base_key:
+                # Still for two frames running: worth a copy of its own.
+                for i in still:
+                    _apply_part(img, layers[i][1])
+                self._base = (base_key, img.copy())
+                rest = [i for i in rest if i not in still]
+            self._base_wanted = base_key
+        for i in rest:
+            if layers[i][1] is not None:
+                _apply_part(img, layers[i][1])
+        return img
+
+    def _part_planes(self, part: PartConfig, pose, vel):
+        """The part's box and its uint8 planes: ``(box, shade (or None), keep, lit)``,
+        the box's pixels becoming ``roi * shade / 255 * keep / 255 + lit``; None
+        when the part is off the image or its pose is not finite."""
         opts = self.options
-        pose = np.asarray(pose, float)
         if not np.all(np.isfinite(pose)):
-            return
+            return None
         hp = opts.part_height
         tex = self._texture(part)
         shift = np.array(opts.shadow_dir) * opts.shadow_length * hp if opts.shadows else np.zeros(2)
         kernel = None
         if opts.motion_blur and opts.exposure > 0 and vel is not None:
-            vel = np.asarray(vel, float)
             q = self.model.project(np.array([[pose[0], pose[1], hp],
                                              [pose[0] + vel[0] * opts.exposure, pose[1] + vel[1] * opts.exposure, hp]]))
             kernel = line_kernel(*(q[1] - q[0]))
@@ -327,10 +403,10 @@ class SyntheticCamera:
             pad += kernel.shape[0]
         box = part_bbox(self.raymap, part, pose, (0.0, hp), shift, pad)
         if box is None:
-            return
+            return None
         x0, y0, x1, y1 = box
-        roi = img[y0:y1, x0:x1]
         # All in saturating uint8 OpenCV calls: a part covers 10^5 pixels at 2048 px.
+        shade3 = None
         if opts.shadows and opts.shadow_strength > 0:
             # The shadow is soft: sampled, blurred and smeared at a quarter of the resolution.
             q = 4
@@ -342,7 +418,7 @@ class SyntheticCamera:
             if kernel is not None:
                 sm = cv2.filter2D(sm, -1, kernel, borderType=cv2.BORDER_CONSTANT)
             shade = cv2.subtract(255, cv2.multiply(sm, opts.shadow_strength))
-            cv2.multiply(roi, cv2.merge([shade, shade, shade]), dst=roi, scale=1.0 / 255)
+            shade3 = cv2.merge([shade, shade, shade])
         side = sample_texture(self.raymap, tex, pose, 0.0, box, alpha_only=True)
         top = sample_texture(self.raymap, tex, pose, hp, box)
         if kernel is not None:
@@ -357,8 +433,7 @@ class SyntheticCamera:
                            scale=1.0 / 255)
         lit = cv2.add(lit, col_top)
         lit = cv2.multiply(lit, self._gain3()[y0:y1, x0:x1], scale=2.0 / 255)
-        cv2.multiply(roi, cv2.merge([bg_w, bg_w, bg_w]), dst=roi, scale=1.0 / 255)
-        cv2.add(roi, lit, dst=roi)
+        return box, shade3, cv2.merge([bg_w, bg_w, bg_w]), lit
 
     def _side_colour(self, part: PartConfig, h: int, w: int) -> np.ndarray:
         """A constant image of the part's side colour (uint8 multiplies by a

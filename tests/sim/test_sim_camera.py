@@ -310,3 +310,26 @@ def test_render_section_errors_name_the_key(render, key):
     with pytest.raises(ConfigError) as e:
         RenderOptions.from_config(cfg)
     assert e.value.key == key and "arena.toml" in str(e.value)
+
+
+def test_parts_that_stay_put_are_reused_and_frames_match_a_fresh_render():
+    """Still parts are drawn once and reused; every frame equals a camera's first render of
+    that scene, also when a moving part touches a still one drawn after it, or a part leaves."""
+    opts = RenderOptions(noise_sigma=0.0)
+    a, b, c = square(0, marker=1, side=0.12), square(1, marker=2, side=0.1), square(2, marker=None, side=0.08)
+    still_b, still_c = (0.0, 0.0, 0.4), (0.4, -0.3, 0.0)
+    frames = [((a, b, c), [(-0.4, 0.2, 0.0), still_b, still_c], [(0.0, 0.0, 0.0)] * 3)] * 3
+    for k in range(4):  # part 0 pushed against part 1 (drawn after it), then still there
+        x = -0.25 + 0.07 * min(k, 2)
+        v = (0.05, 0.0, 0.1) if k < 3 else (0.0, 0.0, 0.0)
+        frames.append(((a, b, c), [(x, 0.05, 0.1 * k), still_b, still_c], [v, (0, 0, 0), (0, 0, 0)]))
+    frames += [frames[-1]] * 2 + [((a, c), [(-0.11, 0.05, 0.2), still_c], [(0.0, 0.0, 0.0)] * 2)] * 3
+    cam = SyntheticCamera(model(dist=(-0.05, 0.01, 0, 0, 0)), opts, seed=3)
+    used_base = False
+    for parts, poses, vel in frames:
+        sc = scene(parts=parts, poses=poses, part_velocity=vel, light=(-0.1, 0.0), intensity=1.0)
+        got = cam.render(sc)[0]
+        used_base |= cam._base is not None and len(cam._base[0]) > 0
+        want = SyntheticCamera(model(dist=(-0.05, 0.01, 0, 0, 0)), opts, seed=3).render(sc)[0]
+        assert np.array_equal(got, want)
+    assert used_base
