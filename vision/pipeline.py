@@ -282,7 +282,7 @@ class Pipeline:
         if len(uv_ref):
             p = np.round((uv_ref + 0.5) / scale_from_ref - 0.5).astype(np.int64)
             ok = (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
-            from .stamp import stamp_discs   # compiled: numba loads with the first robot
+            from .masks import stamp_discs   # compiled: numba loads with the first robot
             stamp_discs(m, p[ok], radius)
         return m
 
@@ -519,14 +519,17 @@ class Pipeline:
         lw, lh = self.light_size
         grey_l = halve(det, self.light_h) if self.light_h else det
         gain = cv2.divide(grey_l, self.background.light_board, dtype=cv2.CV_32F)
+        # Bare, unclipped board only: no robot, part or shadow in the cell,
+        # and no clipped pixel in its window (the cell's pixels and the next
+        # row and column). The window is read only at cells the fit can use.
+        from .masks import cells_below   # compiled: numba loads with the first frame
+        cand = np.flatnonzero((objects == 0) & (gain > np.float32(1.0 + self.light.min_excess)))
         if s > 1:
-            k = cv2.getStructuringElement(cv2.MORPH_RECT, (s + 1, s + 1))
-            o = s // 2
-            hi = cv2.dilate(det, k)[o::s, o::s][:lh, :lw]
+            clear = cells_below(det, cand, lw, s, 235)
         else:
-            hi = det
-        # Bare, unclipped board only: no robot, part or shadow in the cell.
-        valid = (hi < 235) & (objects == 0)
+            clear = np.ravel(det)[cand] < 235
+        valid = np.zeros((lh, lw), bool)
+        valid.reshape(-1)[cand[clear]] = True
         extra = None
         if out is not None:
             xy0 = self.ref_map.along_ray(xy, self.vcfg.robots.z, 0.0)

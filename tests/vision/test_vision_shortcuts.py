@@ -11,7 +11,7 @@ from vision.background import BackgroundModel
 from vision.light import LightDetector, profile
 from vision.mapping import PixelMap
 from vision.nearest import nearest_within
-from vision.stamp import disc_kernel, stamp_discs
+from vision.masks import cells_below, disc_kernel, stamp_discs
 
 
 def test_nearest_within_agrees_with_a_kd_tree():
@@ -89,3 +89,16 @@ def test_the_spot_fit_drops_a_shadow_and_holds_a_given_radius():
     # Gain rising away from the middle (a bowl, not a spot) is no fit.
     bowl = 0.1 + 2.0 * ((p[:, 0] - c[0]) ** 2 + (p[:, 1] - c[1]) ** 2)
     assert det._gaussian(bowl, p) is None
+
+
+@pytest.mark.parametrize("shape,s", [((64, 96), 2), ((67, 101), 2), ((128, 64), 4), ((130, 70), 8)])
+def test_clipped_pixels_are_read_at_the_asked_cells_as_the_dilation_reads_them(shape, s):
+    rng = np.random.default_rng(4)
+    img = rng.integers(150, 234, shape).astype(np.uint8)
+    img[rng.random(shape) < 0.01] = 250
+    img[-1, -1] = img[0, 0] = 240
+    gh, gw = shape[0] // s, shape[1] // s
+    want = (cv2.dilate(img, cv2.getStructuringElement(cv2.MORPH_RECT, (s + 1, s + 1)))
+            [s // 2::s, s // 2::s][:gh, :gw] < 235).ravel()
+    cells = rng.permutation(gh * gw)[: gh * gw // 2]
+    np.testing.assert_array_equal(cells_below(img, cells, gw, s, 235), want[cells])
