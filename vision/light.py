@@ -74,6 +74,18 @@ class LightDetector:
         f = self.last
         if f is None:
             return 1.0
+        # A gaussian fit holds plain floats, so numpy keeps a float32 grid in
+        # float32 all the way: the shortcuts below take the same steps.
+        plain = self.kind == "gaussian" and all(type(v) is float for v in (f.x, f.y, f.radius, f.gain))
+        if plain and xy.dtype == np.float32 and xy.ndim == 3:
+            # A band of the detection grid: the exponent compiled, the rest
+            # numpy's float32 exp and arithmetic in place.
+            from .spotfit import gaussian_exponent
+            p = gaussian_exponent(np.ascontiguousarray(xy), f.x, f.y, max(f.radius, 1e-6))
+            np.exp(p, out=p)
+            np.multiply(p, f.gain, out=p)
+            np.add(p, 1.0, out=p)
+            return p
         dx, dy = xy[..., 0] - f.x, xy[..., 1] - f.y
         if dx.dtype == np.float32 and dx.ndim:
             # float32 hypot goes through libm value by value; glibc's rounds
@@ -85,7 +97,7 @@ class LightDetector:
             d = np.sqrt(dx, out=dx).astype(np.float32)
         else:
             d = np.hypot(dx, dy)
-        if self.kind == "gaussian" and d.ndim:
+        if plain and d.ndim:
             # profile() in place: the same arithmetic on one buffer (a board
             # update asks for a band of the detection grid).
             np.divide(d, max(f.radius, 1e-6), out=d)

@@ -6,6 +6,10 @@ dropped. As numpy array operations each refit is a dozen passes over the
 cells and as many temporaries; compiled, it is one pass for the normal
 equations and one for the residuals.
 
+Also the spot's exponent ``-2 (d / r)^2`` over a float32 grid of table
+points, in numpy's float32 steps (the distance rounded from its float64
+root, as glibc's hypotf gives it), in one pass instead of eight.
+
 Compiles on first use (a few seconds of CPU) and caches the machine code
 next to this file; :mod:`vision.light` imports it on its first gaussian fit.
 """
@@ -179,3 +183,19 @@ def gaussian_fit(p, e, wx, c3, iters):
         if nk < 3 * k:
             return 2, c, o, nk, rms
     return 0, c, o, nk, rms
+
+
+@njit(cache=True, error_model="numpy")
+def gaussian_exponent(xy, fx, fy, r):
+    """``-2 (d / r)^2`` in float32 for table points ``xy`` (H, W, 2) float32,
+    d their distance from (fx, fy), metres; ``r`` the 1/e^2 radius."""
+    h, w = xy.shape[0], xy.shape[1]
+    out = np.empty((h, w), np.float32)
+    cx, cy, rr, m2 = np.float32(fx), np.float32(fy), np.float32(r), np.float32(-2.0)
+    for i in range(h):
+        for j in range(w):
+            dx = np.float64(xy[i, j, 0] - cx)
+            dy = np.float64(xy[i, j, 1] - cy)
+            q = np.float32(math.sqrt(dx * dx + dy * dy)) / rr
+            out[i, j] = (q * q) * m2
+    return out
