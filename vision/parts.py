@@ -86,18 +86,17 @@ class PartTracker:
         self.hidden.clear()
         self.frames = 0
 
-    def _window(self, c: np.ndarray, shape, margin: float = 12.0):
+    def _window(self, c: np.ndarray, shape, margin: float = 14.0):
         """The search window around last corners ``c`` (4, 2): the marker's
-        circumcircle grown by 30 % and ``margin`` pixels, a few centimetres
-        of travel between frames for a part that robots push at a few
-        centimetres a second. Returns (x0, y0, x1, y1) or None when clipped
-        to a sliver."""
+        circumcircle grown by half and ``margin`` pixels (a window only 30 %
+        wider loses a 45 px marker of a 10 cm part on its first refinement).
+        Returns (x0, y0, x1, y1) or None when clipped to a sliver."""
         h, w = shape
         # Four corners: plain floats cost less than numpy's per-call overhead.
         q = c.tolist()
         cx = (q[0][0] + q[1][0] + q[2][0] + q[3][0]) / 4.0
         cy = (q[0][1] + q[1][1] + q[2][1] + q[3][1]) / 4.0
-        rad = max(math.hypot(x - cx, y - cy) for x, y in q) * 1.3 + margin
+        rad = max(math.hypot(x - cx, y - cy) for x, y in q) * 1.5 + margin
         x0, y0 = int(max(0, cx - rad)), int(max(0, cy - rad))
         x1, y1 = int(min(w, cx + rad + 1)), int(min(h, cy + rad + 1))
         return (x0, y0, x1, y1) if x1 - x0 > 12 and y1 - y0 > 12 else None
