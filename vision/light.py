@@ -74,6 +74,18 @@ class LightDetector:
         f = self.last
         if f is None:
             return 1.0
+        # A gaussian fit holds plain floats, so numpy keeps a float32 grid in
+        # float32 all the way: the shortcuts below take the same steps.
+        plain = self.kind == "gaussian" and all(type(v) is float for v in (f.x, f.y, f.radius, f.gain))
+        if plain and xy.dtype == np.float32 and xy.ndim == 3:
+            # A band of the detection grid: the exponent compiled, the rest
+            # numpy's float32 exp and arithmetic in place.
+            from .spotfit import gaussian_exponent
+            p = gaussian_exponent(np.ascontiguousarray(xy), f.x, f.y, max(f.radius, 1e-6))
+            np.exp(p, out=p)
+            np.multiply(p, f.gain, out=p)
+            np.add(p, 1.0, out=p)
+            return p
         dx, dy = xy[..., 0] - f.x, xy[..., 1] - f.y
         if dx.dtype == np.float32 and dx.ndim:
             # float32 hypot goes through libm value by value; glibc's rounds
@@ -85,7 +97,7 @@ class LightDetector:
             d = np.sqrt(dx, out=dx).astype(np.float32)
         else:
             d = np.hypot(dx, dy)
-        if self.kind == "gaussian" and d.ndim:
+        if plain and d.ndim:
             # profile() in place: the same arithmetic on one buffer (a board
             # update asks for a band of the detection grid).
             np.divide(d, max(f.radius, 1e-6), out=d)
@@ -109,18 +121,20 @@ class LightDetector:
             self._inside_xy = xy
         return self._inside_mask, self._flat_xy
 
-    def detect(self, gain: np.ndarray, xy: np.ndarray, valid: np.ndarray, extra=None) -> LightObs | None:
+    def detect(self, gain: np.ndarray, xy: np.ndarray, valid: np.ndarray, extra=None,
+               weight: np.ndarray | None = None) -> LightObs | None:
         """``gain``: frame / board (h, w); ``xy``: table xy of those cells
         (h, w, 2); ``valid``: cells showing bare, unclipped board. ``extra``:
         optional (xy (M, 2), gain (M,), weight (M,)) samples taken elsewhere
-        (the lamp's gain on robot tops, where robots hide the board)."""
+        (the lamp's gain on robot tops, where robots hide the board);
+        ``weight``: optional (h, w) weights of the cells (1 when not given)."""
         # Only cells above the excess can count: they are picked out first,
         # on the grid, so the cost follows the spot and not the grid.
         inside, flat_xy = self._grid(xy)
         ok = np.flatnonzero(valid & inside & (gain > np.float32(1.0 + self.min_excess)))
         e = np.ravel(gain)[ok].astype(np.float64) - 1.0
         p = flat_xy[ok]
-        wx = np.ones(len(e))
+        wx = np.ones(len(e)) if weight is None else np.ravel(weight)[ok].astype(np.float64)
         if extra is not None and len(extra[0]):
             p = np.concatenate([p, np.asarray(extra[0], float).reshape(-1, 2)])
             e = np.concatenate([e, np.asarray(extra[1], float) - 1.0])
@@ -135,7 +149,7 @@ class LightDetector:
             if self.last is not None:
                 # Lost in the window: look over the whole board once.
                 self.last = None
-                return self.detect(gain, xy, valid, extra)
+                return self.detect(gain, xy, valid, extra, weight)
             return None
         e, p, wx = e[sel], p[sel], wx[sel]
         if self.kind == "gaussian":

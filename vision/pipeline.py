@@ -51,6 +51,12 @@ class PipelineStats:
     timings: dict = field(default_factory=dict)
 
 
+# A painted-in guess of the board is a few per cent off where it misses a
+# glare peak or a pattern's specks, some ten times a bare cell's noise: by
+# variance, a cell of it weighs a hundredth of a seen one in the lamp fit.
+_GUESS_WEIGHT = 0.01
+
+
 def _halvings(radius: float, target: float) -> int:
     k = 0
     while radius / 2 ** (k + 1) >= target:
@@ -103,6 +109,7 @@ class Pipeline:
         self._cell_ref = np.zeros(0)    # by track id: coin-cell brightness over the board, lamp off (NaN: unknown)
         self._outlines_px = None        # (parts, {grow: camera-pixel outlines}) of the last parts masked
         self._grown = {}                # (part id, grows) -> grown outlines in the part frame
+        self._guess_weight = (None, None)   # (board version, light-cell weights of painted-in board)
         self.tracker = Tracker(self.vcfg.track)
         self.parts = PartTracker(cfg.parts, self.full_map, self.vcfg.parts.z, self.vcfg.parts.full_search_every)
         self.outlines = OutlineTracker(cfg.parts, self.full_map, self.vcfg.parts.z) if self.vcfg.parts.contour else None
@@ -275,7 +282,7 @@ class Pipeline:
         if len(uv_ref):
             p = np.round((uv_ref + 0.5) / scale_from_ref - 0.5).astype(np.int64)
             ok = (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)
-            from .stamp import stamp_discs   # compiled: numba loads with the first robot
+            from .masks import stamp_discs   # compiled: numba loads with the first robot
             stamp_discs(m, p[ok], radius)
         return m
 
@@ -512,21 +519,31 @@ class Pipeline:
         lw, lh = self.light_size
         grey_l = halve(det, self.light_h) if self.light_h else det
         gain = cv2.divide(grey_l, self.background.light_board, dtype=cv2.CV_32F)
+        # Bare, unclipped board only: no robot, part or shadow in the cell,
+        # and no clipped pixel in its window (the cell's pixels and the next
+        # row and column). The window is read only at cells the fit can use.
+        from .masks import cells_below   # compiled: numba loads with the first frame
+        cand = np.flatnonzero((objects == 0) & (gain > np.float32(1.0 + self.light.min_excess)))
         if s > 1:
-            k = cv2.getStructuringElement(cv2.MORPH_RECT, (s + 1, s + 1))
-            o = s // 2
-            hi = cv2.dilate(det, k)[o::s, o::s][:lh, :lw]
+            clear = cells_below(det, cand, lw, s, 235)
         else:
-            hi = det
-        # Bare, unclipped board only: no robot, part or shadow in the cell.
-        valid = (hi < 235) & (objects == 0)
+            clear = np.ravel(det)[cand] < 235
+        valid = np.zeros((lh, lw), bool)
+        valid.reshape(-1)[cand[clear]] = True
         extra = None
         if out is not None:
             xy0 = self.ref_map.along_ray(xy, self.vcfg.robots.z, 0.0)
             rxy, rg = self._robot_gains(out, xy, cell, xy0)
             # A robot is one sample against a cell's 64 pixels of bare board.
             extra = (rxy, rg, np.full(len(rg), 0.15))
-        return self.light.detect(gain, self._light_xy, valid, extra)
+        # Board painted in under robots at start-up is a guess: until a band
+        # update has seen it bare, a cell of it counts for little in the fit
+        # (by the share of the cell painted in).
+        bg = self.background
+        if self._guess_weight[0] != bg.version:
+            lg = bg.light_guess
+            self._guess_weight = (bg.version, None if lg is None or not lg.any() else 1.0 - (1.0 - _GUESS_WEIGHT) * lg)
+        return self.light.detect(gain, self._light_xy, valid, extra, self._guess_weight[1])
 
     @property
     def hidden_parts(self) -> set[int]:
