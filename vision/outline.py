@@ -95,15 +95,24 @@ class OutlineTracker:
 
     def _inside(self, part, pose, win, grow: float):
         """uint8 mask of the window inside the outline, grown by ``grow``
-        metres (negative: shrunk), by dilation so concave corners stay right."""
+        metres (negative: shrunk) as a dilation by a disc would grow it, so
+        concave corners stay right: the pixels within that distance of the
+        outline's inside (or further than it inside). A Euclidean distance
+        transform (OpenCV's 5 x 5 mask: within 2 % of the true distance) costs
+        the same whatever the distance, where dilating by a disc 2 cm across
+        took 8 ms a part on a 1080p frame."""
         x0, y0, x1, y1 = win
         px = self.map.to_pixels(outline_on_table(part, pose), self.z) - (x0, y0)
         m = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.fillPoly(m, [np.round(px * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
         r = int(round(abs(grow) * self.map.px_per_m(tuple(pose[:2]), self.z)))
         if r:
-            k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-            m = cv2.dilate(m, k) if grow > 0 else cv2.erode(m, k)
+            if grow > 0:
+                d = cv2.distanceTransform(1 - m, cv2.DIST_L2, 5)
+                m = (d <= r).astype(np.uint8)
+            else:
+                d = cv2.distanceTransform(m, cv2.DIST_L2, 5)
+                m = (d > r).astype(np.uint8)
         return m
 
     def detect(self, image: np.ndarray, seeds: dict | None = None, only=None) -> tuple[PartState, ...]:
@@ -125,16 +134,21 @@ class OutlineTracker:
                 continue
             x0, y0, x1, y1 = win
             roi = image[y0:y1, x0:x1].astype(np.float32)
-            s = roi.sum(2) + 1e-3
-            chroma = roi / s[..., None]
-            core = self._inside(part, pose, win, -0.006).astype(bool)
+            chans = cv2.split(roi)
+            s = chans[0] + chans[1] + chans[2] + np.float32(1e-3)
             if part.id not in self.colour:
+                core = self._inside(part, pose, win, -0.006).astype(bool)
                 if core.sum() < 20:
                     continue
-                self.colour[part.id] = np.median(chroma[core], axis=0)
+                self.colour[part.id] = np.median(roi[core] / s[core][:, None], axis=0)
             c0 = self.colour[part.id]
             tol = max(0.35 * float(np.linalg.norm(c0 - 1.0 / 3.0)), 0.02)
-            hue = np.linalg.norm(chroma - c0, axis=2) < tol
+            # |chroma - c0| < tol, with chroma = roi / s, as |roi - c0 s| < tol s:
+            # no per-pixel division or square root.
+            d2 = (chans[0] - np.float32(c0[0]) * s) ** 2
+            d2 += (chans[1] - np.float32(c0[1]) * s) ** 2
+            d2 += (chans[2] - np.float32(c0[2]) * s) ** 2
+            hue = d2 < (np.float32(tol) * s) ** 2
             # The top face against its brightest neighbourhood: the side walls
             # (same colour, about half as bright) fall below, while the lamp,
             # vignetting and room light change little over a centimetre.
