@@ -38,7 +38,7 @@ class PixelMap:
         xy = np.asarray(xy, float).reshape(-1, 2)
         if len(xy) == 0:
             return np.zeros((0, 2))
-        return self.camera.project(np.c_[xy, np.full(len(xy), z)])
+        return self.camera.project(np.concatenate([xy, np.full((len(xy), 1), float(z))], axis=1))
 
     def along_ray(self, xy, z_from: float, z_to: float) -> np.ndarray:
         """Where the pixel rays through table points ``xy`` (N, 2) on the

@@ -49,7 +49,7 @@ def fit_outline(part: PartConfig, pose, pts: np.ndarray, iters: int = 10, trim: 
         d2 = ((pts[:, None, :] - q) ** 2).sum(2)
         j = d2.argmin(1)
         qj = q[np.arange(len(pts)), j]
-        nrm = np.c_[ab[j, 1], -ab[j, 0]] / np.sqrt(L2[j])[:, None]
+        nrm = np.stack([ab[j, 1], -ab[j, 0]], axis=1) / np.sqrt(L2[j])[:, None]
         r = ((pts - qj) * nrm).sum(1)
         if it >= 1:
             inl = np.abs(r) < max(trim, 2.5 * np.median(np.abs(r)))
@@ -57,7 +57,7 @@ def fit_outline(part: PartConfig, pose, pts: np.ndarray, iters: int = 10, trim: 
             return pose, 0.0, math.inf
         c = pose[:2]
         # Model point q moves by (dx - dth (qy - cy), dy + dth (qx - cx)); residual r = n . (p - q).
-        J = np.c_[nrm[:, 0], nrm[:, 1], -nrm[:, 0] * (qj[:, 1] - c[1]) + nrm[:, 1] * (qj[:, 0] - c[0])]
+        J = np.stack([nrm[:, 0], nrm[:, 1], -nrm[:, 0] * (qj[:, 1] - c[1]) + nrm[:, 1] * (qj[:, 0] - c[0])], axis=1)
         Ji, ri = J[inl], r[inl]
         step, *_ = np.linalg.lstsq(Ji, ri, rcond=None)
         pose += step
