@@ -355,15 +355,17 @@ class SyntheticCamera:
         for i in list(self._part_layers):
             if i >= n:
                 del self._part_layers[i]
-        # The still parts that no earlier moving part overlaps go into the cached base.
-        still, moving_boxes = [], []
+        # The still parts that no earlier part drawn afresh overlaps go into
+        # the cached base (a still part drawn afresh, after a moving one it
+        # overlaps, must stay under the still parts after it too).
+        still, fresh_boxes = [], []
         for i, (key, lay, same) in enumerate(layers):
             if lay is None:
                 continue
-            if same and not any(_overlap(lay[0], b) for b in moving_boxes):
+            if same and not any(_overlap(lay[0], b) for b in fresh_boxes):
                 still.append(i)
-            elif not same:
-                moving_boxes.append(lay[0])
+            else:
+                fresh_boxes.append(lay[0])
         base_key = tuple((i, layers[i][0]) for i in still)
         if still and self._base is not None and self._base[0] == base_key:
             img = self._base[1].copy()

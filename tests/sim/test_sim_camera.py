@@ -333,3 +333,19 @@ def test_parts_that_stay_put_are_reused_and_frames_match_a_fresh_render():
         want = SyntheticCamera(model(dist=(-0.05, 0.01, 0, 0, 0)), opts, seed=3).render(sc)[0]
         assert np.array_equal(got, want)
     assert used_base
+
+
+def test_a_still_part_drawn_after_a_redrawn_one_keeps_its_place_in_the_order():
+    """Part 0 moves; part 1, still, overlaps it and so is drawn afresh after it;
+    part 2, still and overlapping only part 1, must still be drawn after part 1."""
+    opts = RenderOptions(noise_sigma=0.0)
+    a, b, c = square(0, marker=1, side=0.1), square(1, marker=2, side=0.1), square(2, marker=None, side=0.1)
+    still_b, still_c = (0.0, 0.0, 0.0), (0.07, 0.03, 0.3)
+    cam = SyntheticCamera(model(), opts, seed=3)
+    for k in range(5):
+        poses = [(-0.1 + 0.005 * k, -0.02, 0.0), still_b, still_c]
+        vel = [(0.05, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
+        sc = scene(parts=(a, b, c), poses=poses, part_velocity=vel, light=(0.0, 0.0), intensity=1.0)
+        got = cam.render(sc)[0]
+        want = SyntheticCamera(model(), opts, seed=3).render(sc)[0]
+        assert np.array_equal(got, want), k
