@@ -92,6 +92,18 @@ def _relative_free(ref, board, f, x, y):
 
 
 @njit(cache=True, inline="always")
+def _ray_sample(ref, board, f, free, x0, y0, c, s, t, t_in, t_out):
+    """The board-relative sample ``t`` px along (c, s) from (x0, y0): bare
+    board (1) inside the painted span [t_in, t_out], else read clamped or,
+    where :func:`_free` holds for the whole read, not."""
+    if t_in <= t <= t_out:
+        return 1.0
+    if free:
+        return _relative_free(ref, board, f, x0 + c * t, y0 + s * t)
+    return _relative(ref, board, f, x0 + c * t, y0 + s * t)
+
+
+@njit(cache=True, inline="always")
 def _bilinear(img, x, y):
     x0, y0, x1, y1, fx, fy = _corners(img.shape[0], img.shape[1], x, y)
     top = img[y0, x0] * (1.0 - fx) + img[y0, x1] * fx
@@ -205,12 +217,7 @@ def _sample_rays(ref, board, f, q, i, x0, y0, r, r2, ca, sa, t0, step, P):
         t_in = max(t_in, r)
         for j in range(P.shape[1]):
             t = t0[k] + j * step
-            if t_in <= t <= t_out:
-                v = 1.0
-            elif free:
-                v = _relative_free(ref, board, f, x0 + ca[k] * t, y0 + sa[k] * t)
-            else:
-                v = _relative(ref, board, f, x0 + ca[k] * t, y0 + sa[k] * t)
+            v = _ray_sample(ref, board, f, free, x0, y0, ca[k], sa[k], t, t_in, t_out)
             P[k, j] = v
             if t >= RHO_BOARD * r - 1e-9:
                 tsum += v
@@ -427,23 +434,11 @@ def _ring_contrast(ref, board, f, colour, use_colour, uv, radius, q, r_paint, ri
             t_in = max(t_in, r)
             lo = math.inf
             for j in range(ring_in.shape[0]):
-                t = r * ring_in[j]
-                if t_in <= t <= t_out:
-                    v = 1.0
-                elif free:
-                    v = _relative_free(ref, board, f, x0 + c * t, y0 + s * t)
-                else:
-                    v = _relative(ref, board, f, x0 + c * t, y0 + s * t)
+                v = _ray_sample(ref, board, f, free, x0, y0, c, s, r * ring_in[j], t_in, t_out)
                 lo = min(lo, v)
             hi = -math.inf
             for j in range(ring_out.shape[0]):
-                t = r * ring_out[j]
-                if t_in <= t <= t_out:
-                    v = 1.0
-                elif free:
-                    v = _relative_free(ref, board, f, x0 + c * t, y0 + s * t)
-                else:
-                    v = _relative(ref, board, f, x0 + c * t, y0 + s * t)
+                v = _ray_sample(ref, board, f, free, x0, y0, c, s, r * ring_out[j], t_in, t_out)
                 hi = max(hi, v)
             inner[k] = lo
             outer[k] = hi
