@@ -97,16 +97,6 @@ class LightDetector:
             d = np.sqrt(dx, out=dx).astype(np.float32)
         else:
             d = np.hypot(dx, dy)
-        if plain and d.ndim:
-            # profile() in place: the same arithmetic on one buffer (a board
-            # update asks for a band of the detection grid).
-            np.divide(d, max(f.radius, 1e-6), out=d)
-            np.square(d, out=d)
-            np.multiply(d, -2.0, out=d)
-            np.exp(d, out=d)
-            np.multiply(d, f.gain, out=d)
-            np.add(d, 1.0, out=d)
-            return d.astype(np.float32, copy=False)
         return (1.0 + f.gain * profile(self.kind, d, f.radius)).astype(np.float32)
 
     def _grid(self, xy: np.ndarray):
