@@ -70,34 +70,31 @@ def solver_share(sizes, seeds, acts, robots: int) -> dict:
     ``solver_share`` their ratio. The solver is not shared between arenas,
     so the single env's ``step_us`` over a batch's ``solver_us_per_step``
     bounds what batching can gain (``speedup_bound``)."""
+    def timed(env, clock, steps) -> tuple[int, int]:
+        """(thread ns, solver ns) of stepping ``env`` through ``steps``."""
+        clock.solver_clock = True        # counts from zero
+        c0 = time.thread_time_ns()
+        for a in steps:
+            env.step(a)
+        total = time.thread_time_ns() - c0
+        clock.solver_clock = False
+        return total, clock.solver_ns
+
     out = {}
     env = make_twin_env(robots=robots, shape="square", model="direct")
     solver = total = 0
     for s, ep in zip(seeds, acts):
         env.reset(seed=int(s))
-        clock = env.twin._direct
-        clock.solver_clock = True
-        c0 = time.thread_time_ns()
-        for a in ep:
-            env.step(a)
-        total += time.thread_time_ns() - c0
-        solver += clock.solver_ns
-        clock.solver_clock = False
+        t, sv = timed(env, env.twin._direct, ep)
+        total, solver = total + t, solver + sv
     out["single"] = _share(total, solver, len(seeds) * len(acts[0]) * 10)
     for k in sorted(set(int(k) for k in sizes)):
         venv = make_twin_vector_env(num_envs=k, robots=robots, shape="square", model="direct")
-        clock = venv.batch._direct
         solver = total = 0
         for c in range(0, len(seeds) - k + 1, k):
             venv.reset(seed=[int(x) for x in seeds[c:c + k]])
-            chunk = np.ascontiguousarray(acts[c:c + k].transpose(1, 0, 2))
-            clock.solver_clock = True
-            c0 = time.thread_time_ns()
-            for a in chunk:
-                venv.step(a)
-            total += time.thread_time_ns() - c0
-            solver += clock.solver_ns
-            clock.solver_clock = False
+            t, sv = timed(venv, venv.batch._direct, np.ascontiguousarray(acts[c:c + k].transpose(1, 0, 2)))
+            total, solver = total + t, solver + sv
         r = out[str(k)] = _share(total, solver, (len(seeds) // k) * k * len(acts[0]) * 10)
         r["speedup_bound"] = round(out["single"]["step_us"] / max(r["solver_us_per_step"], 1e-9), 2)
     return out
