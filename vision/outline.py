@@ -19,52 +19,138 @@ import math
 
 import cv2
 import numpy as np
+from numba import njit
 
 from arena.config import PartConfig
 from arena.messages import PartState
-from arena.shapes import outline_on_table, part_radius
+from arena.shapes import outline_on_table, part_outline, part_radius
 
 from .mapping import PixelMap
 
 
-def _segments(part: PartConfig, pose) -> tuple[np.ndarray, np.ndarray]:
-    o = outline_on_table(part, pose)
-    return o, np.roll(o, -1, axis=0)
+@njit(cache=True)
+def _fit(local, pose0, pts, iters, trim):
+    """:func:`fit_outline` on the part-frame outline ``local`` (M, 2)."""
+    pose = pose0.copy()
+    n, m = pts.shape[0], local.shape[0]
+    inl = np.ones(n, np.bool_)
+    rms = np.inf
+    ax, ay, bx, by = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    r = np.empty(n)
+    jac = np.empty((n, 3))
+    eps = np.finfo(np.float64).eps
+    for it in range(iters):
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        for j in range(m):
+            ax[j] = pose[0] + c * local[j, 0] - s * local[j, 1]
+            ay[j] = pose[1] + s * local[j, 0] + c * local[j, 1]
+        for j in range(m):
+            bx[j], by[j] = ax[(j + 1) % m], ay[(j + 1) % m]
+        cx, cy = pose[0], pose[1]
+        # Each point against its nearest outline segment (the first of equals).
+        for k in range(n):
+            px, py = pts[k, 0], pts[k, 1]
+            best, jb, qbx, qby = np.inf, 0, 0.0, 0.0
+            for j in range(m):
+                abx, aby = bx[j] - ax[j], by[j] - ay[j]
+                L2 = max(abx * abx + aby * aby, 1e-12)
+                t = min(max(((px - ax[j]) * abx + (py - ay[j]) * aby) / L2, 0.0), 1.0)
+                qx, qy = ax[j] + t * abx, ay[j] + t * aby
+                d2 = (px - qx) * (px - qx) + (py - qy) * (py - qy)
+                if d2 < best:
+                    best, jb, qbx, qby = d2, j, qx, qy
+            abx, aby = bx[jb] - ax[jb], by[jb] - ay[jb]
+            ln = np.sqrt(max(abx * abx + aby * aby, 1e-12))
+            nx, ny = aby / ln, -abx / ln
+            r[k] = (px - qbx) * nx + (py - qby) * ny
+            # Model point q moves by (dx - dth (qy - cy), dy + dth (qx - cx)); residual r = n . (p - q).
+            jac[k, 0], jac[k, 1], jac[k, 2] = nx, ny, -nx * (qby - cy) + ny * (qbx - cx)
+        if it >= 1:
+            lim = max(trim, 2.5 * np.median(np.abs(r)))
+            for k in range(n):
+                inl[k] = abs(r[k]) < lim
+        ni = int(inl.sum())
+        if ni < 8:
+            return pose, 0.0, np.inf
+        ji, ri = np.empty((ni, 3)), np.empty(ni)
+        i = 0
+        for k in range(n):
+            if inl[k]:
+                ji[i, 0], ji[i, 1], ji[i, 2], ri[i] = jac[k, 0], jac[k, 1], jac[k, 2], r[k]
+                i += 1
+        step = np.linalg.lstsq(ji, ri, eps * max(ni, 3))[0]
+        pose += step
+        rms = np.sqrt(np.mean(ri ** 2))
+        if abs(step[0]) + abs(step[1]) < 1e-5 and abs(step[2]) < 1e-4:
+            break
+    return pose, inl.mean(), rms
 
 
 def fit_outline(part: PartConfig, pose, pts: np.ndarray, iters: int = 10, trim: float = 0.003):
     """SE(2) pose whose outline best fits boundary points ``pts`` (K, 2),
-    starting from ``pose``. Returns (pose, inlier fraction, rms metres)."""
+    starting from ``pose``. Returns (pose, inlier fraction, rms metres).
+
+    Point-to-line Gauss-Newton: each point against its nearest outline
+    segment; after the first step, points further than 2.5 median residuals
+    (and ``trim``) are left out. Compiled: the numpy form of the same steps
+    took 4-5 ms a part with a few hundred points."""
     pose = np.asarray(pose, float).copy()
+    pts = np.ascontiguousarray(pts, dtype=np.float64).reshape(-1, 2)
     if len(pts) < 8:
         return pose, 0.0, math.inf
-    inl = np.ones(len(pts), bool)
-    rms = math.inf
-    for it in range(iters):
-        a, b = _segments(part, pose)
-        ab = b - a
-        L2 = np.maximum((ab ** 2).sum(1), 1e-12)
-        t = np.clip(((pts[:, None, :] - a[None]) * ab[None]).sum(2) / L2[None], 0.0, 1.0)
-        q = a[None] + t[..., None] * ab[None]
-        d2 = ((pts[:, None, :] - q) ** 2).sum(2)
-        j = d2.argmin(1)
-        qj = q[np.arange(len(pts)), j]
-        nrm = np.stack([ab[j, 1], -ab[j, 0]], axis=1) / np.sqrt(L2[j])[:, None]
-        r = ((pts - qj) * nrm).sum(1)
-        if it >= 1:
-            inl = np.abs(r) < max(trim, 2.5 * np.median(np.abs(r)))
-        if inl.sum() < 8:
-            return pose, 0.0, math.inf
-        c = pose[:2]
-        # Model point q moves by (dx - dth (qy - cy), dy + dth (qx - cx)); residual r = n . (p - q).
-        J = np.stack([nrm[:, 0], nrm[:, 1], -nrm[:, 0] * (qj[:, 1] - c[1]) + nrm[:, 1] * (qj[:, 0] - c[0])], axis=1)
-        Ji, ri = J[inl], r[inl]
-        step, *_ = np.linalg.lstsq(Ji, ri, rcond=None)
-        pose += step
-        rms = float(np.sqrt(np.mean(ri ** 2)))
-        if abs(step[0]) + abs(step[1]) < 1e-5 and abs(step[2]) < 1e-4:
-            break
-    return pose, float(inl.mean()), rms
+    new, frac, rms = _fit(np.ascontiguousarray(part_outline(part), dtype=np.float64), pose, pts, int(iters),
+                          float(trim))
+    return new, float(frac), float(rms)
+
+
+# The bright test's levels: a pixel's channel sum S (0 .. 765, an integer)
+# stands for the float32 level (S + 1e-3) / 3 and the test's threshold for
+# 0.75 of that.
+_LEVEL = (np.arange(766, dtype=np.float32) + np.float32(1e-3)) / 3.0
+_LIMIT = 0.75 * _LEVEL
+
+
+@njit(cache=True)
+def _colour_test(roi, c0, tol):
+    """Per pixel of the BGR uint8 ``roi``: whether its chromaticity is within
+    ``tol`` of ``c0`` (as |bgr - c0 s| < tol s, s the channel sum, float32)
+    and its channel sum where it is (0 elsewhere, uint16)."""
+    h, w = roi.shape[0], roi.shape[1]
+    hue = np.zeros((h, w), np.uint8)
+    code = np.zeros((h, w), np.uint16)
+    e = np.float32(1e-3)
+    for y in range(h):
+        for x in range(w):
+            b, g, r = np.float32(roi[y, x, 0]), np.float32(roi[y, x, 1]), np.float32(roi[y, x, 2])
+            s = b + g + r + e
+            d = b - c0[0] * s
+            d2 = d * d
+            d = g - c0[1] * s
+            d2 = d2 + d * d
+            d = r - c0[2] * s
+            d2 = d2 + d * d
+            t = tol * s
+            if d2 < t * t:
+                hue[y, x] = 1
+                code[y, x] = np.uint16(roi[y, x, 0]) + np.uint16(roi[y, x, 1]) + np.uint16(roi[y, x, 2])
+    return hue, code
+
+
+@njit(cache=True)
+def _bright_levels(hue, code, local, level, limit):
+    h, w = hue.shape
+    out = np.zeros((h, w), np.uint8)
+    for y in range(h):
+        for x in range(w):
+            if hue[y, x] and level[code[y, x]] > limit[local[y, x]]:
+                out[y, x] = 1
+    return out
+
+
+def _bright(hue, code, local):
+    """Pixels of the colour brighter than 0.75 of the brightest of the
+    colour around them (``local``: the dilated channel sums)."""
+    return _bright_levels(hue, code, local, _LEVEL, _LIMIT)
 
 
 class OutlineTracker:
@@ -93,16 +179,19 @@ class OutlineTracker:
         x1, y1 = int(min(w, c[0] + rad + 1)), int(min(h, c[1] + rad + 1))
         return (x0, y0, x1, y1) if x1 - x0 > 8 and y1 - y0 > 8 else None
 
-    def _inside(self, part, pose, win, grow: float):
+    def _inside(self, part, pose, win, grow: float, px=None):
         """uint8 mask of the window inside the outline, grown by ``grow``
         metres (negative: shrunk) as a dilation by a disc would grow it, so
         concave corners stay right: the pixels within that distance of the
         outline's inside (or further than it inside). A Euclidean distance
         transform (OpenCV's 5 x 5 mask: within 2 % of the true distance) costs
         the same whatever the distance, where dilating by a disc 2 cm across
-        took 8 ms a part on a 1080p frame."""
+        took 8 ms a part on a 1080p frame. ``px``: the outline in camera
+        pixels when already projected."""
         x0, y0, x1, y1 = win
-        px = self.map.to_pixels(outline_on_table(part, pose), self.z) - (x0, y0)
+        if px is None:
+            px = self.map.to_pixels(outline_on_table(part, pose), self.z)
+        px = px - (x0, y0)
         m = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.fillPoly(m, [np.round(px * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
         r = int(round(abs(grow) * self.map.px_per_m(tuple(pose[:2]), self.z)))
@@ -114,6 +203,15 @@ class OutlineTracker:
                 d = cv2.distanceTransform(m, cv2.DIST_L2, 5)
                 m = (d > r).astype(np.uint8)
         return m
+
+    def _crop(self, win, px, pad: int):
+        """The part of window ``win`` within ``pad`` pixels of the bounding
+        box of the outline ``px`` (camera pixels)."""
+        x0, y0, x1, y1 = win
+        lo = np.floor(px.min(0)).astype(int) - pad
+        hi = np.ceil(px.max(0)).astype(int) + pad + 1
+        c = (max(x0, int(lo[0])), max(y0, int(lo[1])), min(x1, int(hi[0])), min(y1, int(hi[1])))
+        return c if c[2] - c[0] > 2 and c[3] - c[1] > 2 else None
 
     def detect(self, image: np.ndarray, seeds: dict | None = None, only=None) -> tuple[PartState, ...]:
         """``image``: full-resolution BGR frame; ``seeds``:
@@ -132,33 +230,43 @@ class OutlineTracker:
             win = self._window(part, pose, image.shape[:2])
             if win is None:
                 continue
+            ppm = self.map.px_per_m(tuple(pose[:2]), self.z)
+            r = max(1, int(round(0.008 * ppm)))
+            grow = 0.02
+            # Only pixels near the expected outline can count, and the mask
+            # there depends on the pixels within the bright test's disc and
+            # the 3 x 3 opening of it: the window is cut down to the outline's
+            # box grown by that much (the same mask there, a half to a third
+            # of the pixels of the square around the part's circle).
+            outline_px = self.map.to_pixels(outline_on_table(part, pose), self.z)
+            win = self._crop(win, outline_px, int(math.ceil(1.03 * round(grow * ppm))) + 2 + r + 3)
+            if win is None:
+                continue
             x0, y0, x1, y1 = win
-            roi = image[y0:y1, x0:x1].astype(np.float32)
-            chans = cv2.split(roi)
-            s = chans[0] + chans[1] + chans[2] + np.float32(1e-3)
+            roi = image[y0:y1, x0:x1]
             if part.id not in self.colour:
-                core = self._inside(part, pose, win, -0.006).astype(bool)
+                core = self._inside(part, pose, win, -0.006, outline_px).astype(bool)
                 if core.sum() < 20:
                     continue
-                self.colour[part.id] = np.median(roi[core] / s[core][:, None], axis=0)
+                rf = roi.astype(np.float32)
+                chans = cv2.split(rf)
+                s = chans[0] + chans[1] + chans[2] + np.float32(1e-3)
+                self.colour[part.id] = np.median(rf[core] / s[core][:, None], axis=0)
             c0 = self.colour[part.id]
             tol = max(0.35 * float(np.linalg.norm(c0 - 1.0 / 3.0)), 0.02)
-            # |chroma - c0| < tol, with chroma = roi / s, as |roi - c0 s| < tol s:
-            # no per-pixel division or square root.
-            d2 = (chans[0] - np.float32(c0[0]) * s) ** 2
-            d2 += (chans[1] - np.float32(c0[1]) * s) ** 2
-            d2 += (chans[2] - np.float32(c0[2]) * s) ** 2
-            hue = d2 < (np.float32(tol) * s) ** 2
+            # The top face's colour: |chroma - c0| < tol, with chroma = roi / s
+            # (s the channels' sum); its brightness s where it has the colour.
+            hue, code = _colour_test(roi, np.asarray(c0, np.float32), np.float32(tol))
             # The top face against its brightest neighbourhood: the side walls
             # (same colour, about half as bright) fall below, while the lamp,
-            # vignetting and room light change little over a centimetre.
-            v = np.where(hue, s / 3.0, 0.0).astype(np.float32)
-            r = max(1, int(round(0.008 * self.map.px_per_m(tuple(pose[:2]), self.z))))
-            local = cv2.dilate(v, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-            mask = (hue & (v > 0.75 * local)).astype(np.uint8)
+            # vignetting and room light change little over a centimetre. The
+            # channel sums are integers: dilated as uint16 (twice as fast as
+            # float32) and compared through the float32 levels they stand for.
+            local = cv2.dilate(code, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+            mask = _bright(hue, code, local)
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
             # Only the blob where the part is expected, not another part of the same colour.
-            near = self._inside(part, pose, win, 0.02)
+            near = self._inside(part, pose, win, grow, outline_px)
             mask &= near
             cs, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
             if not cs:
