@@ -23,7 +23,7 @@ from numba import njit
 
 from arena.config import PartConfig
 from arena.messages import PartState
-from arena.shapes import outline_on_table, part_outline, part_radius
+from arena.shapes import marker_layout, outline_on_table, part_outline, part_radius
 
 from .mapping import PixelMap
 
@@ -156,20 +156,57 @@ def _bright(hue, code, local):
 class OutlineTracker:
     """Fits parts without a marker, and refines parts whose marker is too
     small to give the angle well (a marker on the bar of an L or T: ArUco's
-    corner noise over a short side is over a degree)."""
+    corner noise over a short side is over a degree).
 
-    def __init__(self, parts: tuple[PartConfig, ...], full_map: PixelMap, z: float):
+    A marked part whose marker centre has moved less than ``still_move``
+    metres (and its angle less than ``still_turn`` radians) since the last
+    frame's fit is not fitted again in this one: its fitted pose, moved with
+    the marker centre, stands for it. Every other frame at most, so each
+    reported pose rests on a fit at most one frame old and on this frame's
+    marker. Parts without a marker are fitted every frame."""
+
+    def __init__(self, parts: tuple[PartConfig, ...], full_map: PixelMap, z: float,
+                 still_move: float = 0.0005, still_turn: float = math.radians(2.0)):
         self.parts = tuple(parts)
         self.map = full_map
         self.z = z
+        self.still_move = float(still_move)
+        self.still_turn = float(still_turn)
+        self.marker_at = {p.id: marker_layout(p)[0] for p in self.parts}
         self.pose = {p.id: np.array([p.x, p.y, p.theta], float) for p in self.parts}
         self.colour: dict[int, np.ndarray] = {}   # id -> chromaticity (3,) of the top face
         self.hidden: set[int] = set()
+        self.fitted: dict[int, tuple] = {}        # id -> (call, marker centre, marker angle, pose) of its last fit
+        self.skipped: set[int] = set()            # ids not fitted this frame (still since the last)
+        self.calls = 0
 
     def reset(self):
         self.pose = {p.id: np.array([p.x, p.y, p.theta], float) for p in self.parts}
         self.colour.clear()
         self.hidden.clear()
+        self.fitted.clear()
+        self.skipped.clear()
+        self.calls = 0
+
+    def _marker_centre(self, part, pose) -> np.ndarray:
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        ox, oy = self.marker_at[part.id]
+        return np.array([pose[0] + c * ox - s * oy, pose[1] + s * ox + c * oy])
+
+    def _still(self, part, seed) -> np.ndarray | None:
+        """The pose standing for a fit of ``part`` this frame, from its
+        marker pose ``seed``, or None when it needs the fit."""
+        last = self.fitted.get(part.id)
+        if last is None or last[0] != self.calls - 1 or part.id in self.skipped or part.id in self.hidden:
+            return None
+        _, m0, th0, pose0 = last
+        m = self._marker_centre(part, seed)
+        d = m - m0
+        if math.hypot(d[0], d[1]) >= self.still_move or abs(math.remainder(seed[2] - th0, math.tau)) >= self.still_turn:
+            return None
+        pose = pose0.copy()
+        pose[:2] += d
+        return pose
 
     def _window(self, part, pose, shape, margin=0.03):
         c = self.map.to_pixels([pose[:2]], self.z)[0]
@@ -179,22 +216,24 @@ class OutlineTracker:
         x1, y1 = int(min(w, c[0] + rad + 1)), int(min(h, c[1] + rad + 1))
         return (x0, y0, x1, y1) if x1 - x0 > 8 and y1 - y0 > 8 else None
 
-    def _inside(self, part, pose, win, grow: float, px=None):
+    def _inside(self, part, pose, win, grow: float, px=None, ppm: float | None = None):
         """uint8 mask of the window inside the outline, grown by ``grow``
         metres (negative: shrunk) as a dilation by a disc would grow it, so
         concave corners stay right: the pixels within that distance of the
         outline's inside (or further than it inside). A Euclidean distance
         transform (OpenCV's 5 x 5 mask: within 2 % of the true distance) costs
         the same whatever the distance, where dilating by a disc 2 cm across
-        took 8 ms a part on a 1080p frame. ``px``: the outline in camera
-        pixels when already projected."""
+        took 8 ms a part on a 1080p frame. ``px``, ``ppm``: the outline in
+        camera pixels and the pixels per metre there, when already known."""
         x0, y0, x1, y1 = win
         if px is None:
             px = self.map.to_pixels(outline_on_table(part, pose), self.z)
         px = px - (x0, y0)
         m = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.fillPoly(m, [np.round(px * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
-        r = int(round(abs(grow) * self.map.px_per_m(tuple(pose[:2]), self.z)))
+        if ppm is None:
+            ppm = self.map.px_per_m(tuple(pose[:2]), self.z)
+        r = int(round(abs(grow) * ppm))
         if r:
             if grow > 0:
                 d = cv2.distanceTransform(1 - m, cv2.DIST_L2, 5)
@@ -220,12 +259,23 @@ class OutlineTracker:
         out = []
         if image.ndim != 3:
             return ()
+        self.calls += 1
         seeds = seeds or {}
         for part in self.parts:
             if only is not None and part.id not in only:
                 continue
-            if part.id in seeds:
-                self.pose[part.id] = np.asarray(seeds[part.id], float).copy()
+            seed = seeds.get(part.id)
+            if seed is not None:
+                seed = np.asarray(seed, float)
+                still = self._still(part, seed)
+                if still is not None:
+                    self.pose[part.id] = still
+                    self.skipped.add(part.id)
+                    out.append(PartState(part.id, part.shape, float(still[0]), float(still[1]), float(still[2])))
+                    continue
+                self.pose[part.id] = seed.copy()
+            self.skipped.discard(part.id)
+            self.fitted.pop(part.id, None)
             pose = self.pose[part.id]
             win = self._window(part, pose, image.shape[:2])
             if win is None:
@@ -245,7 +295,7 @@ class OutlineTracker:
             x0, y0, x1, y1 = win
             roi = image[y0:y1, x0:x1]
             if part.id not in self.colour:
-                core = self._inside(part, pose, win, -0.006, outline_px).astype(bool)
+                core = self._inside(part, pose, win, -0.006, outline_px, ppm).astype(bool)
                 if core.sum() < 20:
                     continue
                 rf = roi.astype(np.float32)
@@ -266,7 +316,7 @@ class OutlineTracker:
             mask = _bright(hue, code, local)
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
             # Only the blob where the part is expected, not another part of the same colour.
-            near = self._inside(part, pose, win, grow, outline_px)
+            near = self._inside(part, pose, win, grow, outline_px, ppm)
             mask &= near
             cs, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
             if not cs:
@@ -283,6 +333,8 @@ class OutlineTracker:
                 new[2] = math.atan2(math.sin(new[2]), math.cos(new[2]))
                 self.pose[part.id] = new
                 self.hidden.discard(part.id)
+                if seed is not None:
+                    self.fitted[part.id] = (self.calls, self._marker_centre(part, seed), float(seed[2]), new.copy())
             else:
                 self.hidden.add(part.id)
             p = self.pose[part.id]

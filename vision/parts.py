@@ -160,10 +160,12 @@ class PartTracker:
                 g = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
                 found.update({m: c for m, c in self._search(g).items() if m not in found})
         states = []
-        for mid, c in found.items():
+        # All the corners mapped to the table at once (one undistortion call, not one a marker).
+        table = self.pixmap.to_table(np.concatenate(list(found.values())), self.z) if found else None
+        for k, (mid, c) in enumerate(found.items()):
             part = self.by_marker[mid]
             self.corners[mid] = c
-            t = self.pixmap.to_table(c, self.z)
+            t = table[4 * k:4 * k + 4]
             self.side[part.id] = _mean_side(t)
             # ArUco corner order: top-left, top-right, bottom-right, bottom-left.
             q = t.tolist()

@@ -118,3 +118,42 @@ def test_the_fit_in_the_window_cut_to_the_outline_is_the_fit_in_the_whole_window
         a, b = cut.process(f).part(0), whole.process(f).part(0)
         assert (a.x, a.y, a.theta) == (b.x, b.y, b.theta)
     assert cut.stats.errors == 0 and not cut.outlines.hidden
+
+
+def test_a_still_marked_part_is_fitted_every_other_frame_and_a_moved_one_at_once():
+    from deploy.vision_scenarios import TwinFeed
+    from vision.pipeline import Pipeline
+    from vision.sources import CallableSource
+    # A T whose marker (on its bar, 2.8 cm) is too small for the angle: refined by its outline.
+    d = {"table": {"width": 0.5, "height": 0.4},
+         "robots": {"count": 4, "spawn_x": -0.15, "spawn_y": -0.1, "spawn_spread": 0.05},
+         "light": {"radius": 0.08, "x": -0.15, "y": -0.1},
+         "parts": [{"id": 0, "shape": "T", "width": 0.15, "height": 0.12, "thickness": 0.04, "x": 0.1,
+                    "y": 0.05, "theta_deg": 20, "marker": 0}],
+         "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2}}
+    cfg = config_from_dict(d, "t.toml")
+    moves = {5: (0.006, 0.0), 9: (0.0, -0.004)}
+
+    def script(twin, k):
+        if k in moves:
+            p = twin.truth().part(0)
+            twin.place_part(0, p.x + moves[k][0], p.y + moves[k][1], p.theta)
+
+    feed = TwinFeed(cfg, {}, fps=15.0, seed=1, script=script, frames=14)
+    lazy, every = Pipeline(cfg, camera=feed.camera.model), Pipeline(cfg, camera=feed.camera.model)
+    every.outlines.still_move = 0.0
+    ref = feed.reference(1)
+    lazy.learn_background(ref)
+    every.learn_background(ref)
+    skipped = []
+    for k, f in enumerate(CallableSource(feed, fps=15.0)):
+        a, b = lazy.process(f).part(0), every.process(f).part(0)
+        skipped.append(0 in lazy.outlines.skipped)
+        assert math.hypot(a.x - b.x, a.y - b.y) < 0.0005 and abs(math.degrees(a.theta - b.theta)) < 0.3
+        t = feed.truths[-1].part(0)
+        assert math.hypot(a.x - t.x, a.y - t.y) < 0.002 and a.seen
+    assert lazy.stats.errors == 0 and every.stats.errors == 0
+    # Never two frames running; never the frame a part moved in.
+    assert sum(skipped) >= 4
+    assert not any(x and y for x, y in zip(skipped, skipped[1:]))
+    assert not skipped[5] and not skipped[9]
