@@ -51,9 +51,17 @@ def neighbours(uv: np.ndarray, reach: float, others: np.ndarray | None = None, k
     return np.where((j >= 0)[..., None], pool[np.maximum(j, 0)], 1e9)
 
 
+# A refit this sure of its circle, this close to where the robot was
+# expected, needs no ring check on every frame: it had one when it was found
+# and has one on every fourth frame (the check is a tenth of a frame's cost
+# with a thousand robots).
+_SURE_INLIERS = 0.6
+_SURE_SHIFT = 0.2
+
+
 def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDetectorParams,
                    max_shift: float, min_inliers: float, others: np.ndarray | None = None,
-                   colour_for: np.ndarray | None = None):
+                   colour_for: np.ndarray | None = None, ring_for: np.ndarray | None = None):
     """Refit robots from predicted centres, neighbours painted out.
 
     Parameters
@@ -76,12 +84,18 @@ def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
         Centres of robots (refinement px) painted out besides those in ``uv``.
     colour_for : (N,) bool, optional
         The robots the black ring check is made for (default: all).
+    ring_for : (N,) bool, optional
+        The robots whose ring is checked whatever their fit (default: all).
+        The others are checked only where the fit is doubtful: under
+        ``_SURE_INLIERS`` of the rays on the circle, or moved more than
+        ``_SURE_SHIFT`` radii from the prediction.
 
     Returns
     -------
     uv, ok, rfit, inliers, contrast : arrays (N, ...)
         Refitted centres, whether each robot was confirmed in place, fitted
-        radius (refinement px), inlier fraction, ring contrast.
+        radius (refinement px), inlier fraction, ring contrast (NaN where
+        the ring was not checked).
     """
     n = len(uv)
     if n == 0:
@@ -100,9 +114,18 @@ def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
     # tenth of a radius, is read once (about half the fit's cost).
     new, fitted, rfit, inl = fit_outlines(ref, board, f, uv, rad, q, r_paint, p.rays, p.min_rays,
                                           reread_from=0.1)
-    con = ring_contrast(ref, board, f, colour, new, rad, q, r_paint, colour_for)
     shift = np.hypot(*(new - uv).T)
-    ok = fitted & (con >= p.min_contrast) & (inl >= min_inliers) & (shift <= max_shift * rad)
+    if ring_for is None:
+        con = ring_contrast(ref, board, f, colour, new, rad, q, r_paint, colour_for)
+        ring_ok = con >= p.min_contrast
+    else:
+        check = np.asarray(ring_for, bool) | (inl < _SURE_INLIERS) | (shift > _SURE_SHIFT * rad) | ~fitted
+        con = np.full(n, np.nan)
+        if check.any():
+            cf = None if colour_for is None else np.asarray(colour_for, bool)[check]
+            con[check] = ring_contrast(ref, board, f, colour, new[check], rad[check], q[check], r_paint, cf)
+        ring_ok = ~check | (con >= p.min_contrast)
+    ok = fitted & ring_ok & (inl >= min_inliers) & (shift <= max_shift * rad)
     return new, ok, rfit, inl, con
 
 
@@ -257,9 +280,12 @@ class IncrementalDetector:
         # that slid onto a coloured mark. New robots are always checked.
         again = (np.arange(len(pred)) + self.plan.k) % 4 == 0
         uv, ok, rfit, inl, con = refine_tracked(images, colour, pred, rad, p, self.max_shift, self.min_inliers,
-                                                colour_for=again)
+                                                colour_for=again, ring_for=again)
         ok &= self._allowed(uv, mask, W, H)
-        ok &= self._distinct(uv, inl + con, ok, rad)
+        # Unchecked rings count as this frame's typical one.
+        known = np.isfinite(con)
+        ring = np.where(known, con, np.median(con[known]) if known.any() else 0.5)
+        ok &= self._distinct(uv, inl + ring, ok, rad)
         self.last_refined = int(ok.sum())
         kept = uv[ok]
         # The search: this frame's band, the failed refits, the lost tracks.
