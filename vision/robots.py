@@ -799,13 +799,24 @@ def _halve(img: np.ndarray, times: int) -> np.ndarray:
     return img
 
 
+_CHANNELS = np.ones((1, 3), np.uint8)
+
+
 def black_level(image: np.ndarray) -> np.ndarray:
     """The brightest channel of a BGR image (grey stays grey). The PCB is
     dark in every channel; ink, coloured marks and saturated light are not,
     so in this image only black things are dark."""
     if image.ndim != 3:
         return image
-    return cv2.max(cv2.max(image[..., 0], image[..., 1]), image[..., 2])
+    h, w, c = image.shape
+    if c != 3:
+        return cv2.max(cv2.max(image[..., 0], image[..., 1]), image[..., 2])
+    image = np.ascontiguousarray(image)
+    # The row's bytes as one image: a 1 x 3 dilation puts each pixel's
+    # brightest channel on its first byte (a third cheaper than cv2.max of
+    # the channel views, which cv2 copies out one by one).
+    m = cv2.dilate(image.reshape(h, w * 3), _CHANNELS, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+    return np.ascontiguousarray(m[:, ::3])
 
 
 def locate(image: np.ndarray, radius_px: float, *, min_support: float = 0.35, min_contrast: float = 0.25,

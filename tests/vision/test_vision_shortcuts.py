@@ -12,6 +12,7 @@ from vision.light import LightDetector, profile
 from vision.mapping import PixelMap
 from vision.nearest import nearest_within
 from vision.masks import cells_below, disc_kernel, stamp_discs
+from vision.robots import black_level
 
 
 def test_nearest_within_agrees_with_a_kd_tree():
@@ -102,3 +103,12 @@ def test_clipped_pixels_are_read_at_the_asked_cells_as_the_dilation_reads_them(s
             [s // 2::s, s // 2::s][:gh, :gw] < 235).ravel()
     cells = rng.permutation(gh * gw)[: gh * gw // 2]
     np.testing.assert_array_equal(cells_below(img, cells, gw, s, 235), want[cells])
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 3), (5, 7, 3), (64, 33, 3), (9, 8, 4)])
+def test_the_brightest_channel_is_the_channels_maximum(shape):
+    img = np.random.default_rng(3).integers(0, 256, shape, dtype=np.uint8)
+    want = img[..., :3].max(axis=2)
+    assert np.array_equal(black_level(img), want)
+    # A strided view (a crop of every other column) gives the same.
+    assert np.array_equal(black_level(img[:, ::2]), want[:, ::2])
