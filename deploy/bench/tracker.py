@@ -5,7 +5,7 @@ robots, strong vignetting, blur + noise + JPEG, lens distortion): rms_mm,
 recall, precision, id_switches_per_10k robot-frames, part_mm, part_deg,
 light_mm. Speed: frames per second of Pipeline.process, single-threaded
 (cv2.setNumThreads(1)), by the wall clock and by the thread's CPU time, for 1920x1080 with 15 robots, 2048x2048 with 100 and
-with 1000 robots.
+with 1000 robots, over consecutive twin frames (rendered outside the clock).
 """
 from __future__ import annotations
 
@@ -42,21 +42,23 @@ def _speed(label, w, h, n, table, frames, seed):
          "camera": {"width": w, "height": h, "height_m": 2.0}}
     cfg = config_from_dict(d, f"speed {label}")
     feed = TwinFeed(cfg, fps=15.0, seed=seed)
-    distinct = []
-    for _ in range(4):
-        img, _, _ = feed()
-        distinct.append(img)
+    first, _, _ = feed()
     pipe = Pipeline(cfg, camera=feed.camera.model)
     pipe.learn_background(feed.reference(2))
     cv2.setNumThreads(1)
-    # First frames outside the clock: the whole-image marker search and
-    # grids, then the compiled ray fits loading from their cache.
-    for k in range(3):
-        pipe.process(Frame(distinct[k], k / 15.0, k))
-    t0, c0 = time.perf_counter(), time.thread_time()
-    for k in range(3, frames + 3):
-        pipe.process(Frame(distinct[k % len(distinct)], k / 15.0, k))
-    dt, dc = time.perf_counter() - t0, time.thread_time() - c0
+    # Consecutive frames, as a camera gives them (the tracker predicts each
+    # robot from its motion), each rendered outside the clock. The first
+    # frames are not timed either: the whole-image marker search and grids,
+    # then the compiled ray fits loading from their cache.
+    pipe.process(Frame(first, 0.0, 0))
+    dt = dc = 0.0
+    for k in range(1, frames + 3):
+        img, _, _ = feed()
+        t0, c0 = time.perf_counter(), time.thread_time()
+        pipe.process(Frame(img, k / 15.0, k))
+        if k >= 3:
+            dt += time.perf_counter() - t0
+            dc += time.thread_time() - c0
     return round(frames / dt, 1), round(frames / dc, 1), pipe.last_state.n_robots
 
 
