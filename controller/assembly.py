@@ -273,8 +273,46 @@ class AssemblyController:
 
     def _arrived(self, state: ArenaState) -> bool:
         w = self.waypoint
-        return self.reached(state, w, self.params.aim_factor) or (
+        return self.reached(state, w, self.params.aim_factor) or self.passed(state, w) or (
             self._pushing_now() and self.reached(state, w, self.params.aim_factor, self._coast(state)))
+
+    def _next_of(self, w: Waypoint) -> Waypoint | None:
+        """The waypoint after ``w`` of the same part in the plan (None: ``w``
+        is that part's last)."""
+        try:
+            i = self.plan.waypoints.index(w)
+        except ValueError:
+            return None
+        return next((q for q in self.plan.waypoints[i + 1:] if q.part == w.part), None)
+
+    def passed(self, state: ArenaState, w: Waypoint) -> bool:
+        """Whether ``w``'s part, ``w`` being a via point (not the part's last
+        waypoint), has gone past it on its way on to the part's next
+        waypoint: beyond ``w`` along the line to that one and within the
+        aimed tolerances of the line and of ``w``'s heading. A push that
+        carried the part past a via point would otherwise have to bring it
+        back -- from where the next waypoint lies, where the swarm has no
+        room: a T slid 2 cm past the point where it is turned, towards the
+        mouth of the C it goes into, was pushed back from inside the mouth,
+        the swarm shoving the C off its place again and again."""
+        nxt = self._next_of(w)
+        if nxt is None:
+            return False
+        try:
+            ps = state.part(w.part)
+        except KeyError:
+            return False
+        f = self.params.aim_factor
+        if abs(float(wrap_angle(w.theta - ps.theta))) > f * w.angle_tolerance:
+            return False
+        ab = np.array([nxt.x - w.x, nxt.y - w.y])
+        length = float(np.linalg.norm(ab))
+        if length < 1e-9:
+            return False
+        ap = np.array([ps.x - w.x, ps.y - w.y])
+        along = float(ap @ ab) / length
+        across = abs(float(ap[0] * ab[1] - ap[1] * ab[0])) / length
+        return along > 0.0 and across <= f * w.position_tolerance
 
     def _pushing_now(self) -> bool:
         return getattr(self._router_ctrl, "phase", None) == "push"
@@ -544,7 +582,7 @@ class AssemblyController:
                 return self.decide(state)
             if self._pusher is None:
                 self._start(state)
-                if self.reached(state, self.waypoint, self.params.aim_factor):
+                if self.reached(state, self.waypoint, self.params.aim_factor) or self.passed(state, self.waypoint):
                     return self.decide(state)
         elif self._pusher is None:
             return self._emit(state, self._hold_xy(state), 0.0 if self._last is None else self._last.intensity)

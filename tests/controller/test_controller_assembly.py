@@ -619,3 +619,37 @@ def test_a_part_in_the_way_whose_push_home_ends_at_once_is_not_pushed_home_again
     homes = [r for r in ctrl.records if r.part == 0 and r.replaced]
     assert len(homes) == 1 and homes[0].reached is not None
     assert ctrl.waypoint.part == 1 and 0 in ctrl._no_block
+
+
+def test_a_part_carried_past_a_via_waypoint_towards_its_next_one_has_passed_it():
+    # Part 1 is turned at a via point (0.2, 0) and then slid on to (0.06, 0):
+    # a push that carries it 2 cm past the via point, towards its next
+    # waypoint, does not bring it back (from where that waypoint lies, beside
+    # part 0) but goes on to the next waypoint.
+    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": -0.05, "y": 0.0, "marker": 0},
+             {"id": 1, "shape": "square", "size": 0.1, "x": 0.35, "y": 0.1, "marker": 1}]
+    wps = [{"part": 0, "x": -0.05, "y": 0.0},
+           {"part": 1, "x": 0.2, "y": 0.0, "theta_deg": 0, "angle_tolerance_deg": 6},
+           {"part": 1, "x": 0.06, "y": 0.0}]
+    plan = plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    swarm = _swarm([0.45, 0.1])
+    c0 = (-0.05, 0.0, 0.0)
+    ctrl.decide(_state(0.0, [c0, (0.35, 0.1, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.k == 1 and ctrl.waypoint == plan.waypoints[1]
+    via = plan.waypoints[1]
+    # 2 cm short of the via point (on the far side from the next one), or
+    # past it but off in heading, or past it but off the line: not passed.
+    for pose in ((0.22, 0.0, 0.0), (0.18, 0.0, math.radians(5.0)), (0.18, 0.02, 0.0)):
+        assert not ctrl.passed(_state(1.0, [c0, pose], swarm, swarm.mean(0)), via), pose
+        ctrl.decide(_state(1.0, [c0, pose], swarm, swarm.mean(0)))
+        assert ctrl.k == 1, pose
+    # Past it by 2 cm (outside its position tolerance's aimed 12 mm) along
+    # the way on, heading in: passed, and the next waypoint is pushed.
+    state = _state(2.0, [c0, (0.18, 0.005, math.radians(2.0))], swarm, swarm.mean(0))
+    assert not ctrl.reached(state, via, ctrl.params.aim_factor) and ctrl.passed(state, via)
+    ctrl.decide(state)
+    assert ctrl.k == 2 and ctrl.waypoint == plan.waypoints[2]
+    assert [r.reached for r in ctrl.records] == [0.0, 2.0, None]
+    # A part's last waypoint is never passed, only reached.
+    assert not ctrl.passed(_state(3.0, [c0, (0.03, 0.0, 0.0)], swarm, swarm.mean(0)), plan.waypoints[2])
