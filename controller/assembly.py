@@ -285,34 +285,62 @@ class AssemblyController:
             return None
         return next((q for q in self.plan.waypoints[i + 1:] if q.part == w.part), None)
 
-    def passed(self, state: ArenaState, w: Waypoint) -> bool:
-        """Whether ``w``'s part, ``w`` being a via point (not the part's last
-        waypoint), has gone past it on its way on to the part's next
-        waypoint: beyond ``w`` along the line to that one and within the
-        aimed tolerances of the line and of ``w``'s heading. A push that
-        carried the part past a via point would otherwise have to bring it
-        back -- from where the next waypoint lies, where the swarm has no
-        room: a T slid 2 cm past the point where it is turned, towards the
-        mouth of the C it goes into, was pushed back from inside the mouth,
-        the swarm shoving the C off its place again and again."""
+    def via_target(self, state: ArenaState, w: Waypoint) -> tuple[float, float]:
+        """Where (table m) ``w``'s part is to be brought: ``w``'s position,
+        or for a via point (not the part's last waypoint) that the part has
+        gone beyond towards its next waypoint, the nearest point of the way
+        on (the segment from ``w`` to that one). A push that carried the
+        part past a via point need not bring it back -- from where the next
+        waypoint lies, where the swarm has no room: a T slid 2 cm past the
+        point where it is turned, towards the mouth of the C it goes into,
+        was pushed back from inside the mouth, the Kilobots shoving the C
+        off its place again and again. Only its heading is still to be
+        brought in, by a turn where it is."""
         nxt = self._next_of(w)
+        try:
+            ps = state.part(w.part)
+        except KeyError:
+            return w.x, w.y
         if nxt is None:
+            return w.x, w.y
+        ab = np.array([nxt.x - w.x, nxt.y - w.y])
+        length = float(np.linalg.norm(ab))
+        if length < 1e-9:
+            return w.x, w.y
+        along = float(np.clip((np.array([ps.x - w.x, ps.y - w.y]) @ ab) / length, 0.0, length))
+        return w.x + ab[0] / length * along, w.y + ab[1] / length * along
+
+    def passed(self, state: ArenaState, w: Waypoint) -> bool:
+        """Whether ``w``'s part, ``w`` being a via point, has gone past it
+        towards its next waypoint and is within the aimed tolerances of that
+        way on (``via_target``) and of ``w``'s heading."""
+        if self._next_of(w) is None:
             return False
         try:
             ps = state.part(w.part)
         except KeyError:
             return False
+        x, y = self.via_target(state, w)
+        if (x, y) == (w.x, w.y):
+            return False
         f = self.params.aim_factor
-        if abs(float(wrap_angle(w.theta - ps.theta))) > f * w.angle_tolerance:
-            return False
-        ab = np.array([nxt.x - w.x, nxt.y - w.y])
-        length = float(np.linalg.norm(ab))
-        if length < 1e-9:
-            return False
-        ap = np.array([ps.x - w.x, ps.y - w.y])
-        along = float(ap @ ab) / length
-        across = abs(float(ap[0] * ab[1] - ap[1] * ab[0])) / length
-        return along > 0.0 and across <= f * w.position_tolerance
+        return at_goal(ps.pose, (x, y, w.theta), f * w.position_tolerance, f * w.angle_tolerance)
+
+    def _steer_via(self, state: ArenaState) -> None:
+        """The pushers of a via point aim at ``via_target``: a part gone past
+        it along the way on is turned where it is, not pushed back."""
+        w = self.waypoint
+        rc = self._router_ctrl
+        if w is None or rc is None or self._next_of(w) is None:
+            return
+        x, y = self.via_target(state, w)
+        # The hand pusher (and the learned pusher's router and final turn)
+        # aim at it; so does the learned mover.
+        if (rc.goal.x, rc.goal.y) != (x, y):
+            rc.goal = dataclasses.replace(rc.goal, x=float(x), y=float(y))
+        mover = getattr(self._pusher, "mover", None)
+        if mover is not None:
+            mover.goal[:2] = (x, y)
 
     def _pushing_now(self) -> bool:
         return getattr(self._router_ctrl, "phase", None) == "push"
@@ -586,6 +614,8 @@ class AssemblyController:
                     return self.decide(state)
         elif self._pusher is None:
             return self._emit(state, self._hold_xy(state), 0.0 if self._last is None else self._last.intensity)
+        if not state.stale:
+            self._steer_via(state)
         cmd = self._pusher.decide(state)
         return self._emit(state, (cmd.x, cmd.y), cmd.intensity, cmd.radius)
 

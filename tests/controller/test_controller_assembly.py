@@ -653,3 +653,36 @@ def test_a_part_carried_past_a_via_waypoint_towards_its_next_one_has_passed_it()
     assert [r.reached for r in ctrl.records] == [0.0, 2.0, None]
     # A part's last waypoint is never passed, only reached.
     assert not ctrl.passed(_state(3.0, [c0, (0.03, 0.0, 0.0)], swarm, swarm.mean(0)), plan.waypoints[2])
+
+
+def test_a_part_past_a_via_waypoint_but_off_in_heading_is_turned_where_it_is():
+    # As above, but the part came 2 cm past the via point still 15 degrees
+    # off: the pusher aims at the nearest point of the way on, so the part
+    # is turned there (the final turn) rather than pushed 2 cm back.
+    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": -0.05, "y": 0.0, "marker": 0},
+             {"id": 1, "shape": "square", "size": 0.1, "x": 0.35, "y": 0.1, "marker": 1}]
+    wps = [{"part": 0, "x": -0.05, "y": 0.0},
+           {"part": 1, "x": 0.2, "y": 0.0, "theta_deg": 0, "angle_tolerance_deg": 6},
+           {"part": 1, "x": 0.06, "y": 0.0}]
+    plan = plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+    c0 = (-0.05, 0.0, 0.0)
+    swarm = _swarm([0.45, 0.1])
+    for pusher in ("hand", "learned"):
+        cfg = arena_for_plan(load_config(DEFAULT_CONFIG), plan)
+        ctrl = assembly_controller(cfg, plan, pusher)
+        ctrl.decide(_state(0.0, [c0, (0.35, 0.1, 0.0)], swarm, swarm.mean(0)))
+        assert ctrl.k == 1
+        via = plan.waypoints[1]
+        state = _state(1.0, [c0, (0.18, 0.005, math.radians(15.0))], swarm, swarm.mean(0))
+        assert ctrl.via_target(state, via) == (0.18, 0.0)
+        ctrl.decide(state)
+        rc = ctrl._router_ctrl
+        assert ctrl.k == 1 and (rc.goal.x, rc.goal.y) == (0.18, 0.0), pusher
+        assert rc.final_turn, pusher
+        if pusher == "learned":
+            assert tuple(ctrl._pusher.mover.goal[:2]) == (0.18, 0.0)
+        # Short of the via point the pusher aims at the via point itself.
+        state = _state(2.0, [c0, (0.25, 0.0, math.radians(15.0))], swarm, swarm.mean(0))
+        assert ctrl.via_target(state, via) == (0.2, 0.0)
+        ctrl.decide(state)
+        assert (ctrl._router_ctrl.goal.x, ctrl._router_ctrl.goal.y) == (0.2, 0.0) and not ctrl._router_ctrl.final_turn
