@@ -514,6 +514,13 @@ def neighbour_hypotheses(rel: np.ndarray, uv: np.ndarray, radius: float, mask: n
     return c[keep]
 
 
+# Vote peaks down to this share of min_support are fitted too, and kept on
+# the stronger evidence of the ray fit and the ring check.
+_WEAK_SUPPORT = 0.7
+_WEAK_INLIERS = 0.6
+_WEAK_CONTRAST = 0.1
+
+
 def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None):
     """One round of votes, peaks, fits and checks; peaks next to robots of
     earlier rounds only, and not on them. ``roi`` (x0, y0, x1, y1): vote
@@ -531,7 +538,7 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
     score = vote(rel, R, p.radius_tolerance, p.min_edge)
     # Inside a cluster only the arcs facing robots already painted out vote:
     # a robot there needs less support, and must sit a diameter from one.
-    u, v = find_peaks(score, R, p.min_support * (0.4 if found else 1.0), mask_roi)
+    u, v = find_peaks(score, R, p.min_support * (0.4 if found else _WEAK_SUPPORT), mask_roi)
     s = score[v, u].astype(np.float64)
     uv = np.stack([u + x0, v + y0], 1).astype(np.float64)
     # Whether a candidate touches a robot found by construction.
@@ -577,6 +584,11 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
     if black is not None:
         con = np.minimum(con, black)
     keep = (con >= p.min_contrast) & fitted & (inl >= p.min_inliers)
+    if not found:
+        # A weakly voted peak (a compressed or defocused outline breaks into
+        # short edges) stands only on a clear circle and a clear PCB ring.
+        weak = s < p.min_support
+        keep &= ~weak | ((inl >= _WEAK_INLIERS) & (con >= p.min_contrast + _WEAK_CONTRAST))
     uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
     # Two peaks that converged on the same robot.
     keep = merge_close(uv, s + fitted, 1.2 * float(np.median(rad)) if len(rad) else 1.0)

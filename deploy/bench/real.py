@@ -11,6 +11,13 @@ detection on one is no false one. ``track``: the same figures for what
 ``kbarena track`` finds on a plain video of the image (radius estimated,
 no calibration). Goals: recall >= 0.99, precision >= 0.99,
 median <= 1.5 px on every image, never below Hough's recall.
+
+``--variants``: the same three detectors on each image made worse or
+different the ways other cameras differ (:data:`VARIANTS`: scaled down and
+up, hard JPEG, defocus, half the light, sensor noise, turned a quarter, grey),
+labels carried along; ``variants_min`` is each detector's lowest recall and
+precision over the images, variant by variant. Three pictures are a small
+set: this shows how far from them the detector still holds.
 """
 from __future__ import annotations
 
@@ -28,6 +35,9 @@ def add_arguments(parser):
                         help="folder of real images (NAME.png + NAME.csv); default: <repo>/../shared/reference/real")
     parser.add_argument("--estimate-radius", action="store_true",
                         help="let the project's detector estimate the robot radius itself (Hough keeps the labels')")
+    parser.add_argument("--variants", action="store_true",
+                        help="also score every image scaled, compressed, blurred, darkened, noisy, turned and grey "
+                             "(see VARIANTS)")
     parser.add_argument("--no-track", action="store_true",
                         help="skip the 'track' figures: what `kbarena track` on a plain video of the image finds, "
                              "with the radius it estimates")
@@ -51,6 +61,53 @@ class RealImage:
         if img is None:
             raise OSError(f"{self.path}: not a readable image")
         return img
+
+
+# name -> (kind, amount): how other cameras and lenses differ from these.
+VARIANTS = {
+    "half_size": ("scale", 0.5), "double_size": ("scale", 2.0), "jpeg_q15": ("jpeg", 15),
+    "defocus_2px": ("blur", 2.0), "half_light": ("gain", 0.5), "noise_8": ("noise", 8.0),
+    "quarter_turn": ("rot90", None), "grey": ("grey", None),
+}
+
+
+def variant(img: np.ndarray, im: RealImage, name: str) -> tuple[np.ndarray, RealImage]:
+    """The image changed as :data:`VARIANTS` ``name`` says, with its labels
+    carried along (the labels' origin is the top-left pixel corner, so a
+    scale multiplies them)."""
+    import cv2
+    kind, a = VARIANTS[name]
+    xy, r = im.xy, im.r
+    if kind == "scale":
+        h, w = img.shape[:2]
+        size = (max(1, int(round(w * a))), max(1, int(round(h * a))))
+        img = cv2.resize(img, size, interpolation=cv2.INTER_AREA if a < 1 else cv2.INTER_CUBIC)
+        xy, r = xy * (size[0] / w, size[1] / h), r * a
+    elif kind == "jpeg":
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(a)])
+        img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    elif kind == "blur":
+        img = cv2.GaussianBlur(img, (0, 0), a)
+    elif kind == "gain":
+        img = cv2.convertScaleAbs(img, alpha=a)
+    elif kind == "noise":
+        n = np.random.default_rng(0).normal(0.0, a, img.shape)
+        img = np.clip(img + n, 0, 255).astype(np.uint8)
+    elif kind == "rot90":
+        h = img.shape[0]
+        img = np.ascontiguousarray(np.rot90(img, -1))     # clockwise: (x, y) -> (h - y, x)
+        xy = np.c_[h - xy[:, 1], xy[:, 0]]
+    elif kind == "grey":
+        img = cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+    return img, RealImage(f"{im.name}/{name}", im.path, xy, r, im.sure)
+
+
+def _entry(img: np.ndarray, im: RealImage, radius_px: float | None, with_track: bool) -> dict:
+    entry = {"project": score(project(img, radius_px), im), "hough": score(hough(img, im.radius_px), im)}
+    if with_track:
+        uv, rad = track(img)
+        entry["track"] = {**score(uv, im), "radius_px": round(float(rad), 2)}
+    return entry
 
 
 def _repo_root() -> Path:
@@ -178,13 +235,22 @@ def run(args) -> dict:
         raise ConfigError(str(folder) if folder else "shared/reference/real", None,
                           "no folder of real images (give --dir or set KBARENA_REAL_DIR)")
     out = {"images": {}}
+    if args.variants:
+        out["variants"] = {}
     for im in load_set(folder):
         sys.stderr.write(f"bench real: {im.name}\n")
         img = im.image()
-        r = None if args.estimate_radius else im.radius_px
-        entry = {"project": score(project(img, r), im), "hough": score(hough(img, im.radius_px), im)}
-        if not args.no_track:
-            uv, rad = track(img)
-            entry["track"] = {**score(uv, im), "radius_px": round(float(rad), 2)}
-        out["images"][im.name] = entry
+        out["images"][im.name] = _entry(img, im, None if args.estimate_radius else im.radius_px, not args.no_track)
+        if args.variants:
+            out["variants"][im.name] = {}
+            for name in VARIANTS:
+                sys.stderr.write(f"bench real: {im.name} {name}\n")
+                vimg, vim = variant(img, im, name)
+                out["variants"][im.name][name] = _entry(vimg, vim, None if args.estimate_radius else vim.radius_px,
+                                                        not args.no_track)
+    if args.variants:
+        out["variants_min"] = {
+            name: {det: {m: min(v[name][det][m] for v in out["variants"].values()) for m in ("recall", "precision")}
+                   for det in next(iter(out["variants"].values()))[name]}
+            for name in VARIANTS}
     return out

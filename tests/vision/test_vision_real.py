@@ -9,7 +9,7 @@ import pytest
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from deploy.bench.real import hough, load_set, real_dir, score, track
+from deploy.bench.real import RealImage, hough, load_set, real_dir, score, track, variant
 from vision.robots import estimate_radius, locate
 
 FOLDER = real_dir()
@@ -89,3 +89,26 @@ def test_a_plain_video_of_the_image_is_tracked_with_the_radius_it_estimates(name
     s = score(uv, im)
     assert s["recall"] >= 0.97 and s["precision"] >= 0.98, (s, radius)
     assert s["median_px"] <= 1.5, s
+
+
+def test_a_changed_copy_carries_its_labels_along():
+    # A dark disc at a labelled point (origin at the top-left pixel corner)
+    # is still under the label once scaled or turned.
+    img = np.full((60, 90, 3), 200, np.uint8)
+    yy, xx = np.mgrid[0:60, 0:90] + 0.5
+    img[(xx - 30.0) ** 2 + (yy - 20.0) ** 2 < 36] = 20
+    im = RealImage("disc", None, np.array([[30.0, 20.0]]), np.array([6.0]), np.array([True]))
+    for name in ("half_size", "double_size", "quarter_turn"):
+        out, lab = variant(img, im, name)
+        x, y = lab.xy[0]
+        assert out[int(y), int(x)].max() < 100, name
+        assert lab.r[0] == pytest.approx(6.0 * {"half_size": 0.5, "double_size": 2.0}.get(name, 1.0))
+
+
+@pytest.mark.parametrize("kind", ["half_size", "defocus_2px", "noise_8", "quarter_turn"])
+def test_the_detector_holds_on_copies_changed_as_other_cameras_differ(kind):
+    # Floors a little below what `kbarena bench real --variants` reports.
+    for im in IMAGES:
+        img, lab = variant(im.image(), im, kind)
+        s = score(locate(img, lab.radius_px).uv, lab)
+        assert s["recall"] >= 0.9 and s["precision"] >= 0.98, (im.name, kind, s)
