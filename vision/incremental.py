@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .robots import (_ANG16, _RING_OUT, RobotDetections, RobotDetectorParams, _ring_samples, centre_level, find_peaks,
+from .robots import (_ANG16, _ONE_ROBOT, _RING_OUT, RobotDetections, RobotDetectorParams, _ring_samples, centre_level, find_peaks,
                      led_directions, merge_close, vote)
 
 
@@ -326,7 +326,7 @@ class IncrementalDetector:
         keep = np.ones(len(uv), bool)
         idx = np.flatnonzero(ok)
         if len(idx) > 1:
-            keep[idx[~merge_close(uv[idx], quality[idx], 1.2 * float(np.median(rad)))]] = False
+            keep[idx[~merge_close(uv[idx], quality[idx], _ONE_ROBOT * float(np.median(rad)))]] = False
         return keep
 
     def _candidates(self, det, board, mask, kept_uv, win_det) -> np.ndarray:

@@ -519,6 +519,8 @@ def neighbour_hypotheses(rel: np.ndarray, uv: np.ndarray, radius: float, mask: n
 _WEAK_SUPPORT = 0.7
 _WEAK_INLIERS = 0.6
 _WEAK_CONTRAST = 0.1
+# Fits closer than this many radii are of one robot.
+_ONE_ROBOT = 1.75
 
 
 def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None):
@@ -590,8 +592,11 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
         weak = s < p.min_support
         keep &= ~weak | ((inl >= _WEAK_INLIERS) & (con >= p.min_contrast + _WEAK_CONTRAST))
     uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
-    # Two peaks that converged on the same robot.
-    keep = merge_close(uv, s + fitted, 1.2 * float(np.median(rad)) if len(rad) else 1.0)
+    # Two peaks that converged on the same robot: rigid discs are two radii
+    # apart at the least, so two fits closer than 1.75 are one robot (a fit
+    # pulled half off a robot towards its LED glow or shadow, 1.2 radii
+    # from one on it, was a second robot).
+    keep = merge_close(uv, s + fitted + con, _ONE_ROBOT * float(np.median(rad)) if len(rad) else 1.0)
     uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
     if found and len(uv):
         from scipy.spatial import cKDTree

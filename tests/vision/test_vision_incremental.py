@@ -124,3 +124,13 @@ def test_robots_are_watched_for_at_the_image_border_only_where_the_table_runs_ou
     w = m.shape[1]
     assert cols.min() == 0 and cols.max() == w - 1
     assert not m[:, w // 4: 3 * w // 4].any()
+
+
+def test_two_fits_closer_than_rigid_discs_allow_are_one_robot():
+    from vision.incremental import IncrementalDetector
+    r = np.full(3, 10.0)
+    ok = np.ones(3, bool)
+    # 1.3 radii apart: one robot (the weaker fit goes); 2 radii: two touching robots.
+    uv = np.array([[50.0, 50.0], [63.0, 50.0], [50.0, 70.0]])
+    keep = IncrementalDetector._distinct(uv, np.array([0.9, 0.5, 0.8]), ok, r)
+    assert keep.tolist() == [True, False, True]

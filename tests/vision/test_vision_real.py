@@ -112,3 +112,14 @@ def test_the_detector_holds_on_copies_changed_as_other_cameras_differ(kind):
         img, lab = variant(im.image(), im, kind)
         s = score(locate(img, lab.radius_px).uv, lab)
         assert s["recall"] >= 0.9 and s["precision"] >= 0.98, (im.name, kind, s)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_no_two_robots_are_found_closer_than_rigid_discs_allow(name, found):
+    # Two Kilobots' centres are two radii apart at the least; a fit pulled
+    # half off a robot (towards its LED glow or shadow) is not a second one.
+    im = IMAGES[NAMES.index(name)]
+    uv = found[name].uv
+    if len(uv) > 1:
+        d, _ = cKDTree(uv).query(uv, k=2)
+        assert d[:, 1].min() >= 1.75 * im.radius_px, d[:, 1].min() / im.radius_px
