@@ -57,6 +57,7 @@ def neighbours(uv: np.ndarray, reach: float, others: np.ndarray | None = None, k
 # with a thousand robots).
 _SURE_INLIERS = 0.6
 _SURE_SHIFT = 0.2
+_NEW_CONTRAST = 0.1
 
 
 def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDetectorParams,
@@ -294,6 +295,10 @@ class IncrementalDetector:
         crad = self._radius(cand)
         cu, cok, crf, cinl, ccon = refine_tracked(images, colour, cand, crad, p, 0.75, self.min_inliers, others=kept)
         cok &= self._allowed(cu, mask, W, H)
+        # A robot new to the tracker needs a clear PCB ring: the soft shadow
+        # beside a robot passes the plain check (0.26-0.31 against a Kilobot's
+        # 0.6), and once followed it would be refitted there frame after frame.
+        cok &= ccon >= p.min_contrast + _NEW_CONTRAST
         if len(cu) and len(kept):
             dist, _ = cKDTree(kept).query(cu)
             cok &= dist > 1.4 * crad
