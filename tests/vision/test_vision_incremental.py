@@ -134,3 +134,34 @@ def test_two_fits_closer_than_rigid_discs_allow_are_one_robot():
     uv = np.array([[50.0, 50.0], [63.0, 50.0], [50.0, 70.0]])
     keep = IncrementalDetector._distinct(uv, np.array([0.9, 0.5, 0.8]), ok, r)
     assert keep.tolist() == [True, False, True]
+
+
+def test_the_soft_shadow_beside_a_followed_robot_is_no_new_robot():
+    import cv2
+
+    from vision.pipeline import Pipeline
+    from vision.sources import Frame
+    h, w = 240, 320
+    yy, xx = np.mgrid[0:h, 0:w]
+
+    def disc(cx, cy, r):
+        return (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
+
+    def frame(shadow):
+        img = np.full((h, w, 3), 200, np.uint8)
+        if shadow:
+            # A quarter darker than the board, soft-edged, half under the robot.
+            sh = cv2.GaussianBlur(disc(123, 132, 17.0).astype(np.float32), (0, 0), 1.5)
+            img = (img * (1 - 0.28 * sh[..., None])).astype(np.uint8)
+        img[disc(100, 120, 16.5)] = 25      # the PCB
+        img[disc(100, 120, 10)] = 110       # the coin cell
+        return img
+
+    cfg = config_from_dict({"table": {"width": 0.32, "height": 0.24}, "robots": {"count": 1},
+                            "camera": {"width": w, "height": h, "px_per_mm": 1.0, "height_m": 1.0},
+                            "vision": {"robots": {"sweep_frames": 1, "z": 0.0}, "light": {"enabled": False}}},
+                           "shadow.toml")
+    pipe = Pipeline(cfg)
+    pipe.learn_background([np.full((h, w, 3), 200, np.uint8)])
+    counts = [pipe.process(Frame(frame(k > 0), k / 15.0, k)).n_robots for k in range(4)]
+    assert counts == [1, 1, 1, 1]
