@@ -26,11 +26,16 @@ A plan is a TOML file (shipped ones live in ``deploy/plans/``)::
     position_tolerance = 0.02  # m
     angle_tolerance_deg = 8
 
-A part's last waypoint is where it belongs in the assembled object. Loading
-checks that every waypoint names a known part, that each part fits on the
-table at each of its waypoints, and that no two parts overlap in the final
-layout (touching is what assembling means; overlapping is an impossible
-plan). Errors are one line naming the file and the key.
+A part's last waypoint is where it belongs in the assembled object; its
+earlier ones are via points on the way there. A via point counts as reached
+once the part is within its tolerances of it, or has gone past it towards
+the part's next waypoint and lies within them of that way on, its heading in
+(a part carried past a via point is turned where it is, not pushed back).
+
+Loading checks that every waypoint names a known part, that each part fits
+on the table at each of its waypoints, and that no two parts overlap in the
+final layout (touching is what assembling means; overlapping is an
+impossible plan). Errors are one line naming the file and the key.
 """
 from __future__ import annotations
 
