@@ -16,7 +16,14 @@ def reference():
 def test_twin_trajectory_matches_the_recording(reference, key, n, model, start):
     got = twin_run(n, model, start)
     for field, v in got.items():
-        np.testing.assert_array_equal(v, reference[f"{key}/{field}"], err_msg=f"{key} {field}")
+        if field == "heading":
+            # On another CPU the reported heading can differ in its last bit
+            # (one ulp, seen on an AMD EPYC machine, the recording made on an
+            # Intel one) while positions and part poses, which carry the
+            # physics, stay exact.
+            np.testing.assert_allclose(v, reference[f"{key}/{field}"], rtol=0, atol=1e-12, err_msg=f"{key} {field}")
+        else:
+            np.testing.assert_array_equal(v, reference[f"{key}/{field}"], err_msg=f"{key} {field}")
 
 
 @pytest.mark.parametrize("key,init,seed,model", ENV_CASES, ids=[c[0] for c in ENV_CASES])
