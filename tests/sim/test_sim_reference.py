@@ -18,8 +18,8 @@ def test_twin_trajectory_matches_the_recording(reference, key, n, model, start):
     for field, v in got.items():
         if field == "heading":
             # On another CPU the reported heading can differ in its last bit
-            # (one ulp, seen on an AMD EPYC machine, the recording made on an
-            # Intel one) while positions and part poses, which carry the
+            # (one ulp, seen on an AMD EPYC machine against the recording made
+            # on another) while positions and part poses, which carry the
             # physics, stay exact.
             np.testing.assert_allclose(v, reference[f"{key}/{field}"], rtol=0, atol=1e-12, err_msg=f"{key} {field}")
         else:
