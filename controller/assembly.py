@@ -584,9 +584,31 @@ class AssemblyController:
             if pid != skip and not pending and not self.reached(state, pw, self.params.slip_factor):
                 self.queue.insert(self.k, (pw, True))
 
+    def _in_place(self, state: ArenaState) -> bool:
+        """Whether every waypoint of the plan has been reached, only push-backs
+        are left, and every part is within its tolerance (``slip_factor``, as
+        ``_check_placed`` judges it). A push-back aims at the aimed fraction
+        of the tolerance; in a block of squares its push shoves the
+        neighbours out in turn, so it is not kept on once every part is in."""
+        rest = self.queue[self.k:]
+        if not rest or not all(replaced for _, replaced in rest):
+            return False
+        final = self.plan.final_waypoints()
+        try:
+            return set(self.placed) == set(final) and all(
+                self.reached(state, w, self.params.slip_factor) for w in final.values())
+        except KeyError:
+            return False
+
     # ------------------------------------------------------------ the decision
     def decide(self, state: ArenaState) -> LightCommand:
         if not state.stale:
+            if self._in_place(state):
+                # Every part in: the push-backs left are dropped, and the
+                # parts are checked again once they have settled.
+                del self.queue[self.k:]
+                self._pusher = None
+                self._home_item = None
             while self.k < len(self.queue) and self._pusher is not None and (
                     self._arrived(state) or self._settled(state)):
                 self._finish(state)

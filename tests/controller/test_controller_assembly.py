@@ -82,6 +82,38 @@ def test_a_part_that_slid_out_of_place_while_settling_is_pushed_back():
     assert not ctrl.done and ctrl.waypoint.part == 0 and ctrl.records[-1].replaced
 
 
+def test_a_push_back_is_dropped_once_every_part_is_within_its_tolerance():
+    # Every waypoint reached, then part 0 slid 3 cm out of its place: it is
+    # pushed back. Once it is back inside its 20 mm tolerance (16 mm off: not
+    # yet inside the 12 mm the push aims at) with part 1 in too, the push
+    # back ends, the parts settle and are checked, and the plan is done.
+    plan = _plan()
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    swarm = _swarm([-0.4, 0.0])
+    ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl.decide(_state(10.0, [(-0.05, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl.decide(_state(20.0, [(-0.05, 0.0, 0.0), (0.055, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.phase == "settling"
+    ctrl.decide(_state(31.0, [(-0.08, 0.0, 0.0), (0.055, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.waypoint.part == 0 and ctrl.records[-1].replaced
+    back = [(-0.066, 0.0, 0.0), (0.055, 0.0, 0.0)]
+    assert not ctrl.reached(_state(32.0, back), ctrl.placed[0], ctrl.params.aim_factor)
+    ctrl.decide(_state(32.0, back, swarm, swarm.mean(0)))
+    assert ctrl.phase == "settling" and ctrl.waypoint is None
+    assert ctrl.records[-1].replaced and ctrl.records[-1].reached is None
+    ctrl.decide(_state(43.0, back, swarm, swarm.mean(0)))
+    assert ctrl.done
+    # Not while a waypoint of the plan is still to come: part 1 is pushed in
+    # first, and part 0's push-back goes on.
+    ctrl = AssemblyController(plan, (1.2, 0.9))
+    ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl.decide(_state(10.0, [(-0.05, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl.queue.insert(ctrl.k, (ctrl.placed[0], True))
+    ctrl._pusher = None
+    ctrl.decide(_state(11.0, [(-0.066, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    assert ctrl.waypoint.part == 0 and [w.part for w, _ in ctrl.queue[ctrl.k:]] == [0, 1]
+
+
 def test_approach_leads_the_light_along_an_astar_path_round_the_other_part():
     plan = _plan()
     ctrl = AssemblyController(plan, (1.2, 0.9))
