@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from vision_testkit import draw_frame, hex_cluster
+from vision_testkit import draw_frame, hex_cluster, part_scene
 from vision.light import LightDetector, profile
 from vision.robots import RobotDetectorParams, detect_robots
 
@@ -137,12 +137,8 @@ def test_parts_without_markers_are_tracked_by_their_outline(shape):
     from deploy.vision_scenarios import TwinFeed
     from vision.pipeline import Pipeline
     from vision.sources import CallableSource
-    d = {"table": {"width": 0.5, "height": 0.4},
-         "robots": {"count": 6, "spawn_x": -0.1, "spawn_y": 0.0, "spawn_spread": 0.08},
-         "light": {"radius": 0.08, "x": 0.1, "y": 0.05},
-         "parts": [{"id": 0, "shape": shape, "width": 0.15, "height": 0.12, "thickness": 0.04, "x": 0.12,
-                    "y": 0.06, "theta_deg": 25, "marked": False}],
-         "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2}}
+    d = part_scene({"id": 0, "shape": shape, "width": 0.15, "height": 0.12, "thickness": 0.04, "x": 0.12,
+                    "y": 0.06, "theta_deg": 25, "marked": False})
     cfg = config_from_dict(d, "t.toml")
     feed = TwinFeed(cfg, {}, fps=15.0, seed=2, frames=4)
     # The part is not where the config says: the fit pulls it in.

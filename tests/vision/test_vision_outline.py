@@ -9,6 +9,7 @@ import pytest
 
 from arena.config import config_from_dict
 from arena.shapes import outline_on_table
+from vision_testkit import part_scene
 
 
 def _part(shape):
@@ -99,12 +100,8 @@ def test_the_fit_in_the_window_cut_to_the_outline_is_the_fit_in_the_whole_window
     from deploy.vision_scenarios import TwinFeed
     from vision.pipeline import Pipeline
     from vision.sources import CallableSource
-    d = {"table": {"width": 0.5, "height": 0.4},
-         "robots": {"count": 6, "spawn_x": -0.1, "spawn_y": 0.0, "spawn_spread": 0.08},
-         "light": {"radius": 0.08, "x": 0.1, "y": 0.05},
-         "parts": [{"id": 0, "shape": shape, "width": 0.08, "height": 0.18, "thickness": 0.035, "x": 0.1,
-                    "y": 0.04, "theta_deg": 5, "marked": False}],
-         "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2}}
+    d = part_scene({"id": 0, "shape": shape, "width": 0.08, "height": 0.18, "thickness": 0.035, "x": 0.1,
+                    "y": 0.04, "theta_deg": 5, "marked": False})
     cfg = config_from_dict(d, "t.toml")
     feed = TwinFeed(cfg, {}, fps=15.0, seed=2, frames=4)
     # Narrow and upright: the cut window is about half the square one.

@@ -54,3 +54,14 @@ def draw_frame(size, centres_px, radius_px, *, board=170, robot=25, cell=110, ce
     if noise:
         img = img + np.random.default_rng(seed).normal(0, noise, img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def part_scene(part: dict) -> dict:
+    """Arena config (as TOML gives it) of a small twin scene: six Kilobots
+    gathered left of the centre, the light beside them and ``part`` (one
+    part's table entry), seen from 1.2 m at 1 px/mm."""
+    return {"table": {"width": 0.5, "height": 0.4},
+            "robots": {"count": 6, "spawn_x": -0.1, "spawn_y": 0.0, "spawn_spread": 0.08},
+            "light": {"radius": 0.08, "x": 0.1, "y": 0.05},
+            "parts": [part],
+            "camera": {"width": 560, "height": 440, "px_per_mm": 1.0, "height_m": 1.2}}
