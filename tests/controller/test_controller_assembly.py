@@ -29,6 +29,28 @@ def _swarm(centre, n=15, seed=0):
     return np.random.default_rng(seed).normal(centre, 0.01, (n, 2))
 
 
+def _settling():
+    """The two-part plan with both parts pushed into place: the controller
+    holds the swarm while the parts settle. Returns (controller, swarm)."""
+    ctrl = AssemblyController(_plan(), (1.2, 0.9))
+    swarm = _swarm([-0.4, 0.0])
+    ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl.decide(_state(10.0, [(-0.05, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl.decide(_state(20.0, [(-0.05, 0.0, 0.0), (0.055, 0.0, 0.0)], swarm, swarm.mean(0)))
+    return ctrl, swarm
+
+
+def _via_plan():
+    """Part 0 placed first; part 1 turned at a via point (0.2, 0) and then
+    slid on to (0.06, 0) beside it."""
+    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": -0.05, "y": 0.0, "marker": 0},
+             {"id": 1, "shape": "square", "size": 0.1, "x": 0.35, "y": 0.1, "marker": 1}]
+    wps = [{"part": 0, "x": -0.05, "y": 0.0},
+           {"part": 1, "x": 0.2, "y": 0.0, "theta_deg": 0, "angle_tolerance_deg": 6},
+           {"part": 1, "x": 0.06, "y": 0.0}]
+    return plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+
+
 def test_w_des_picks_the_expected_policy_for_hand_and_learned_pushers():
     plan = _plan()
     cfg = arena_for_plan(load_config(DEFAULT_CONFIG), plan)
@@ -70,12 +92,7 @@ def test_waypoints_in_order_and_a_knocked_part_is_pushed_back():
 
 
 def test_a_part_that_slid_out_of_place_while_settling_is_pushed_back():
-    plan = _plan()
-    ctrl = AssemblyController(plan, (1.2, 0.9))
-    swarm = _swarm([-0.4, 0.0])
-    ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
-    ctrl.decide(_state(10.0, [(-0.05, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
-    ctrl.decide(_state(20.0, [(-0.05, 0.0, 0.0), (0.055, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl, swarm = _settling()
     assert ctrl.phase == "settling"
     # Part 1 slid on into part 0, which it shoved 2 cm out of its place.
     ctrl.decide(_state(31.0, [(-0.07, 0.0, 0.0), (0.035, 0.0, 0.0)], swarm, swarm.mean(0)))
@@ -87,12 +104,7 @@ def test_a_push_back_is_dropped_once_every_part_is_within_its_tolerance():
     # pushed back. Once it is back inside its 20 mm tolerance (16 mm off: not
     # yet inside the 12 mm the push aims at) with part 1 in too, the push
     # back ends, the parts settle and are checked, and the plan is done.
-    plan = _plan()
-    ctrl = AssemblyController(plan, (1.2, 0.9))
-    swarm = _swarm([-0.4, 0.0])
-    ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
-    ctrl.decide(_state(10.0, [(-0.05, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
-    ctrl.decide(_state(20.0, [(-0.05, 0.0, 0.0), (0.055, 0.0, 0.0)], swarm, swarm.mean(0)))
+    ctrl, swarm = _settling()
     assert ctrl.phase == "settling"
     ctrl.decide(_state(31.0, [(-0.08, 0.0, 0.0), (0.055, 0.0, 0.0)], swarm, swarm.mean(0)))
     assert ctrl.waypoint.part == 0 and ctrl.records[-1].replaced
@@ -105,7 +117,7 @@ def test_a_push_back_is_dropped_once_every_part_is_within_its_tolerance():
     assert ctrl.done
     # Not while a waypoint of the plan is still to come: part 1 is pushed in
     # first, and part 0's push-back goes on.
-    ctrl = AssemblyController(plan, (1.2, 0.9))
+    ctrl = AssemblyController(_plan(), (1.2, 0.9))
     ctrl.decide(_state(0.0, [(-0.2, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
     ctrl.decide(_state(10.0, [(-0.05, 0.0, 0.0), (0.2, 0.0, 0.0)], swarm, swarm.mean(0)))
     ctrl.queue.insert(ctrl.k, (ctrl.placed[0], True))
@@ -658,12 +670,7 @@ def test_a_part_carried_past_a_via_waypoint_towards_its_next_one_has_passed_it()
     # a push that carries it 2 cm past the via point, towards its next
     # waypoint, does not bring it back (from where that waypoint lies, beside
     # part 0) but goes on to the next waypoint.
-    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": -0.05, "y": 0.0, "marker": 0},
-             {"id": 1, "shape": "square", "size": 0.1, "x": 0.35, "y": 0.1, "marker": 1}]
-    wps = [{"part": 0, "x": -0.05, "y": 0.0},
-           {"part": 1, "x": 0.2, "y": 0.0, "theta_deg": 0, "angle_tolerance_deg": 6},
-           {"part": 1, "x": 0.06, "y": 0.0}]
-    plan = plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+    plan = _via_plan()
     ctrl = AssemblyController(plan, (1.2, 0.9))
     swarm = _swarm([0.45, 0.1])
     c0 = (-0.05, 0.0, 0.0)
@@ -691,12 +698,7 @@ def test_a_part_past_a_via_waypoint_but_off_in_heading_is_turned_where_it_is():
     # As above, but the part came 2 cm past the via point still 15 degrees
     # off: the pusher aims at the nearest point of the way on, so the part
     # is turned there (the final turn) rather than pushed 2 cm back.
-    parts = [{"id": 0, "shape": "square", "size": 0.1, "x": -0.05, "y": 0.0, "marker": 0},
-             {"id": 1, "shape": "square", "size": 0.1, "x": 0.35, "y": 0.1, "marker": 1}]
-    wps = [{"part": 0, "x": -0.05, "y": 0.0},
-           {"part": 1, "x": 0.2, "y": 0.0, "theta_deg": 0, "angle_tolerance_deg": 6},
-           {"part": 1, "x": 0.06, "y": 0.0}]
-    plan = plan_from_dict({"parts": parts, "waypoints": wps}, "t.toml")
+    plan = _via_plan()
     c0 = (-0.05, 0.0, 0.0)
     swarm = _swarm([0.45, 0.1])
     for pusher in ("hand", "learned"):
