@@ -33,8 +33,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .robots import (_ANG16, _ONE_ROBOT, _RING_OUT, RobotDetections, RobotDetectorParams, _ring_samples, centre_level, find_peaks,
-                     led_directions, merge_close, vote)
+from .robots import (_ANG16, _ONE_ROBOT, _RING_OUT, CLEAR_RING, RobotDetections, RobotDetectorParams, _ring_samples,
+                     centre_level, find_peaks, led_directions, merge_close, vote)
 
 
 def neighbours(uv: np.ndarray, reach: float, others: np.ndarray | None = None, k: int = 8) -> np.ndarray:
@@ -57,7 +57,6 @@ def neighbours(uv: np.ndarray, reach: float, others: np.ndarray | None = None, k
 # with a thousand robots).
 _SURE_INLIERS = 0.6
 _SURE_SHIFT = 0.2
-_NEW_CONTRAST = 0.1
 
 
 def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDetectorParams,
@@ -116,17 +115,13 @@ def refine_tracked(images, colour, uv: np.ndarray, rad: np.ndarray, p: RobotDete
     new, fitted, rfit, inl = fit_outlines(ref, board, f, uv, rad, q, r_paint, p.rays, p.min_rays,
                                           reread_from=0.1)
     shift = np.hypot(*(new - uv).T)
-    if ring_for is None:
-        con = ring_contrast(ref, board, f, colour, new, rad, q, r_paint, colour_for)
-        ring_ok = con >= p.min_contrast
-    else:
-        check = np.asarray(ring_for, bool) | (inl < _SURE_INLIERS) | (shift > _SURE_SHIFT * rad) | ~fitted
-        con = np.full(n, np.nan)
-        if check.any():
-            cf = None if colour_for is None else np.asarray(colour_for, bool)[check]
-            con[check] = ring_contrast(ref, board, f, colour, new[check], rad[check], q[check], r_paint, cf)
-        ring_ok = ~check | (con >= p.min_contrast)
-    ok = fitted & ring_ok & (inl >= min_inliers) & (shift <= max_shift * rad)
+    check = (np.ones(n, bool) if ring_for is None else
+             np.asarray(ring_for, bool) | (inl < _SURE_INLIERS) | (shift > _SURE_SHIFT * rad) | ~fitted)
+    con = np.full(n, np.nan)
+    if check.any():
+        cf = None if colour_for is None else np.asarray(colour_for, bool)[check]
+        con[check] = ring_contrast(ref, board, f, colour, new[check], rad[check], q[check], r_paint, cf)
+    ok = fitted & (~check | (con >= p.min_contrast)) & (inl >= min_inliers) & (shift <= max_shift * rad)
     return new, ok, rfit, inl, con
 
 
@@ -296,9 +291,9 @@ class IncrementalDetector:
         cu, cok, crf, cinl, ccon = refine_tracked(images, colour, cand, crad, p, 0.75, self.min_inliers, others=kept)
         cok &= self._allowed(cu, mask, W, H)
         # A robot new to the tracker needs a clear PCB ring: the soft shadow
-        # beside a robot passes the plain check (0.26-0.31 against a Kilobot's
-        # 0.6), and once followed it would be refitted there frame after frame.
-        cok &= ccon >= p.min_contrast + _NEW_CONTRAST
+        # beside a robot passes the plain check, and once followed it would
+        # be refitted there frame after frame.
+        cok &= ccon >= p.min_contrast + CLEAR_RING
         if len(cu) and len(kept):
             dist, _ = cKDTree(kept).query(cu)
             cok &= dist > 1.4 * crad

@@ -515,10 +515,12 @@ def neighbour_hypotheses(rel: np.ndarray, uv: np.ndarray, radius: float, mask: n
 
 
 # Vote peaks down to this share of min_support are fitted too, and kept on
-# the stronger evidence of the ray fit and the ring check.
+# the stronger evidence of the ray fit and a clear ring.
 _WEAK_SUPPORT = 0.7
 _WEAK_INLIERS = 0.6
-_WEAK_CONTRAST = 0.1
+# A clear PCB ring: this much above min_contrast (a Kilobot shows about 0.6,
+# a robot's soft shadow 0.26-0.31).
+CLEAR_RING = 0.1
 # Fits closer than this many radii are of one robot.
 _ONE_ROBOT = 1.75
 
@@ -590,7 +592,7 @@ def _detect_round(rel, sample, p, mask, radius_ref, found, roi=None, colour=None
         # A weakly voted peak (a compressed or defocused outline breaks into
         # short edges) stands only on a clear circle and a clear PCB ring.
         weak = s < p.min_support
-        keep &= ~weak | ((inl >= _WEAK_INLIERS) & (con >= p.min_contrast + _WEAK_CONTRAST))
+        keep &= ~weak | ((inl >= _WEAK_INLIERS) & (con >= p.min_contrast + CLEAR_RING))
     uv, s, fitted, rad, rfit, con = uv[keep], s[keep], fitted[keep], rad[keep], rfit[keep], con[keep]
     # Two peaks that converged on the same robot: rigid discs are two radii
     # apart at the least, so two fits closer than 1.75 are one robot (a fit
